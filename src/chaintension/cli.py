@@ -1,0 +1,233 @@
+"""The ``chaintension`` command line: thin (parse, build, call, write).
+
+``main(argv)`` returns an exit code: 0 on success, 2 on bad input (one line on stderr, no
+traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from . import __version__
+from .config import (PRESETS, ConveyorConfig, config_to_toml, load_config, load_preset,
+                     preset_text)
+from .errors import ChaintensionError
+from .integrate import INTEGRATORS
+from .plants import PLANTS
+
+__all__ = ["main", "build_parser"]
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {}
+
+
+def command(name: str):
+    """Register a sub-command handler in :data:`COMMANDS`."""
+
+    def deco(fn):
+        COMMANDS[name] = fn
+        return fn
+
+    return deco
+
+
+def _add_source(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", nargs="?", help="conveyor TOML file")
+    p.add_argument("--preset", choices=PRESETS, help="an embedded preset instead of a file")
+
+
+def _config(args: argparse.Namespace) -> ConveyorConfig:
+    if args.config and args.preset:
+        raise ChaintensionError("give either a CONFIG file or --preset, not both")
+    if args.preset:
+        return load_preset(args.preset)
+    if args.config:
+        return load_config(args.config)
+    raise ChaintensionError(f"no conveyor given: pass a CONFIG file or --preset "
+                            f"({', '.join(PRESETS)})")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {v:g}")
+    return v
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}") from None
+
+
+# --------------------------------------------------------------------------- commands
+@command("config")
+def _cmd_config(args: argparse.Namespace) -> int:
+    if args.action == "show":
+        cfg = _config(args)
+        if args.preset and not args.full:
+            # the preset as shipped, comments included, then nothing is hidden: the
+            # defaults it leaves out are printed by --full
+            print(preset_text(args.preset), end="")
+        else:
+            print(config_to_toml(cfg), end="")
+        return 0
+    cfg = _config(args)
+    from .model import build_model
+
+    model = build_model(cfg)
+    ss = model.steady_state()
+    slip = 1 - ss.sprocket_speed / cfg.drive.speed
+    print(f"{cfg.name}: valid. Ns = {cfg.links_per_strand} links per strand, "
+          f"n = {model.n} elements, loop {model.table.loop_length:.2f} m")
+    print(f"steady state: chain speed {ss.chain_speed:.4f} m/s, torque per shaft "
+          f"{', '.join(f'{d} {t * cfg.chain.strands / 1e3:.1f} kN m' for d, t in zip(('head', 'tail'), ss.torque))}"
+          f" (rated {cfg.drive.rated_torque / 1e3:.1f}), slip {slip.max():.4f} "
+          f"(rated {cfg.drive.rated_slip})")
+    print(f"tension {ss.tension.min() / 1e3:.1f} .. {ss.tension.max() / 1e3:.1f} kN "
+          f"(breaking force {cfg.chain.breaking_force / 1e3:.0f} kN)")
+    if ss.tension.min() <= 0:
+        print("warning: the steady state has slack links (tension <= 0): raise the pretension",
+              file=sys.stderr)
+    return 0
+
+
+@command("modes")
+def _cmd_modes(args: argparse.Namespace) -> int:
+    from .model import build_model
+    from .modes import natural_frequencies
+
+    model = build_model(_config(args), I0=args.I0)
+    f = natural_frequencies(model, args.count)
+    if args.json:
+        print(json.dumps({"frequencies": [float(x) for x in f]}))
+    else:
+        print(f"lowest {len(f)} undamped natural frequencies (Hz), n = {model.n} elements:")
+        for j, x in enumerate(f, 1):
+            print(f"{j:4d}  {x:12.4f}")
+    return 0
+
+
+@command("simulate")
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .model import build_model
+    from .simulate import simulate
+
+    cfg = _config(args)
+    model = build_model(cfg, I0=args.I0)
+    res = simulate(model, duration=args.duration, plant=args.plant, solver=args.solver,
+                   sample_rate=args.sample_rate, step=args.step, progress=not args.quiet)
+    path = res.write(args.out)
+    print(f"wrote {path}: {res.time.size} samples x {model.n} contact points, "
+          f"{args.plant}/{res.solver}, {res.wall_time:.2f} s wall "
+          f"({res.wall_time / args.duration:.3g} s per simulated s)")
+    if args.plot:
+        _save_simulation_figure(res.to_xarray(), args.plot, None)
+    return 0
+
+
+def _save_simulation_figure(ds, out: str, points) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .plot import simulation_figure
+
+    fig = simulation_figure(ds, points)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    print(f"wrote {out}")
+
+
+@command("plot")
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .simulate import read_result
+
+    ds = read_result(args.file)
+    n = ds.sizes["contact_point"]
+    if args.points:
+        bad = [p for p in args.points if not 0 <= p < n]
+        if bad:
+            raise ChaintensionError(f"--points: contact point {bad[0]} is outside the loop "
+                                    f"(0..{n - 1})")
+    _save_simulation_figure(ds, args.out, args.points)
+    return 0
+
+
+# --------------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="chaintension",
+        description="Tension in every link of a scraper-conveyor chain: model, simulate, "
+                    "estimate.")
+    parser.add_argument("--version", action="version", version=f"chaintension {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("config", help="show a preset's TOML or check a conveyor file")
+    p.add_argument("action", choices=["show", "check"])
+    _add_source(p)
+    p.add_argument("--full", action="store_true",
+                   help="show: print every key with its value (defaults included)")
+
+    p = sub.add_parser("modes", help="lowest undamped natural frequencies (Hz)")
+    _add_source(p)
+    p.add_argument("--count", type=_positive_int, default=20)
+    p.add_argument("--I0", type=_positive_int, default=1, help="lump I0 links per element")
+    p.add_argument("--json", action="store_true", help='print {"frequencies": [...]}')
+
+    p = sub.add_parser("simulate", help="simulate a conveyor and write netCDF")
+    _add_source(p)
+    p.add_argument("--duration", type=_positive_float, required=True, help="seconds")
+    p.add_argument("--out", required=True, help="output netCDF file")
+    p.add_argument("--plant", choices=list(PLANTS), default="lumped")
+    p.add_argument("--solver", choices=list(INTEGRATORS), default="rk4")
+    p.add_argument("--sample-rate", type=_positive_float, default=1000.0, help="Hz")
+    p.add_argument("--step", type=_positive_float, default=None, help="integrator step, s")
+    p.add_argument("--I0", type=_positive_int, default=1, help="lump I0 links per element")
+    p.add_argument("--plot", default=None, help="also write a figure (PNG)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("plot", help="figure of a result file")
+    p.add_argument("file", help="netCDF result")
+    p.add_argument("--out", required=True, help="PNG file")
+    p.add_argument("--points", type=_int_list, default=None,
+                   help="contact points for the trajectories, e.g. 10,40,90")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse has printed its one-line usage error
+        return int(exc.code or 0)
+    try:
+        return COMMANDS[args.command](args)
+    except ChaintensionError as exc:
+        print(f"chaintension: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("chaintension: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

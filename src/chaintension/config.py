@@ -1,0 +1,567 @@
+"""Conveyor configuration: frozen dataclasses, TOML loading, validation and presets.
+
+A conveyor is one TOML file whose sections and keys are declared once, as data, in
+:data:`SCHEMA`. Every value is checked against its constraint at the boundary
+(:func:`load_config`, :func:`config_from_dict`); the dataclasses behind it are then
+trusted everywhere else. All values are SI (m, kg, s, N, N m, rad/s).
+
+Examples
+--------
+>>> from chaintension.config import load_preset
+>>> cfg = load_preset("paper")
+>>> cfg.links_per_strand
+72
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from .errors import ConfigError
+
+__all__ = [
+    "ChainSpec",
+    "ConveyorSpec",
+    "SprocketSpec",
+    "LoadSpec",
+    "FrictionSpec",
+    "DriveSpec",
+    "SensorSpec",
+    "ConveyorConfig",
+    "SCHEMA",
+    "PRESETS",
+    "MIN_LINKS_PER_STRAND",
+    "load_config",
+    "load_preset",
+    "config_from_dict",
+    "config_from_toml",
+    "config_to_dict",
+    "config_to_toml",
+]
+
+#: Fewest links per strand a conveyor may have ("a centre distance of a few pitches").
+MIN_LINKS_PER_STRAND = 4
+
+
+# --------------------------------------------------------------------------- constraints
+@dataclass(frozen=True)
+class _Real:
+    """A real number with optional bounds (``gt``, ``ge``, ``lt``)."""
+
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+
+    def check(self, where: str, value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {value!r}: expected a number, got {_typename(value)}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise ConfigError(f"{where} = {value!r}: expected a finite number")
+        if self.gt is not None and not x > self.gt:
+            raise ConfigError(f"{where} = {value!r}: expected a number > {self.gt:g}")
+        if self.ge is not None and not x >= self.ge:
+            raise ConfigError(f"{where} = {value!r}: expected a number >= {self.ge:g}")
+        if self.lt is not None and not x < self.lt:
+            raise ConfigError(f"{where} = {value!r}: expected a number < {self.lt:g}")
+        return x
+
+    def describe(self) -> str:
+        parts = [f"> {self.gt:g}" if self.gt is not None else "",
+                 f">= {self.ge:g}" if self.ge is not None else "",
+                 f"< {self.lt:g}" if self.lt is not None else ""]
+        return "number " + " and ".join(p for p in parts if p)
+
+
+@dataclass(frozen=True)
+class _Int:
+    """An integer with an optional lower bound."""
+
+    ge: int | None = None
+
+    def check(self, where: str, value: Any) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {value!r}: expected an integer, got {_typename(value)}")
+        if self.ge is not None and value < self.ge:
+            raise ConfigError(f"{where} = {value!r}: expected an integer >= {self.ge}")
+        return int(value)
+
+    def describe(self) -> str:
+        return "integer" + (f" >= {self.ge}" if self.ge is not None else "")
+
+
+@dataclass(frozen=True)
+class _Bool:
+    def check(self, where: str, value: Any) -> bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r}: expected true or false, got {_typename(value)}")
+        return value
+
+    def describe(self) -> str:
+        return "boolean"
+
+
+@dataclass(frozen=True)
+class _OneOf:
+    options: tuple[str, ...]
+
+    def check(self, where: str, value: Any) -> str:
+        if not isinstance(value, str) or value not in self.options:
+            opts = ", ".join(repr(o) for o in self.options)
+            raise ConfigError(f"{where} = {value!r}: expected one of {opts}")
+        return value
+
+    def describe(self) -> str:
+        return "one of " + ", ".join(self.options)
+
+
+@dataclass(frozen=True)
+class _Profile:
+    """A coal-load profile: a list of ``[distance_from_head_m, kg_per_m]`` pairs."""
+
+    def check(self, where: str, value: Any) -> tuple[tuple[float, float], ...]:
+        if not isinstance(value, list):
+            raise ConfigError(f"{where} = {value!r}: expected a list of [distance, kg_per_m] pairs")
+        pairs = []
+        for j, item in enumerate(value):
+            if (not isinstance(item, list) or len(item) != 2
+                    or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in item)):
+                raise ConfigError(
+                    f"{where}[{j}] = {item!r}: expected a pair [distance_m, kg_per_m] of numbers")
+            d, c = float(item[0]), float(item[1])
+            if d < 0 or c < 0 or not (math.isfinite(d) and math.isfinite(c)):
+                raise ConfigError(f"{where}[{j}] = {item!r}: expected distance >= 0 and load >= 0")
+            if pairs and d <= pairs[-1][0]:
+                raise ConfigError(f"{where}[{j}] = {item!r}: distances must increase")
+            pairs.append((d, c))
+        return tuple(pairs)
+
+    def describe(self) -> str:
+        return "list of [distance_m, kg_per_m] pairs"
+
+
+@dataclass(frozen=True)
+class _Points:
+    """Tension sensor layout: an int (that many at equal intervals) or a list of points."""
+
+    def check(self, where: str, value: Any) -> int | tuple[int, ...]:
+        if isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r}: expected an integer or a list of integers")
+        if isinstance(value, int):
+            if value < 1:
+                raise ConfigError(f"{where} = {value!r}: expected an integer >= 1")
+            return value
+        if isinstance(value, list) and value and all(
+                isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in value):
+            if len(set(value)) != len(value):
+                raise ConfigError(f"{where} = {value!r}: contact points must not repeat")
+            return tuple(value)
+        raise ConfigError(
+            f"{where} = {value!r}: expected an integer >= 1 or a non-empty list of "
+            "contact points (integers >= 0)")
+
+    def describe(self) -> str:
+        return "integer or list of contact points"
+
+
+_REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class _Key:
+    constraint: Any
+    default: Any = _REQUIRED
+
+
+def _typename(value: Any) -> str:
+    return {bool: "a boolean", str: "a string", list: "a list", dict: "a table",
+            int: "an integer", float: "a number"}.get(type(value), type(value).__name__)
+
+
+#: Every section and key of a conveyor file with its constraint and default
+#: (``_REQUIRED`` where a user must give it). One generated test covers each entry.
+SCHEMA: dict[str, dict[str, _Key]] = {
+    "chain": {
+        "pitch": _Key(_Real(gt=0)),
+        "wire_diameter": _Key(_Real(gt=0)),
+        "mass_per_metre": _Key(_Real(gt=0)),
+        "axial_stiffness": _Key(_Real(gt=0)),
+        "damping_time": _Key(_Real(ge=0), 1.5e-5),
+        "breaking_force": _Key(_Real(gt=0)),
+        "strands": _Key(_Int(ge=1), 2),
+    },
+    "conveyor": {
+        "centre_distance": _Key(_Real(gt=0)),
+        "pretension": _Key(_Real(gt=0)),
+        "scraper_spacing": _Key(_Real(gt=0)),
+        "scraper_mass": _Key(_Real(ge=0)),
+    },
+    "sprocket": {
+        "pockets": _Key(_Int(ge=3)),
+        "inertia": _Key(_Real(gt=0)),
+    },
+    "load": {
+        "coal_per_metre": _Key(_Real(ge=0)),
+        "profile": _Key(_Profile(), ()),
+    },
+    "friction": {
+        "chain_trough": _Key(_Real(ge=0)),
+        "coal_trough": _Key(_Real(ge=0)),
+        "regularisation_speed": _Key(_Real(gt=0), 0.01),
+    },
+    "drive": {
+        "mode": _Key(_OneOf(("droop", "torque")), "droop"),
+        "head": _Key(_Bool(), True),
+        "tail": _Key(_Bool(), True),
+        "speed": _Key(_Real(gt=0)),
+        "ramp_time": _Key(_Real(ge=0), 1.0),
+        "rated_torque": _Key(_Real(gt=0)),
+        "rated_slip": _Key(_Real(gt=0, lt=1), 0.02),
+    },
+    "sensors": {
+        "tension_points": _Key(_Points(), 8),
+        "rate": _Key(_Real(gt=0), 1000.0),
+        "tension_noise": _Key(_Real(ge=0), 0.01),
+        "speed_noise": _Key(_Real(ge=0), 0.001),
+    },
+}
+_SPROCKET_ENDS = ("head", "tail")
+
+
+# --------------------------------------------------------------------------- dataclasses
+@dataclass(frozen=True)
+class ChainSpec:
+    """One strand of round-link chain.
+
+    Attributes
+    ----------
+    pitch : float
+        Link pitch, m.
+    wire_diameter : float
+        Link wire diameter, m.
+    mass_per_metre : float
+        Mass of one strand, kg/m.
+    axial_stiffness : float
+        EA of one strand, N. The link stiffness is ``k = EA / pitch`` (N/m).
+    damping_time : float
+        Kelvin damping time ``beta``, s: ``c = beta * k``.
+    breaking_force : float
+        Minimum breaking force of one strand, N.
+    strands : int
+        Number of strands (chains) on the conveyor.
+    """
+
+    pitch: float
+    wire_diameter: float
+    mass_per_metre: float
+    axial_stiffness: float
+    damping_time: float
+    breaking_force: float
+    strands: int
+
+
+@dataclass(frozen=True)
+class ConveyorSpec:
+    """Layout: centre distance (m), pretension per strand (N), scrapers (m, kg each)."""
+
+    centre_distance: float
+    pretension: float
+    scraper_spacing: float
+    scraper_mass: float
+
+
+@dataclass(frozen=True)
+class SprocketSpec:
+    """A sprocket: ``pockets`` (z) and rotational inertia per shaft, all strands (kg m^2)."""
+
+    pockets: int
+    inertia: float
+
+
+@dataclass(frozen=True)
+class LoadSpec:
+    """Coal on the carrying strand, kg/m of the whole conveyor.
+
+    ``profile`` optionally gives the load along the face as ``(distance_from_head_m,
+    kg_per_m)`` pairs, linearly interpolated and held constant beyond its ends; when
+    empty the load is uniform at ``coal_per_metre``.
+    """
+
+    coal_per_metre: float
+    profile: tuple[tuple[float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class FrictionSpec:
+    """Coulomb coefficients (chain and coal on the trough) and tanh regularisation (m/s)."""
+
+    chain_trough: float
+    coal_trough: float
+    regularisation_speed: float = 0.01
+
+
+@dataclass(frozen=True)
+class DriveSpec:
+    """Drives: ``mode`` (droop or torque), which ends are driven, nominal sprocket speed
+    (rad/s), start-up ramp (s), rated torque per shaft (N m) and rated slip."""
+
+    mode: str
+    head: bool
+    tail: bool
+    speed: float
+    ramp_time: float
+    rated_torque: float
+    rated_slip: float
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Tension sensor layout and sample rate (Hz); noise as fraction (tension), rad/s (speed)."""
+
+    tension_points: int | tuple[int, ...] = 8
+    rate: float = 1000.0
+    tension_noise: float = 0.01
+    speed_noise: float = 0.001
+
+
+@dataclass(frozen=True)
+class ConveyorConfig:
+    """A whole conveyor. Build with :func:`load_config` or :func:`config_from_dict`."""
+
+    name: str
+    chain: ChainSpec
+    conveyor: ConveyorSpec
+    sprocket_head: SprocketSpec
+    sprocket_tail: SprocketSpec
+    load: LoadSpec
+    friction: FrictionSpec
+    drive: DriveSpec
+    sensors: SensorSpec = field(default_factory=SensorSpec)
+
+    @property
+    def links_per_strand(self) -> int:
+        """``Ns = round(centre_distance / pitch)``."""
+        return int(round(self.conveyor.centre_distance / self.chain.pitch))
+
+    @property
+    def n_elements(self) -> int:
+        """``n = 2 Ns + 2``."""
+        return 2 * self.links_per_strand + 2
+
+    def replace(self, **sections: Any) -> "ConveyorConfig":
+        """Return a copy with whole sections replaced, validated again.
+
+        Examples
+        --------
+        >>> cfg = load_preset("paper")
+        >>> import dataclasses
+        >>> cfg2 = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor, pretension=8e4))
+        >>> cfg2.conveyor.pretension
+        80000.0
+        """
+        return config_from_dict(config_to_dict(dataclasses.replace(self, **sections)))
+
+
+_SECTION_CLASS = {
+    "chain": ChainSpec,
+    "conveyor": ConveyorSpec,
+    "load": LoadSpec,
+    "friction": FrictionSpec,
+    "drive": DriveSpec,
+    "sensors": SensorSpec,
+}
+
+
+# --------------------------------------------------------------------------- parsing
+def _unknown(where: str, name: str, known: list[str]) -> ConfigError:
+    close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ConfigError(f"unknown {where} {name!r}{hint}; expected one of: {', '.join(known)}")
+
+
+def _parse_section(section: str, raw: Any, schema: dict[str, _Key],
+                   base: dict[str, Any] | None = None) -> dict[str, Any]:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"[{section}] = {raw!r}: expected a table, got {_typename(raw)}")
+    for key in raw:
+        if key not in schema:
+            raise _unknown(f"key in [{section}]:", key, list(schema))
+    out: dict[str, Any] = {}
+    for key, spec in schema.items():
+        if key in raw:
+            out[key] = spec.constraint.check(f"{section}.{key}", raw[key])
+        elif base is not None and key in base:
+            out[key] = base[key]
+        elif spec.default is not _REQUIRED:
+            out[key] = spec.default
+        else:
+            raise ConfigError(
+                f"{section}.{key} is missing: expected a {spec.constraint.describe()}")
+    return out
+
+
+def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
+    """Validate a parsed TOML document and build a :class:`ConveyorConfig`.
+
+    Parameters
+    ----------
+    data : dict
+        The document as :mod:`tomllib` returns it.
+
+    Returns
+    -------
+    ConveyorConfig
+
+    Raises
+    ------
+    ConfigError
+        On an unknown section or key, a wrong type, a value out of range, a missing
+        required key, or a centre distance shorter than ``MIN_LINKS_PER_STRAND`` pitches.
+        The message names the key, the value and what was expected.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"configuration: expected a table, got {_typename(data)}")
+    known = ["name", *SCHEMA]
+    for key in data:
+        if key not in known:
+            raise _unknown("section", key, known)
+    name = data.get("name", "unnamed")
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"name = {name!r}: expected a non-empty string")
+    parsed: dict[str, Any] = {}
+    for section, schema in SCHEMA.items():
+        if section == "sprocket":
+            continue
+        required = [k for k, s in schema.items() if s.default is _REQUIRED]
+        if section not in data and required:
+            raise ConfigError(f"section [{section}] is missing; it needs keys: "
+                              f"{', '.join(required)}")
+        raw = data.get(section, {})
+        parsed[section] = _SECTION_CLASS[section](**_parse_section(section, raw, schema))
+
+    sprocket_raw = data.get("sprocket")
+    if sprocket_raw is None:
+        raise ConfigError("section [sprocket] is missing; it needs keys: pockets, inertia")
+    if not isinstance(sprocket_raw, dict):
+        raise ConfigError(f"[sprocket] = {sprocket_raw!r}: expected a table")
+    common = {k: v for k, v in sprocket_raw.items() if k not in _SPROCKET_ENDS}
+    base = _parse_section("sprocket", {k: v for k, v in common.items()},
+                          {k: _Key(s.constraint, None) for k, s in SCHEMA["sprocket"].items()})
+    base = {k: v for k, v in base.items() if v is not None}
+    ends = {}
+    for end in _SPROCKET_ENDS:
+        raw_end = sprocket_raw.get(end, {})
+        ends[end] = SprocketSpec(**_parse_section(f"sprocket.{end}", raw_end,
+                                                  SCHEMA["sprocket"], base=base))
+
+    cfg = ConveyorConfig(name=name, sprocket_head=ends["head"], sprocket_tail=ends["tail"],
+                         **parsed)
+    _check_cross_fields(cfg)
+    return cfg
+
+
+def _check_cross_fields(cfg: ConveyorConfig) -> None:
+    ns = cfg.links_per_strand
+    if ns < MIN_LINKS_PER_STRAND:
+        raise ConfigError(
+            f"conveyor.centre_distance = {cfg.conveyor.centre_distance!r}: expected at least "
+            f"{MIN_LINKS_PER_STRAND} pitches ({MIN_LINKS_PER_STRAND * cfg.chain.pitch:g} m "
+            f"for pitch {cfg.chain.pitch:g} m), got {ns} links per strand")
+    if cfg.chain.wire_diameter >= cfg.chain.pitch:
+        raise ConfigError(
+            f"chain.wire_diameter = {cfg.chain.wire_diameter!r}: expected less than the "
+            f"pitch {cfg.chain.pitch!r}")
+    if not (cfg.drive.head or cfg.drive.tail):
+        raise ConfigError("drive.head = false and drive.tail = false: expected at least one "
+                          "driven sprocket")
+    points = cfg.sensors.tension_points
+    n = cfg.n_elements
+    if isinstance(points, int):
+        if points > n:
+            raise ConfigError(f"sensors.tension_points = {points}: expected at most the "
+                              f"number of contact points, {n}")
+    else:
+        bad = [p for p in points if p >= n]
+        if bad:
+            raise ConfigError(f"sensors.tension_points = {list(points)!r}: contact point "
+                              f"{bad[0]} is outside the loop (0..{n - 1})")
+
+
+def config_from_toml(text: str, *, source: str = "<string>") -> ConveyorConfig:
+    """Parse and validate TOML text. Malformed TOML raises :class:`ConfigError` with the line."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: malformed TOML: {exc}") from None
+    try:
+        return config_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def load_config(path: str | Path) -> ConveyorConfig:
+    """Read and validate a conveyor TOML file.
+
+    Raises
+    ------
+    ConfigError
+        If the file is missing or unreadable, or its content is invalid.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {str(p)!r}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read config file {str(p)!r}: {exc}") from None
+    return config_from_toml(text, source=str(p))
+
+
+#: Names of the presets shipped inside the package.
+PRESETS: tuple[str, ...] = ("paper", "face-300")
+
+
+def preset_text(name: str) -> str:
+    """The TOML text of an embedded preset, comments included."""
+    if name not in PRESETS:
+        close = difflib.get_close_matches(name, PRESETS, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(f"unknown preset {name!r}{hint}; expected one of: {', '.join(PRESETS)}")
+    return resources.files("chaintension.presets").joinpath(f"{name}.toml").read_text("utf-8")
+
+
+def load_preset(name: str) -> ConveyorConfig:
+    """Load an embedded preset (``"paper"`` or ``"face-300"``)."""
+    return config_from_toml(preset_text(name), source=f"preset {name!r}")
+
+
+def config_to_dict(cfg: ConveyorConfig) -> dict[str, Any]:
+    """The full configuration as a TOML-ready dict (every key, defaults included)."""
+    out: dict[str, Any] = {"name": cfg.name}
+    for section in SCHEMA:
+        if section == "sprocket":
+            out["sprocket"] = {"head": dataclasses.asdict(cfg.sprocket_head),
+                               "tail": dataclasses.asdict(cfg.sprocket_tail)}
+            continue
+        d = dataclasses.asdict(getattr(cfg, section))
+        for key, value in d.items():
+            if isinstance(value, tuple):
+                d[key] = [list(v) if isinstance(v, tuple) else v for v in value]
+        if section == "load" and not d["profile"]:
+            del d["profile"]
+        out[section] = d
+    return out
+
+
+def config_to_toml(cfg: ConveyorConfig) -> str:
+    """The full configuration as TOML text; :func:`config_from_toml` reads it back unchanged."""
+    return tomli_w.dumps(config_to_dict(cfg))

@@ -1,0 +1,29 @@
+"""The package's own exceptions.
+
+Every error a user can cause derives from :class:`ChaintensionError`, so the command line
+can turn it into one line on stderr and exit code 2 without a traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = ["ChaintensionError", "ConfigError", "ModelError", "SimulationError", "DataError"]
+
+
+class ChaintensionError(Exception):
+    """Base class of all errors caused by the user's input."""
+
+
+class ConfigError(ChaintensionError, ValueError):
+    """A conveyor configuration is malformed, unknown or out of range."""
+
+
+class ModelError(ChaintensionError, ValueError):
+    """A model cannot be built or transformed as asked (for example lumping)."""
+
+
+class SimulationError(ChaintensionError, ValueError):
+    """A simulation was asked for with settings that cannot work (step, solver, plant)."""
+
+
+class DataError(ChaintensionError, ValueError):
+    """Sensor or result data are malformed."""

@@ -1,0 +1,97 @@
+"""Natural frequencies and spectral bounds of the chain model, with sparse eigensolvers.
+
+The undamped modes solve ``K phi = omega**2 M phi`` with the ring Laplacian ``K`` and the
+diagonal ``M``. We work with the symmetric ``M^{-1/2} K M^{-1/2}``, which stays sparse
+(``O(n)`` non-zeros), and ARPACK (``scipy.sparse.linalg.eigsh``): shift-invert about a small
+negative shift for the lowest modes (``K`` itself is singular: the rigid-body mode), and
+plain Lanczos for the highest one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import ModelError
+from .model import ChainModel
+
+__all__ = ["natural_frequencies", "max_angular_frequency", "damped_spectrum_bound"]
+
+
+def _symmetric_stiffness(model: ChainModel) -> sp.csc_array:
+    m = sp.diags_array(1.0 / np.sqrt(model.table.mass))
+    return (m @ model.stiffness_matrix() @ m).tocsc()
+
+
+def natural_frequencies(model: ChainModel, count: int = 20) -> np.ndarray:
+    """The lowest undamped natural frequencies of the linear model, Hz.
+
+    Parameters
+    ----------
+    model : ChainModel
+    count : int
+        How many to return, the rigid-body zero left out.
+
+    Returns
+    -------
+    ndarray, shape (count,), Hz, ascending
+
+    Raises
+    ------
+    ModelError
+        If ``count < 1`` or ``count > n - 1``.
+    """
+    n = model.n
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= n - 1:
+        raise ModelError(f"count = {count!r}: expected an integer in 1..{n - 1}")
+    ks = _symmetric_stiffness(model)
+    k = count + 1
+    if n <= 400 or k >= n - 1:
+        lam = np.linalg.eigvalsh(ks.toarray())  # small: dense is exact and cheap
+    else:
+        # lowest non-zero eigenvalue ~ (2 pi / n)**2 k / m; shift well below it
+        scale = float(np.median(model.table.stiffness / model.table.mass))
+        sigma = -1e-2 * scale * (np.pi / n) ** 2
+        lam = spla.eigsh(ks, k=k, sigma=sigma, which="LM", return_eigenvectors=False)
+    lam = np.sort(np.clip(lam, 0.0, None))[1:k]
+    return np.sqrt(lam) / (2 * np.pi)
+
+
+def max_angular_frequency(model: ChainModel) -> float:
+    """Highest undamped natural angular frequency ``omega_max``, rad/s (Lanczos, sparse)."""
+    ks = _symmetric_stiffness(model)
+    if model.n <= 400:
+        lam = float(np.linalg.eigvalsh(ks.toarray())[-1])
+    else:
+        lam = float(spla.eigsh(ks, k=1, which="LA", return_eigenvectors=False, tol=1e-6)[0])
+    return float(np.sqrt(lam))
+
+
+def damped_spectrum_bound(model: ChainModel, *, extra_real: np.ndarray | None = None,
+                          samples: int = 400) -> np.ndarray:
+    """Eigenvalues that bound the linearised spectrum, for choosing explicit steps.
+
+    With stiffness-proportional damping ``c = beta k`` the system is classically damped and
+    mode ``omega`` has eigenvalues ``-beta omega**2 / 2 +- i omega sqrt(1 - (beta omega / 2)**2)``
+    exactly; we sample that curve on ``[0, omega_max]`` with the largest ``beta`` of the
+    table. Local dissipative terms (droop drive feedback, the friction regularisation's
+    slope) add real eigenvalues of at most ``-d_i / m_i``; pass them as ``extra_real``.
+
+    Returns
+    -------
+    ndarray of complex, shape (2 samples + len(extra_real),), 1/s
+    """
+    t = model.table
+    beta = float(np.max(t.damping / t.stiffness))
+    if not np.isfinite(beta) or beta < 0:
+        raise ModelError(f"damping time beta = {beta!r} is not a finite number >= 0")
+    w = np.linspace(0.0, max_angular_frequency(model), samples)
+    re = -beta * w**2 / 2
+    im = w * np.sqrt(np.clip(1 - (beta * w / 2) ** 2, 0.0, None))
+    over = beta * w / 2 > 1  # overdamped: two real roots
+    root = np.sqrt(np.clip((beta * w / 2) ** 2 - 1, 0.0, None)) * w
+    lam = np.concatenate([re + 1j * im, np.where(over, re - root, re - 1j * im)])
+    if extra_real is not None:
+        lam = np.concatenate([lam, -np.abs(np.asarray(extra_real, dtype=float))])
+    return lam

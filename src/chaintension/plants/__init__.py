@@ -1,0 +1,7 @@
+"""Truth plants behind one protocol and one registry (:data:`PLANTS`)."""
+
+from . import linear as _linear  # noqa: F401  (registers "linear")
+from . import lumped as _lumped  # noqa: F401  (registers "lumped")
+from .base import PLANTS, LinearForm, Plant, PlantOutputs, TorqueSchedule, make_plant
+
+__all__ = ["PLANTS", "LinearForm", "Plant", "PlantOutputs", "TorqueSchedule", "make_plant"]

@@ -1,0 +1,134 @@
+"""Figures (a leaf: the library imports without matplotlib; only this module needs it).
+
+Every ``plot_*`` function takes a result :class:`xarray.Dataset` (the layout of
+:mod:`chaintension.simulate`), draws on ``ax`` (created when ``None``) and returns it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["default_points", "plot_tension_surface", "plot_tension_trajectories",
+           "plot_drives", "simulation_figure"]
+
+
+def default_points(ds: xr.Dataset, count: int = 4) -> list[int]:
+    """A few contact points spread over the loop: both strands, away from the sprockets."""
+    n = ds.sizes["contact_point"]
+    ns = (n - 2) // 2
+    picks = [ns // 4, (3 * ns) // 4, ns + 1 + ns // 4, ns + 1 + (3 * ns) // 4][:count]
+    return sorted(set(int(p) for p in picks))
+
+
+def _decimate(size: int, limit: int) -> np.ndarray:
+    return np.unique(np.linspace(0, size - 1, min(size, limit)).astype(int))
+
+
+def plot_tension_surface(ds: xr.Dataset, ax=None, *, var: str = "tension",
+                         max_times: int = 300, max_points: int = 300, cmap: str = "viridis",
+                         title: str | None = None):
+    """3D surface of tension over time and position along the loop (paper's Figure 13).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        With ``var(time, contact_point)`` in N and the ``position`` coordinate.
+    ax : mpl_toolkits.mplot3d.Axes3D, optional
+    max_times, max_points : int
+        The surface is drawn on at most this many rows and columns (decimated evenly).
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        ax = plt.figure(figsize=(7, 5)).add_subplot(projection="3d")
+    ti = _decimate(ds.sizes["time"], max_times)
+    pi = _decimate(ds.sizes["contact_point"], max_points)
+    t = ds["time"].values[ti]
+    x = ds["position"].values[pi]
+    z = ds[var].values[np.ix_(ti, pi)] / 1e3
+    tt, xx = np.meshgrid(t, x, indexing="ij")
+    ax.plot_surface(tt, xx, z, cmap=cmap, linewidth=0, antialiased=False, rcount=len(ti),
+                    ccount=len(pi))
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("position along loop (m)")
+    ax.set_zlabel("tension (kN)")
+    ax.set_title(title or f"{var} over time and loop position")
+    return ax
+
+
+def plot_tension_trajectories(ds: xr.Dataset, points: Sequence[int] | None = None, ax=None,
+                              *, truth: xr.Dataset | None = None, band: str | None = None):
+    """Tension against time at a few contact points (paper's Figure 14).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+    points : sequence of int, optional
+        Contact points to draw (default :func:`default_points`).
+    truth : xarray.Dataset, optional
+        Actual tension to draw beside ``ds`` (dashed black).
+    band : str, optional
+        Name of a ``(time, contact_point)`` 1-sigma variable drawn as a +-2 sigma band.
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        ax = plt.figure(figsize=(7, 4)).add_subplot()
+    points = default_points(ds) if points is None else list(points)
+    t = ds["time"].values
+    for j, p in enumerate(points):
+        y = ds["tension"].sel(contact_point=p).values / 1e3
+        pos = float(ds["position"].sel(contact_point=p))
+        line, = ax.plot(t, y, lw=1, color=f"C{j}", label=f"point {p} ({pos:.1f} m)")
+        if band is not None and band in ds:
+            s = 2 * ds[band].sel(contact_point=p).values / 1e3
+            ax.fill_between(t, y - s, y + s, color=line.get_color(), alpha=0.2, lw=0)
+        if truth is not None:
+            ax.plot(truth["time"].values, truth["tension"].sel(contact_point=p).values / 1e3,
+                    color="k", lw=0.8, ls="--")
+    if truth is not None:
+        ax.plot([], [], color="k", lw=0.8, ls="--", label="actual")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("tension (kN)")
+    ax.legend(fontsize="small", loc="best")
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_drives(ds: xr.Dataset, axes=None):
+    """Drive torque per strand (N m) and sprocket speed (rad/s) against time; two axes."""
+    import matplotlib.pyplot as plt
+
+    if axes is None:
+        _, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    t = ds["time"].values
+    for d in ds["drive"].values:
+        axes[0].plot(t, ds["torque"].sel(drive=d).values / 1e3, lw=1, label=str(d))
+        axes[1].plot(t, ds["speed"].sel(drive=d).values, lw=1, label=str(d))
+    axes[0].set_ylabel("torque per strand (kN m)")
+    axes[1].set_ylabel("sprocket speed (rad/s)")
+    axes[1].set_xlabel("time (s)")
+    for a in axes:
+        a.grid(alpha=0.3)
+        a.legend(fontsize="small")
+    return axes
+
+
+def simulation_figure(ds: xr.Dataset, points: Sequence[int] | None = None):
+    """One figure: tension surface, trajectories at a few points, torque and speed."""
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(13, 8), layout="constrained")
+    grid = fig.add_gridspec(3, 2, width_ratios=[1.2, 1])
+    plot_tension_surface(ds, fig.add_subplot(grid[:, 0], projection="3d"))
+    plot_tension_trajectories(ds, points, fig.add_subplot(grid[0, 1]))
+    ax_t = fig.add_subplot(grid[1, 1])
+    ax_s = fig.add_subplot(grid[2, 1], sharex=ax_t)
+    plot_drives(ds, [ax_t, ax_s])
+    name = ds.attrs.get("plant", "")
+    fig.suptitle(f"chaintension simulation ({name} plant, {ds.sizes['contact_point']} contact "
+                 "points)")
+    return fig

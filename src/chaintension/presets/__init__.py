@@ -1,0 +1,1 @@
+"""Embedded conveyor presets (TOML files read with importlib.resources)."""

@@ -1,0 +1,180 @@
+"""Run a plant with an integrator and package the result (netCDF via xarray).
+
+The netCDF layout is the project's result format (simulations and, later, estimates):
+
+- ``tension(time, contact_point)`` N, ``velocity(time, element)`` m/s,
+  ``speed(time, drive)`` rad/s, ``torque(time, drive)`` N m per strand,
+  with ``drive = ["head", "tail"]``;
+- coordinates ``time`` (s), ``contact_point`` (0..n-1) with ``position`` (m along the loop)
+  and ``strand`` on it, ``element`` (0..n-1) with ``element_position`` and ``element_kind``;
+- attributes ``config`` (the whole configuration as TOML, so a file is self-describing),
+  ``plant``, ``solver``, ``I0``, ``wall_time_s`` and the package version.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from .config import config_to_toml
+from .drives import DRIVES
+from .errors import DataError, SimulationError
+from .integrate import integrate
+from .model import ChainModel
+from .plants import PlantOutputs, TorqueSchedule, make_plant
+
+__all__ = ["SimulationResult", "simulate", "read_result", "sample_times"]
+
+
+def sample_times(duration: float, sample_rate: float) -> np.ndarray:
+    """Sample times ``0, 1/rate, ..., duration`` (s); ``duration`` is rounded to the grid."""
+    if not (np.isfinite(duration) and duration > 0):
+        raise SimulationError(f"duration = {duration!r}: expected a number of seconds > 0")
+    if not (np.isfinite(sample_rate) and sample_rate > 0):
+        raise SimulationError(f"sample rate = {sample_rate!r}: expected a number of Hz > 0")
+    count = int(round(duration * sample_rate))
+    if count < 1:
+        raise SimulationError(f"duration = {duration!r} s is shorter than one sample at "
+                              f"{sample_rate:g} Hz")
+    return np.arange(count + 1) / sample_rate
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """A simulated run, time-major.
+
+    Attributes
+    ----------
+    model : ChainModel
+    time : ndarray, shape (T,), s
+    outputs : PlantOutputs
+        ``tension (T, n)`` N, ``velocity (T, n)`` m/s, ``speed (T, 2)`` rad/s,
+        ``torque (T, 2)`` N m per strand.
+    states : ndarray, shape (T, 2n)
+        ``[s; v]`` at each sample (see :mod:`chaintension.statespace`).
+    plant, solver : str
+    wall_time : float, s
+    """
+
+    model: ChainModel
+    time: np.ndarray
+    outputs: PlantOutputs
+    states: np.ndarray
+    plant: str
+    solver: str
+    wall_time: float
+
+    def to_xarray(self) -> xr.Dataset:
+        """The result as an :class:`xarray.Dataset` in the layout of the module docstring."""
+        from . import __version__
+
+        t = self.model.table
+        o = self.outputs
+        n = t.n
+        coords = {
+            "time": ("time", self.time, {"units": "s"}),
+            "contact_point": ("contact_point", np.arange(n)),
+            "position": ("contact_point", t.contact_position,
+                         {"units": "m", "long_name": "distance along the loop from the head"}),
+            "strand": ("contact_point", t.contact_strand.astype(str)),
+            "element": ("element", np.arange(n)),
+            "element_position": ("element", t.element_position, {"units": "m"}),
+            "element_kind": ("element", t.kind.astype(str)),
+            "drive": ("drive", list(DRIVES)),
+        }
+        if t.I0 != 1:
+            coords["contact_origin"] = ("contact_point", t.contact_origin)
+        data = {
+            "tension": (("time", "contact_point"), o.tension,
+                        {"units": "N", "long_name": "link tension"}),
+            "velocity": (("time", "element"), o.velocity, {"units": "m/s"}),
+            "speed": (("time", "drive"), o.speed, {"units": "rad/s",
+                                                   "long_name": "sprocket speed"}),
+            "torque": (("time", "drive"), o.torque, {"units": "N m",
+                                                     "long_name": "drive torque per strand"}),
+        }
+        attrs = {
+            "title": "chaintension simulation",
+            "plant": self.plant,
+            "solver": self.solver,
+            "I0": int(t.I0),
+            "pretension_N": float(t.pretension),
+            "wall_time_s": float(self.wall_time),
+            "chaintension_version": __version__,
+        }
+        if self.model.config is not None:
+            attrs["config"] = config_to_toml(self.model.config)
+        return xr.Dataset(data, coords=coords, attrs=attrs)
+
+    def write(self, path: str | Path) -> Path:
+        """Write the result as netCDF-4 and return the path."""
+        path = Path(path)
+        if path.parent and not path.parent.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+        self.to_xarray().to_netcdf(path, engine="netcdf4")
+        return path
+
+
+def read_result(path: str | Path) -> xr.Dataset:
+    """Open a result file (simulation or estimate) into memory.
+
+    Raises
+    ------
+    DataError
+        If the file is missing or not a chaintension result.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise DataError(f"result file not found: {str(p)!r}")
+    try:
+        with xr.open_dataset(p, engine="netcdf4") as ds:
+            ds = ds.load()
+    except (OSError, ValueError) as exc:
+        raise DataError(f"cannot read {str(p)!r} as netCDF: {exc}") from None
+    if "tension" not in ds or "contact_point" not in ds.dims:
+        raise DataError(f"{str(p)!r} is not a chaintension result: no tension(time, contact_point)")
+    return ds
+
+
+def simulate(model: ChainModel, *, duration: float, plant: str = "lumped",
+             solver: str | None = None, sample_rate: float = 1000.0,
+             step: float | None = None, torque: TorqueSchedule | None = None,
+             z0: np.ndarray | None = None, rtol: float = 1e-6,
+             progress: bool = False) -> SimulationResult:
+    """Simulate a plant built on ``model`` from rest (or ``z0``) for ``duration`` seconds.
+
+    Parameters
+    ----------
+    model : ChainModel
+    duration : float, s
+    plant : str
+        A key of :data:`chaintension.plants.PLANTS` (``"linear"``, ``"lumped"``).
+    solver : str, optional
+        A key of :data:`chaintension.integrate.INTEGRATORS`; default ``"rk4"``.
+    sample_rate : float, Hz
+        Output samples per second.
+    step : float, optional, s
+        Integrator step (see :func:`chaintension.integrate.integrate`).
+    torque : callable, optional
+        Prescribed torques per strand ``torque(t) -> (2,)`` N m, overriding the drives.
+    z0 : ndarray, shape (2n,), optional
+    rtol : float
+    progress : bool
+
+    Returns
+    -------
+    SimulationResult
+    """
+    p = make_plant(plant, model, torque=torque)
+    solver = solver or "rk4"
+    times = sample_times(duration, sample_rate)
+    t0 = _time.perf_counter()
+    states = integrate(p, times, solver=solver, z0=z0, step=step, rtol=rtol, progress=progress)
+    outputs = p.outputs(times, states)
+    wall = _time.perf_counter() - t0
+    return SimulationResult(model=model, time=times, outputs=outputs, states=states,
+                            plant=plant, solver=solver, wall_time=wall)
