@@ -64,7 +64,7 @@ class _Real:
     def check(self, where: str, value: Any) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where} = {value!r}: expected a number, got {_typename(value)}")
-        x = float(value)
+        x = _as_float(value)
         if not math.isfinite(x):
             raise ConfigError(f"{where} = {value!r}: expected a finite number")
         if self.gt is not None and not x > self.gt:
@@ -79,7 +79,8 @@ class _Real:
         parts = [f"> {self.gt:g}" if self.gt is not None else "",
                  f">= {self.ge:g}" if self.ge is not None else "",
                  f"< {self.lt:g}" if self.lt is not None else ""]
-        return "number " + " and ".join(p for p in parts if p)
+        bounds = " and ".join(p for p in parts if p)
+        return "a number" + (f" {bounds}" if bounds else "")
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ class _Int:
         return int(value)
 
     def describe(self) -> str:
-        return "integer" + (f" >= {self.ge}" if self.ge is not None else "")
+        return "an integer" + (f" >= {self.ge}" if self.ge is not None else "")
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,7 @@ class _Bool:
         return value
 
     def describe(self) -> str:
-        return "boolean"
+        return "true or false"
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ class _OneOf:
         return value
 
     def describe(self) -> str:
-        return "one of " + ", ".join(self.options)
+        return "one of " + ", ".join(repr(o) for o in self.options)
 
 
 @dataclass(frozen=True)
@@ -137,7 +138,7 @@ class _Profile:
                     or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in item)):
                 raise ConfigError(
                     f"{where}[{j}] = {item!r}: expected a pair [distance_m, kg_per_m] of numbers")
-            d, c = float(item[0]), float(item[1])
+            d, c = _as_float(item[0]), _as_float(item[1])
             if d < 0 or c < 0 or not (math.isfinite(d) and math.isfinite(c)):
                 raise ConfigError(f"{where}[{j}] = {item!r}: expected distance >= 0 and load >= 0")
             if pairs and d <= pairs[-1][0]:
@@ -146,7 +147,7 @@ class _Profile:
         return tuple(pairs)
 
     def describe(self) -> str:
-        return "list of [distance_m, kg_per_m] pairs"
+        return "a list of [distance_m, kg_per_m] pairs"
 
 
 @dataclass(frozen=True)
@@ -170,7 +171,7 @@ class _Points:
             "contact points (integers >= 0)")
 
     def describe(self) -> str:
-        return "integer or list of contact points"
+        return "an integer >= 1 or a list of contact points"
 
 
 _REQUIRED = object()
@@ -180,6 +181,15 @@ _REQUIRED = object()
 class _Key:
     constraint: Any
     default: Any = _REQUIRED
+
+
+def _as_float(value: int | float) -> float:
+    """``float(value)``, with an integer too large for a float (TOML allows any size in
+    :mod:`tomllib`) mapped to ``inf`` so that the finiteness check reports it."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
 
 
 def _typename(value: Any) -> str:
@@ -382,10 +392,14 @@ _SECTION_CLASS = {
 
 
 # --------------------------------------------------------------------------- parsing
-def _unknown(where: str, name: str, known: list[str]) -> ConfigError:
+def _unknown(what: str, name: str, known: list[str]) -> ConfigError:
     close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return ConfigError(f"unknown {where} {name!r}{hint}; expected one of: {', '.join(known)}")
+    return ConfigError(f"unknown {what}{hint}; expected one of: {', '.join(known)}")
+
+
+def _unknown_key(section: str, key: str, value: Any, known: list[str]) -> ConfigError:
+    return _unknown(f"key {section}.{key} = {value!r} in [{section}]", key, known)
 
 
 def _parse_section(section: str, raw: Any, schema: dict[str, _Key],
@@ -394,7 +408,7 @@ def _parse_section(section: str, raw: Any, schema: dict[str, _Key],
         raise ConfigError(f"[{section}] = {raw!r}: expected a table, got {_typename(raw)}")
     for key in raw:
         if key not in schema:
-            raise _unknown(f"key in [{section}]:", key, list(schema))
+            raise _unknown_key(section, key, raw[key], list(schema))
     out: dict[str, Any] = {}
     for key, spec in schema.items():
         if key in raw:
@@ -405,7 +419,7 @@ def _parse_section(section: str, raw: Any, schema: dict[str, _Key],
             out[key] = spec.default
         else:
             raise ConfigError(
-                f"{section}.{key} is missing: expected a {spec.constraint.describe()}")
+                f"{section}.{key} is missing: expected {spec.constraint.describe()}")
     return out
 
 
@@ -433,7 +447,7 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
     known = ["name", *SCHEMA]
     for key in data:
         if key not in known:
-            raise _unknown("section", key, known)
+            raise _unknown(f"section {key!r}", key, known)
     name = data.get("name", "unnamed")
     if not isinstance(name, str) or not name:
         raise ConfigError(f"name = {name!r}: expected a non-empty string")
@@ -452,7 +466,12 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
     if sprocket_raw is None:
         raise ConfigError("section [sprocket] is missing; it needs keys: pockets, inertia")
     if not isinstance(sprocket_raw, dict):
-        raise ConfigError(f"[sprocket] = {sprocket_raw!r}: expected a table")
+        raise ConfigError(f"[sprocket] = {sprocket_raw!r}: expected a table, "
+                          f"got {_typename(sprocket_raw)}")
+    for key in sprocket_raw:
+        if key not in SCHEMA["sprocket"] and key not in _SPROCKET_ENDS:
+            raise _unknown_key("sprocket", key, sprocket_raw[key],
+                               [*SCHEMA["sprocket"], *_SPROCKET_ENDS])
     common = {k: v for k, v in sprocket_raw.items() if k not in _SPROCKET_ENDS}
     base = _parse_section("sprocket", {k: v for k, v in common.items()},
                           {k: _Key(s.constraint, None) for k, s in SCHEMA["sprocket"].items()})
@@ -470,12 +489,14 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
 
 
 def _check_cross_fields(cfg: ConveyorConfig) -> None:
-    ns = cfg.links_per_strand
-    if ns < MIN_LINKS_PER_STRAND:
+    cd, pitch = cfg.conveyor.centre_distance, cfg.chain.pitch
+    min_cd = MIN_LINKS_PER_STRAND * pitch
+    # the relative slack admits a centre distance written as exactly 4 pitches in decimal
+    if cfg.links_per_strand < MIN_LINKS_PER_STRAND or cd < min_cd * (1 - 1e-9):
         raise ConfigError(
-            f"conveyor.centre_distance = {cfg.conveyor.centre_distance!r}: expected at least "
-            f"{MIN_LINKS_PER_STRAND} pitches ({MIN_LINKS_PER_STRAND * cfg.chain.pitch:g} m "
-            f"for pitch {cfg.chain.pitch:g} m), got {ns} links per strand")
+            f"conveyor.centre_distance = {cd!r}: expected at least "
+            f"{MIN_LINKS_PER_STRAND} pitches ({min_cd:g} m for pitch {pitch:g} m), "
+            f"got {cd / pitch:.3g} pitches")
     if cfg.chain.wire_diameter >= cfg.chain.pitch:
         raise ConfigError(
             f"chain.wire_diameter = {cfg.chain.wire_diameter!r}: expected less than the "
@@ -556,8 +577,6 @@ def config_to_dict(cfg: ConveyorConfig) -> dict[str, Any]:
         for key, value in d.items():
             if isinstance(value, tuple):
                 d[key] = [list(v) if isinstance(v, tuple) else v for v in value]
-        if section == "load" and not d["profile"]:
-            del d["profile"]
         out[section] = d
     return out
 
