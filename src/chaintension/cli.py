@@ -172,13 +172,21 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- parser
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``chaintension: error: ...``), exit code 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"chaintension: error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="chaintension",
         description="Tension in every link of a scraper-conveyor chain: model, simulate, "
                     "estimate.")
     parser.add_argument("--version", action="version", version=f"chaintension {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
 
     p = sub.add_parser("config", help="show a preset's TOML or check a conveyor file")
     p.add_argument("action", choices=["show", "check"])
