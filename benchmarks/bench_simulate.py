@@ -29,10 +29,14 @@ the setup.
 
 Every run starts from rest with the droop drives' start-up ramp, over the first
 ``--duration`` simulated seconds (default 0.5 s: long enough that the fast small-``n``
-cases step for a few tenths of a second; slow cases are time-boxed well before). ``rk4`` and the baseline cost the same
-per step whatever the state; ``bdf`` is adaptive and its cost depends on the transient.
-``exact`` costs the same per sample, so its window may be stretched (up to
-``_EXACT_MAX_DURATION``) to resolve small per-sample costs.
+cases step for a few tenths of a second; slow cases are time-boxed well before). ``rk4``
+and the baseline cost the same per step whatever the state; ``bdf`` is adaptive and its
+cost depends on the transient. ``exact`` costs the same per sample, so its window may be
+stretched (up to ``_EXACT_MAX_DURATION``) or cut to resolve its per-sample cost.
+
+Dense BLAS (the baseline; ``exact``'s norm estimates) runs on all cores, so another busy
+process slows these cases far more than its share: the report gives the CPU time other
+processes took during the run and warns when it is large.
 
 Loops
 -----
@@ -340,11 +344,11 @@ def time_exact(model: ChainModel, *, duration: float, sample_rate: float, target
                budget_s: float, log: Callable[[str], None]) -> _Timing | str:
     """Time ``exact`` on the linear plant by differencing whole ``simulate`` calls.
 
-    A one-sample call ``T1`` (best of three) is the setup plus one sample; an eleven-sample probe, and up to
-    three longer calls each sized from the last, bring the stepping of the measuring call
-    to at least ``0.3 * target_s``; the per-simulated-second cost is
-    ``(T - T1) / (d - d1)``, in which the (deterministic) setup cancels. The window may
-    exceed ``duration`` (up to ``_EXACT_MAX_DURATION``) where samples are cheap.
+    A one-sample call ``T1`` (best of three) is the setup plus one sample; an
+    eleven-sample probe, and up to three longer calls each sized from the last, bring the
+    stepping of the measuring call to at least ``0.3 * target_s``; the cost per simulated
+    second is ``(T - T1) / (d - d1)``, in which the (deterministic) setup cancels. The
+    window may exceed ``duration`` (up to ``_EXACT_MAX_DURATION``) where samples are cheap.
 
     Returns
     -------
@@ -448,6 +452,25 @@ def time_dense_rk4(model: ChainModel, *, duration: float, sample_rate: float, ta
 
 
 # --------------------------------------------------------------------------- the run
+def _machine_busy_s() -> float | None:
+    """CPU-seconds the whole machine has been busy since boot (Linux ``/proc/stat``)."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            fields = fh.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu":
+        return None
+    ticks = [int(x) for x in fields[1:]]
+    idle = ticks[3] + (ticks[4] if len(ticks) > 4 else 0)  # idle + iowait
+    return (sum(ticks[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
+def _own_cpu_s() -> float:
+    t = os.times()
+    return t.user + t.system
+
+
 def _result(n: int, method: str, timing: _Timing, duration: float,
             note: str = "") -> CaseResult:
     rate = timing.step_wall_s / timing.window_s if timing.window_s > 0 else None
@@ -500,7 +523,7 @@ def run_benchmark(sizes: Sequence[int], *, duration: float, sample_rate: float,
         ``{"meta": ..., "loops": [LoopInfo as dict], "results": [CaseResult as dict]}``.
     """
     paper, face = load_preset("paper"), load_preset("face-300")
-    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    busy0, own0 = _machine_busy_s(), _own_cpu_s()
     started = time.perf_counter()
     # warm-up: first calls into scipy/numpy pay one-off costs that are nobody's setup
     warm = build_model(paper)
@@ -554,6 +577,11 @@ def run_benchmark(sizes: Sequence[int], *, duration: float, sample_rate: float,
                 ratio = base / row.wall_per_sim_s
             results.append(dataclasses.replace(row, ratio=ratio))
         loops.append(_loop_info(n, cfg, model, paper, rk4_step))
+    total = time.perf_counter() - started
+    busy1, own1 = _machine_busy_s(), _own_cpu_s()
+    # CPU time other processes took while this ran: contention skews the timings
+    other_cpu = (None if busy0 is None or busy1 is None
+                 else max(0.0, (busy1 - busy0) - (own1 - own0)))
     meta = {
         "python": platform.python_version(),
         "numpy": np.__version__,
@@ -563,13 +591,13 @@ def run_benchmark(sizes: Sequence[int], *, duration: float, sample_rate: float,
         "blas_threads_env": {k: os.environ[k] for k in
                              ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
                              if k in os.environ},
-        "load_average_1min_before": load_before,
+        "other_cpu_s": other_cpu,
         "duration_s": duration,
         "sample_rate_hz": sample_rate,
         "target_s": target_s,
         "budget_s": budget_s,
         "dense_mem_gib": dense_mem_gib,
-        "total_wall_s": time.perf_counter() - started,
+        "total_wall_s": total,
     }
     return {"meta": meta, "loops": [dataclasses.asdict(x) for x in loops],
             "results": [dataclasses.asdict(r) for r in results]}
@@ -603,10 +631,10 @@ def format_report(report: dict[str, Any]) -> str:
         f"window {m['duration_s']:g} s from rest, {m['sample_rate_hz']:g} Hz samples; "
         f"time box {m['target_s']:g} s, budget {m['budget_s']:g} s per case",
     ]
-    load = m.get("load_average_1min_before")
-    if load is not None and load > 0.5:
-        lines.append(f"WARNING: the machine was busy (1-min load average {load:.2f} at the "
-                     "start): other processes skew these timings")
+    other = m.get("other_cpu_s")
+    if other is not None and other > 0.05 * m["total_wall_s"]:
+        lines.append(f"WARNING: other processes used {other:.0f} CPU-seconds during this "
+                     f"{m['total_wall_s']:.0f} s run: contention skews these timings")
     lines += [
         "",
         "loops (n = 2 Ns + 2; 'scaled': pretension, torque, inertia from face-300 x Ns/1974):",
@@ -631,7 +659,9 @@ def format_report(report: dict[str, Any]) -> str:
             f"{_fmt(r['ratio'], '12.3g')}  {r['note']}")
     lines += ["", "wall s/sim s: stepping only (setup excluded); dense/method: dense_rk4's "
                   "wall s/sim s at the same n divided by the method's.",
-              f"total wall time of the benchmark: {m['total_wall_s']:.1f} s"]
+              f"total wall time of the benchmark: {m['total_wall_s']:.1f} s"
+              + ("" if other is None else
+                 f" (other processes meanwhile: {other:.1f} CPU-seconds)")]
     return "\n".join(lines)
 
 

@@ -17,6 +17,7 @@ from .config import (PRESETS, ConveyorConfig, config_to_toml, load_config, load_
                      preset_text)
 from .errors import ChaintensionError
 from .integrate import INTEGRATORS
+from .observe import OBSERVERS
 from .plants import PLANTS
 
 __all__ = ["main", "build_parser"]
@@ -161,13 +162,128 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     from .simulate import read_result
 
     ds = read_result(args.file)
-    n = ds.sizes["contact_point"]
+    valid = set(int(p) for p in ds["contact_point"].values)
     if args.points:
-        bad = [p for p in args.points if not 0 <= p < n]
+        bad = [p for p in args.points if p not in valid]
         if bad:
-            raise ChaintensionError(f"--points: contact point {bad[0]} is outside the loop "
-                                    f"(0..{n - 1})")
-    _save_simulation_figure(ds, args.out, args.points)
+            raise ChaintensionError(f"--points: contact point {bad[0]} is not in {args.file} "
+                                    f"(0..{max(valid)})")
+    if args.truth or "tension_std" in ds:
+        truth = read_result(args.truth) if args.truth else None
+        _save_estimate_figure(ds, truth, args.out, args.points)
+    else:
+        _save_simulation_figure(ds, args.out, args.points)
+    return 0
+
+
+def _save_estimate_figure(ds, truth, out: str, points) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .plot import estimate_figure
+
+    fig = estimate_figure(ds, truth, points)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    print(f"wrote {out}")
+
+
+@command("sensors")
+def _cmd_sensors(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .config import config_from_toml
+    from .sensors import layout_from_config, synthesize, write_sensor_table
+    from .simulate import read_result
+
+    ds = read_result(args.run)
+    if "config" not in ds.attrs:
+        raise ChaintensionError(f"{args.run}: the result has no stored configuration")
+    cfg = config_from_toml(ds.attrs["config"], source=f"{args.run} (config attribute)")
+    layout = layout_from_config(cfg, q=args.q, points=args.points, rate=args.rate)
+    data = synthesize(ds, layout, rng=np.random.default_rng(args.seed),
+                      torque_noise=args.torque_noise)
+    if args.drop > 0:
+        rng = np.random.default_rng(None if args.seed is None else args.seed + 1)
+        drop = rng.random(data.tension.shape) < args.drop
+        data.tension[drop] = np.nan
+        sdrop = rng.random(data.speed.shape) < args.drop
+        data.speed[sdrop] = np.nan
+    path = write_sensor_table(data, args.out)
+    print(f"wrote {path}: {data.time.size} samples at {layout.rate:g} Hz, tension sensors at "
+          f"contact points {', '.join(str(p) for p in layout.points)}")
+    return 0
+
+
+def _observer_model(args: argparse.Namespace):
+    from .model import build_model
+
+    cfg = _config(args)
+    return cfg, build_model(cfg, I0=args.I0)
+
+
+@command("estimate")
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    from .estimate import estimate_from_data
+    from .sensors import read_sensor_table
+
+    cfg, model = _observer_model(args)
+    data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
+    method = args.observer
+    if method == "kalman" and data.n_missing:
+        print(f"{data.n_missing} samples are missing: using the time-varying Kalman filter "
+              "(kalman-tv)", file=sys.stderr)
+    res = estimate_from_data(model, data, layout_noise=cfg.sensors, method=method,
+                             progress=not args.quiet)
+    res.write(args.out)
+    faults = [n for n, f in zip(res.design.system.names, res.sensor_fault) if f]
+    print(f"wrote {args.out}: {res.time.size} samples x {model.n} contact points, observer "
+          f"{res.design.name} ({res.design.system.n_states} states, I0 = {args.I0}); design "
+          f"{res.design.design_s:.2f} s, estimation {res.run_s:.2f} s = "
+          f"{res.realtime_factor:.1f}x real time")
+    if faults:
+        print(f"flagged sensor faults: {', '.join(faults)}", file=sys.stderr)
+    return 0
+
+
+@command("observability")
+def _cmd_observability(args: argparse.Namespace) -> int:
+    from .observability import observability, q_min
+    from .sensors import SensorLayout, layout_from_config
+
+    cfg, model = _observer_model(args)
+    if args.points is None and args.q is None:
+        base = layout_from_config(cfg)
+        if model.table.I0 != 1 or not set(base.points) <= set(model.table.contact_origin):
+            args.q = base.q
+    if args.points is None and args.q is not None:
+        from .sensors import equal_interval_points
+
+        pts = model.table.contact_origin[equal_interval_points(model.n, args.q)]
+        layout = SensorLayout(points=tuple(int(p) for p in pts), rate=cfg.sensors.rate,
+                              tension_noise=cfg.sensors.tension_noise,
+                              speed_noise=cfg.sensors.speed_noise)
+    else:
+        layout = layout_from_config(cfg, points=args.points)
+    rep = observability(model, layout)
+    qm = q_min(model, layout, q_max=args.q_max)
+    if args.json:
+        print(json.dumps({"observable": rep.observable, "n_states": rep.n_states,
+                          "points": list(rep.points), "condition": rep.condition,
+                          "min_mu": float(rep.mu.min()),
+                          "weakest": [{"frequency_Hz": f, "relative_mu": m}
+                                      for f, m in rep.weakest],
+                          "q_min": qm}))
+        return 0
+    print(f"{cfg.name}, I0 = {args.I0}: {rep.n_states} states, tension sensors at "
+          f"{', '.join(str(p) for p in rep.points)} + both sprocket encoders")
+    print(f"observable: {'yes' if rep.observable else 'NO'}; modal observability spread "
+          f"(max/min) {rep.condition:.3g}")
+    print("weakest modes (frequency Hz, observability relative to the best):")
+    for f, m in rep.weakest:
+        print(f"  {f:12.3f}  {m:.3e}")
+    print(f"q_min (fewest equal-interval tension sensors): "
+          f"{qm if qm is not None else f'none up to {args.q_max}'}")
     return 0
 
 
@@ -217,6 +333,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="PNG file")
     p.add_argument("--points", type=_int_list, default=None,
                    help="contact points for the trajectories, e.g. 10,40,90")
+    p.add_argument("--truth", default=None,
+                   help="a simulation to compare an estimate against (actual tension)")
+
+    p = sub.add_parser("sensors", help="synthesise sensor data from a simulation")
+    p.add_argument("run", help="simulation netCDF")
+    p.add_argument("--out", required=True, help="sensor table (.csv or .parquet)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--q", type=_positive_int, default=None,
+                   help="that many tension sensors at equal intervals")
+    g.add_argument("--points", type=_int_list, default=None, help="contact points, e.g. 0,18")
+    p.add_argument("--rate", type=_positive_float, default=None, help="Hz (default: config)")
+    p.add_argument("--seed", type=int, default=None, help="noise seed (default: random)")
+    p.add_argument("--torque-noise", type=float, default=0.0,
+                   help="1-sigma torque noise as a fraction of the reading")
+    p.add_argument("--drop", type=float, default=0.0,
+                   help="fraction of tension and speed samples dropped at random (missing)")
+
+    p = sub.add_parser("estimate", help="estimate every link's tension from sensor data")
+    _add_source(p)
+    p.add_argument("--data", required=True, help="sensor table (.csv or .parquet)")
+    p.add_argument("--out", required=True, help="output netCDF")
+    p.add_argument("--observer", choices=list(OBSERVERS), default="kalman")
+    p.add_argument("--I0", type=_positive_int, default=1,
+                   help="observer model lumps I0 links per element")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("observability", help="is the model observable with these sensors")
+    _add_source(p)
+    p.add_argument("--I0", type=_positive_int, default=1)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--q", type=_positive_int, default=None,
+                   help="that many equal-interval tension sensors (default: config)")
+    g.add_argument("--points", type=_int_list, default=None, help="contact points")
+    p.add_argument("--q-max", type=_positive_int, default=64,
+                   help="largest q tried for q_min")
+    p.add_argument("--json", action="store_true")
     return parser
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import xarray as xr
 
 __all__ = ["default_points", "plot_tension_surface", "plot_tension_trajectories",
-           "plot_drives", "simulation_figure"]
+           "plot_drives", "plot_rms_along_loop", "simulation_figure", "estimate_figure"]
 
 
 def default_points(ds: xr.Dataset, count: int = 4) -> list[int]:
@@ -131,4 +131,57 @@ def simulation_figure(ds: xr.Dataset, points: Sequence[int] | None = None):
     name = ds.attrs.get("plant", "")
     fig.suptitle(f"chaintension simulation ({name} plant, {ds.sizes['contact_point']} contact "
                  "points)")
+    return fig
+
+
+def _truth_on(ds: xr.Dataset, truth: xr.Dataset) -> xr.DataArray:
+    """Truth tension at the estimate's times and contact points."""
+    tt = truth["tension"].sel(contact_point=ds["contact_point"].values)
+    return tt.interp(time=ds["time"].values)
+
+
+def plot_rms_along_loop(ds: xr.Dataset, truth: xr.Dataset, ax=None, *,
+                        window: tuple[float, float] = (1.0, 4.1)):
+    """RMS estimation error (kN) against position along the loop over a time window."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        ax = plt.figure(figsize=(7, 3)).add_subplot()
+    sel = (ds["time"] >= window[0]) & (ds["time"] <= window[1])
+    est = ds["tension"].where(sel, drop=True)
+    act = _truth_on(ds, truth).where(sel, drop=True)
+    rms = np.sqrt(((est.values - act.values) ** 2).mean(axis=0)) / 1e3
+    ax.plot(ds["position"].values, rms, lw=1, label="RMS error")
+    if "tension_std" in ds:
+        ax.plot(ds["position"].values, ds["tension_std"].where(sel, drop=True).mean("time") / 1e3,
+                lw=1, ls="--", label="mean 1 sigma")
+    pts = [int(p) for p in ds["sensor_point"].values if p >= 0] if "sensor_point" in ds else []
+    if pts:
+        pos = truth["position"].sel(contact_point=pts).values
+        ax.plot(pos, np.zeros(len(pos)), "k^", ms=6, label="tension sensors")
+    ax.set_xlabel("position along loop (m)")
+    ax.set_ylabel(f"error {window[0]:g}-{window[1]:g} s (kN)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    return ax
+
+
+def estimate_figure(ds: xr.Dataset, truth: xr.Dataset | None = None,
+                    points: Sequence[int] | None = None):
+    """Estimated against actual tension at a few points with the +-2 sigma band (the
+    paper's Figure 14), and the RMS error along the loop when ``truth`` is given."""
+    import matplotlib.pyplot as plt
+
+    rows = 2 if truth is not None else 1
+    fig, axes = plt.subplots(rows, 1, figsize=(10, 4 * rows), layout="constrained",
+                             squeeze=False)
+    if points is None:
+        pts = default_points(ds.assign_coords(contact_point=np.arange(ds.sizes["contact_point"])))
+        points = [int(ds["contact_point"].values[p]) for p in pts]
+    plot_tension_trajectories(ds, points, axes[0, 0], truth=truth, band="tension_std")
+    axes[0, 0].set_title("estimated (solid, +-2 sigma band) and actual (dashed) tension")
+    if truth is not None:
+        plot_rms_along_loop(ds, truth, axes[1, 0])
+    obs = ds.attrs.get("observer", "")
+    fig.suptitle(f"chaintension estimate ({obs}, I0 = {ds.attrs.get('I0', 1)})")
     return fig

@@ -1,0 +1,91 @@
+"""Observers behind one protocol: design -> state -> step.
+
+:func:`design_observer` builds the estimation model (:mod:`.system`) and a gain
+(:mod:`.gains`) chosen by name from :data:`OBSERVERS`; :mod:`.filter` steps it;
+:class:`chaintension.estimate.Estimator` runs it over data.
+
+=============  ===========================================================================
+name           what
+=============  ===========================================================================
+``kalman``     steady-state discrete Kalman filter (Riccati) in scaled coordinates; the
+               default
+``kalman-tv``  time-varying Kalman filter (covariance propagated every step); chosen
+               automatically when samples are missing
+``luenberger`` the paper's observer: gain by pole placement, for small (lumped) models;
+               refuses, with the reason, when placement is ill-conditioned
+=============  ===========================================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from ..model import ChainModel
+from ..sensors import SensorLayout
+from .gains import Gain, ObserverError, design_kalman, design_luenberger
+from .system import ObserverNoise, ObserverSystem, observer_system
+
+__all__ = ["OBSERVERS", "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
+           "Gain", "design_observer"]
+
+
+@dataclass(frozen=True)
+class _Method:
+    design: Callable[[ObserverSystem], Gain]
+    time_varying: bool
+
+
+#: Observers by name; the CLI's ``--observer`` choices.
+OBSERVERS: dict[str, _Method] = {
+    "kalman": _Method(design_kalman, time_varying=False),
+    "kalman-tv": _Method(design_kalman, time_varying=True),
+    "luenberger": _Method(design_luenberger, time_varying=False),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class ObserverDesign:
+    """A designed observer: its estimation model, gain and whether it is time-varying."""
+
+    name: str
+    system: ObserverSystem
+    gain: Gain
+    time_varying: bool
+
+    @property
+    def design_s(self) -> float:
+        return self.gain.design_s
+
+
+def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "kalman",
+                    noise: ObserverNoise | None = None) -> ObserverDesign:
+    """Design an observer of ``model`` (full or lumped) for a sensor layout.
+
+    Parameters
+    ----------
+    model : ChainModel
+    layout : SensorLayout
+        Tension sensor points in full-model numbering, rate and noise levels.
+    method : str
+        A key of :data:`OBSERVERS`.
+    noise : ObserverNoise, optional
+
+    Raises
+    ------
+    ObserverError
+        On an unknown method, or when the gain cannot be designed.
+    """
+    if method not in OBSERVERS:
+        raise ObserverError(f"unknown observer {method!r}; expected one of: "
+                            f"{', '.join(OBSERVERS)}")
+    import time
+
+    t0 = time.perf_counter()
+    system = observer_system(model, layout, noise=noise)
+    m = OBSERVERS[method]
+    gain = m.design(system)
+    from dataclasses import replace
+
+    gain = replace(gain, design_s=time.perf_counter() - t0)
+    return ObserverDesign(name=method, system=system, gain=gain, time_varying=m.time_varying)

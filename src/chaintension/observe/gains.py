@@ -159,9 +159,11 @@ def design_luenberger(system: ObserverSystem, poles: np.ndarray | None = None) -
     why = (f"pole placement of {n} poles from {p} outputs")
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            res = place_poles(phi.T, h.T, poles, method="YT", maxiter=50)
-    except (ValueError, np.linalg.LinAlgError, UserWarning) as exc:
+            # YT's convergence warning is about its robustness objective, not the poles:
+            # the result is judged below by the poles it reaches and its conditioning
+            warnings.simplefilter("ignore", UserWarning)
+            res = place_poles(phi.T, h.T, poles, method="YT", maxiter=1)
+    except (ValueError, np.linalg.LinAlgError) as exc:
         raise ObserverError(f"luenberger: {why} failed: {exc}. Use the kalman observer, or a "
                             "lumped model (--I0) with fewer states") from None
     ell = res.gain_matrix.T

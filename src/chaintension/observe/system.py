@@ -65,9 +65,9 @@ class ObserverNoise:
         Random-walk intensity of each strand's resistance multiplier.
     """
 
-    force: float = 20.0
-    pretension: float = 2000.0
-    resistance: float = 0.2
+    force: float = 5.0
+    pretension: float = 200.0
+    resistance: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("force", "pretension", "resistance"):

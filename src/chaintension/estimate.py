@@ -1,0 +1,377 @@
+"""Run an observer over sensor data: streaming (:class:`Estimator`) and batch (:func:`estimate`).
+
+Batch estimation is the streaming estimator applied row by row, so both give the same
+numbers; :func:`estimate` adds the choice of filter for the data (``kalman`` becomes
+``kalman-tv`` when samples are missing) and packages the result.
+
+Sensor faults are flagged from the residuals and the raw readings (:class:`FaultSettings`):
+a channel whose readings repeat exactly for ``flat_samples`` samples although its noise is
+not zero (stuck or saturated), or whose mean squared normalised residual over
+``window_s`` exceeds ``threshold`` after ``warmup_s``, is flagged and no longer used.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+from tqdm.auto import tqdm
+
+from .config import config_to_toml
+from .drives import DRIVES
+from .errors import DataError
+from .observe import ObserverDesign, design_observer
+from .observe.filter import FilterState, initial_state, predict, update
+from .sensors import SensorData
+
+__all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate"]
+
+
+@dataclass(frozen=True)
+class FaultSettings:
+    """Thresholds of the sensor fault monitor (see the module docstring)."""
+
+    window_s: float = 0.25
+    threshold: float = 25.0
+    flat_samples: int = 25
+    warmup_s: float = 0.5
+    enabled: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateSample:
+    """The estimate at one sample time.
+
+    Attributes
+    ----------
+    time : float, s
+    tension, tension_std : ndarray, (n_obs,), N
+        Estimated tension and its 1 sigma at every contact point of the observer model.
+    residual : ndarray, (p,)
+        Measurement minus prediction (N for tension, rad/s for speed); 0 where missing.
+    measured : ndarray of bool, (p,)
+        Which measurements were used in the update.
+    speed : ndarray, (2,), rad/s
+        Estimated sprocket speeds.
+    pretension : float, N
+    resistance : ndarray, (2,)
+        Estimated resistance multipliers of the return and carrying strands.
+    """
+
+    time: float
+    tension: np.ndarray
+    tension_std: np.ndarray
+    residual: np.ndarray
+    measured: np.ndarray
+    speed: np.ndarray
+    pretension: float
+    resistance: np.ndarray
+
+
+class Estimator:
+    """Streaming estimation: feed samples one at a time with :meth:`step`.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    faults : FaultSettings, optional
+
+    Examples
+    --------
+    >>> est = Estimator(design)                                    # doctest: +SKIP
+    >>> for t, y, u in stream:                                     # doctest: +SKIP
+    ...     sample = est.step(t, y, u)
+    """
+
+    def __init__(self, design: ObserverDesign, *, faults: FaultSettings | None = None) -> None:
+        self.design = design
+        self.faults = faults or FaultSettings()
+        sysm = design.system
+        self._state: FilterState = initial_state(sysm, design.gain,
+                                                 time_varying=design.time_varying)
+        self._cache: dict = {}
+        self._t_prev: float | None = None
+        self._t0: float | None = None
+        self._u_prev = np.zeros(2)
+        p = sysm.n_outputs
+        self._ewma = np.zeros(p)
+        self._run = np.zeros(p, dtype=int)
+        self._last = np.full(p, np.nan)
+        self.flagged = np.zeros(p, dtype=bool)
+        self.fault_time = np.full(p, -1.0)
+        noise = np.concatenate([np.full(p - 2, sysm.layout.tension_noise),
+                                np.full(2, sysm.layout.speed_noise)])
+        self._noisy = noise > 0
+        rows = sysm.tension_rows
+        self._steady_std = None
+        if not design.time_varying:
+            self._steady_std = self._tension_std(design.gain.P_post)
+        self._t_offset = sysm.model.table.pretension
+        self._rows = rows
+
+    def _tension_std(self, p_post: np.ndarray) -> np.ndarray:
+        rows = self.design.system.tension_rows
+        rp = rows @ p_post
+        return np.sqrt(np.maximum(np.einsum("ij,ij->i", rp, rows.toarray()), 0.0))
+
+    def step(self, t: float, y: np.ndarray, u: np.ndarray) -> EstimateSample:
+        """Take one sample and return the estimate at its time.
+
+        Parameters
+        ----------
+        t : float, s
+            Sample time; later than the previous one, on the observer's grid (a gap of
+            several intervals is predicted across).
+        y : ndarray, (q + 2,)
+            Tensions at the sensors (N, in the layout's order), then head and tail sprocket
+            speeds (rad/s); NaN where missing.
+        u : ndarray, (2,)
+            Drive torques per strand, N m; NaN holds the previous value.
+
+        Raises
+        ------
+        DataError
+            On a wrong shape, or a time not after the previous one.
+        """
+        sysm = self.design.system
+        y = np.asarray(y, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if y.shape != (sysm.n_outputs,):
+            raise DataError(f"Estimator.step: y has shape {y.shape}, expected "
+                            f"({sysm.n_outputs},): {', '.join(sysm.names)}")
+        if u.shape != (2,):
+            raise DataError(f"Estimator.step: u has shape {u.shape}, expected (2,) torques")
+        if self._t_prev is not None:
+            steps = int(round((t - self._t_prev) / sysm.dt))
+            if steps < 1:
+                raise DataError(f"Estimator.step: time {t!r} s is not after the previous "
+                                f"sample ({self._t_prev!r} s) by at least one interval")
+            self._state = predict(sysm, self._upd, self._u_prev, steps=steps)
+        else:
+            self._t0 = t
+        u = np.where(np.isnan(u), self._u_prev, u)
+        self._u_prev = u
+
+        available = ~np.isnan(y)
+        mask = available & ~self.flagged
+        y_s = np.where(available, y, 0.0) / sysm.y_sigma
+        pred = sysm.H @ self._state.x + sysm.y_offset
+        upd = update(sysm, self.design.gain, self._state, y_s, mask, cache=self._cache)
+        self._upd = upd
+        self._monitor(t, y, y_s - pred, available, upd.innovation_var)
+
+        x = upd.x
+        tension = self._t_offset + sysm.tension_rows @ x
+        std = self._steady_std if upd.P is None else self._tension_std(upd.P)
+        residual = np.where(available, (y_s - pred) * sysm.y_sigma, 0.0)
+        speed = sysm.H[-2:] @ x * sysm.y_sigma[-2:]
+        self._t_prev = t
+        return EstimateSample(time=float(t), tension=tension, tension_std=std,
+                              residual=residual, measured=mask, speed=speed,
+                              pretension=float(sysm.pretension(x)),
+                              resistance=sysm.resistance(x))
+
+    def _monitor(self, t: float, y: np.ndarray, nu: np.ndarray, available: np.ndarray,
+                 var: np.ndarray) -> None:
+        f = self.faults
+        if not f.enabled:
+            return
+        dt = self.design.system.dt
+        alpha = min(1.0, dt / f.window_s)
+        e2 = np.where(available, nu**2 / var, 0.0)
+        self._ewma = np.where(available, (1 - alpha) * self._ewma + alpha * e2, self._ewma)
+        same = available & (y == self._last)
+        self._run = np.where(same, self._run + 1, 0)
+        self._last = np.where(available, y, self._last)
+        stuck = self._noisy & (self._run >= f.flat_samples)
+        drift = (t - self._t0 >= f.warmup_s) & (self._ewma > f.threshold)
+        new = (stuck | drift) & ~self.flagged
+        if new.any():
+            self.flagged |= new
+            self.fault_time[new] = t
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateResult:
+    """Estimated tension over a whole sensor record, time-major.
+
+    Attributes
+    ----------
+    design : ObserverDesign
+    time : ndarray, (T,), s
+    tension, tension_std : ndarray, (T, n_obs), N
+    residual : ndarray, (T, p)
+    measured : ndarray of bool, (T, p)
+    speed : ndarray, (T, 2), rad/s
+    pretension : ndarray, (T,), N
+    resistance : ndarray, (T, 2)
+    sensor_fault : ndarray of bool, (p,)
+    fault_time : ndarray, (p,), s (-1 where no fault)
+    run_s : float
+        Wall time of the estimation loop, s.
+    """
+
+    design: ObserverDesign
+    time: np.ndarray
+    tension: np.ndarray
+    tension_std: np.ndarray
+    residual: np.ndarray
+    measured: np.ndarray
+    speed: np.ndarray
+    pretension: np.ndarray
+    resistance: np.ndarray
+    sensor_fault: np.ndarray
+    fault_time: np.ndarray
+    run_s: float
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second (> 1: faster than real time)."""
+        span = float(self.time[-1] - self.time[0]) + self.design.system.dt
+        return span / max(self.run_s, 1e-12)
+
+    def to_xarray(self) -> xr.Dataset:
+        """The estimate in the simulation's netCDF layout plus the observer's own variables."""
+        from . import __version__
+
+        sysm = self.design.system
+        t = sysm.model.table
+        sensors = list(sysm.names)
+        sensor_point = [int(s.split("_")[1]) if s.startswith("tension_") else -1
+                        for s in sensors]
+        coords = {
+            "time": ("time", self.time, {"units": "s"}),
+            "contact_point": ("contact_point", t.contact_origin.astype(int)),
+            "position": ("contact_point", t.contact_position, {"units": "m"}),
+            "strand": ("contact_point", t.contact_strand.astype(str)),
+            "sensor": ("sensor", sensors),
+            "sensor_point": ("sensor", np.array(sensor_point)),
+            "drive": ("drive", list(DRIVES)),
+            "resistance_strand": ("resistance_strand", ["return", "carrying"]),
+        }
+        units = ["N"] * (len(sensors) - 2) + ["rad/s"] * 2
+        data = {
+            "tension": (("time", "contact_point"), self.tension,
+                        {"units": "N", "long_name": "estimated link tension"}),
+            "tension_std": (("time", "contact_point"), self.tension_std,
+                            {"units": "N", "long_name": "1-sigma of the estimated tension"}),
+            "residual": (("time", "sensor"), self.residual,
+                         {"long_name": "measurement minus prediction (0 where not measured)",
+                          "units": ", ".join(sorted(set(units)))}),
+            "measured": (("time", "sensor"), self.measured.astype(np.int8),
+                         {"long_name": "1 where the sample was used"}),
+            "sensor_fault": (("sensor",), self.sensor_fault.astype(np.int8),
+                             {"long_name": "1 where the channel was flagged faulty"}),
+            "fault_time": (("sensor",), self.fault_time,
+                           {"units": "s", "long_name": "time of the fault flag, -1 if none"}),
+            "speed": (("time", "drive"), self.speed, {"units": "rad/s"}),
+            "pretension": (("time",), self.pretension, {"units": "N"}),
+            "resistance_factor": (("time", "resistance_strand"), self.resistance,
+                                  {"long_name": "estimated resistance / configured"}),
+        }
+        attrs = {
+            "title": "chaintension estimate",
+            "observer": self.design.name,
+            "I0": int(t.I0),
+            "n_states": int(sysm.n_states),
+            "design_s": float(self.design.design_s),
+            "run_s": float(self.run_s),
+            "realtime_factor": float(self.realtime_factor),
+            "chaintension_version": __version__,
+        }
+        if sysm.model.config is not None:
+            attrs["config"] = config_to_toml(sysm.model.config)
+        return xr.Dataset(data, coords=coords, attrs=attrs)
+
+    def write(self, path) -> None:
+        from pathlib import Path
+
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        self.to_xarray().to_netcdf(p, engine="netcdf4")
+
+
+def _check_data(design: ObserverDesign, data: SensorData) -> None:
+    sysm = design.system
+    pts = tuple(int(p) for p in data.points)
+    if pts != sysm.layout.points:
+        raise DataError(f"sensor data measure contact points {list(pts)} but the observer was "
+                        f"designed for {list(sysm.layout.points)}")
+    dt = data.dt
+    if abs(dt - sysm.dt) > 1e-6 * sysm.dt:
+        raise DataError(f"sensor data step {dt:g} s differs from the observer's "
+                        f"{sysm.dt:g} s (rate {sysm.layout.rate:g} Hz)")
+
+
+def estimate(design: ObserverDesign, data: SensorData, *, faults: FaultSettings | None = None,
+             progress: bool = False) -> EstimateResult:
+    """Estimate the tension over a whole sensor record (batch).
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        Designed for the data's sensor points and rate (see :func:`estimate_from_data`
+        to design one from the data).
+    data : SensorData
+    faults : FaultSettings, optional
+    progress : bool
+
+    Returns
+    -------
+    EstimateResult
+    """
+    _check_data(design, data)
+    est = Estimator(design, faults=faults)
+    y_all = data.measurements
+    n_t = data.time.size
+    n_obs = design.system.model.n
+    p = design.system.n_outputs
+    out_t = np.empty((n_t, n_obs))
+    out_s = np.empty((n_t, n_obs))
+    res = np.empty((n_t, p))
+    meas = np.empty((n_t, p), dtype=bool)
+    speed = np.empty((n_t, 2))
+    pre = np.empty(n_t)
+    resist = np.empty((n_t, 2))
+    t0 = _time.perf_counter()
+    with tqdm(total=n_t, disable=not progress, delay=2.0, mininterval=1.0,
+              desc=f"estimate/{design.name}", unit="sample") as bar:
+        for k in range(n_t):
+            s = est.step(data.time[k], y_all[k], data.torque[k])
+            out_t[k], out_s[k], res[k], meas[k] = s.tension, s.tension_std, s.residual, s.measured
+            speed[k], pre[k], resist[k] = s.speed, s.pretension, s.resistance
+            if k % 500 == 0:
+                bar.update(min(500, n_t - k))
+    run_s = _time.perf_counter() - t0
+    return EstimateResult(design=design, time=data.time.copy(), tension=out_t,
+                          tension_std=out_s, residual=res, measured=meas, speed=speed,
+                          pretension=pre, resistance=resist, sensor_fault=est.flagged.copy(),
+                          fault_time=est.fault_time.copy(), run_s=run_s)
+
+
+def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "kalman",
+                       noise=None, faults: FaultSettings | None = None,
+                       progress: bool = False) -> EstimateResult:
+    """Design an observer for the data's sensors and run it.
+
+    ``kalman`` is replaced by ``kalman-tv`` when the data have missing samples.
+
+    Parameters
+    ----------
+    model : ChainModel
+        The observer's model.
+    data : SensorData
+    layout_noise : SensorSpec-like
+        Anything with ``tension_noise`` and ``speed_noise`` (the configured noise levels).
+    """
+    from .sensors import SensorLayout
+
+    layout = SensorLayout(points=tuple(int(p) for p in data.points), rate=1.0 / data.dt,
+                          tension_noise=layout_noise.tension_noise,
+                          speed_noise=layout_noise.speed_noise)
+    if method == "kalman" and data.n_missing:
+        method = "kalman-tv"
+    design = design_observer(model, layout, method=method, noise=noise)
+    return estimate(design, data, faults=faults, progress=progress)
