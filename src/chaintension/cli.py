@@ -240,7 +240,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}: {res.time.size} samples x {model.n} contact points, observer "
           f"{res.design.name} ({res.design.system.n_states} states, I0 = {args.I0}); design "
           f"{res.design.design_s:.2f} s, estimation {res.run_s:.2f} s = "
-          f"{res.realtime_factor:.1f}x real time")
+          f"{res.realtime_factor:.3g}x real time")
     if faults:
         print(f"flagged sensor faults: {', '.join(faults)}", file=sys.stderr)
     return 0
@@ -285,6 +285,35 @@ def _cmd_observability(args: argparse.Namespace) -> int:
     print(f"q_min (fewest equal-interval tension sensors): "
           f"{qm if qm is not None else f'none up to {args.q_max}'}")
     return 0
+
+
+@command("evaluate")
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluate import rms_error
+    from .simulate import read_result
+
+    est, truth = read_result(args.estimate), read_result(args.truth)
+    summary = rms_error(est, truth, window=tuple(args.window))
+    d = summary.as_dict()
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    print(f"window {args.window[0]:g}-{args.window[1]:g} s, {len(summary.rms)} contact points, "
+          f"mean actual tension {d['mean_tension_N'] / 1e3:.2f} kN")
+    print(f"RMS error overall {d['rms_N']:.1f} N ({100 * d['rms_relative']:.3f} %), worst point "
+          f"{d['max_rms_point']}: {d['max_rms_N']:.1f} N ({100 * d['max_rms_relative']:.3f} %), "
+          f"max |error| {d['max_error_N']:.1f} N, within 2 sigma {100 * d['coverage_2sigma']:.1f} %")
+    return 0
+
+
+def _window(text: str) -> list[float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected START,END in seconds, got {text!r}") from None
+    if not b > a:
+        raise argparse.ArgumentTypeError(f"expected END > START, got {text!r}")
+    return [a, b]
 
 
 # --------------------------------------------------------------------------- parser
@@ -358,6 +387,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--I0", type=_positive_int, default=1,
                    help="observer model lumps I0 links per element")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("evaluate", help="RMS error of an estimate against a truth run")
+    p.add_argument("estimate", help="estimate netCDF")
+    p.add_argument("--truth", required=True, help="simulation netCDF (actual tension)")
+    p.add_argument("--window", type=_window, default=[1.0, 4.1], help="START,END s")
+    p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("observability", help="is the model observable with these sensors")
     _add_source(p)

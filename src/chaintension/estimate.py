@@ -104,7 +104,16 @@ class Estimator:
         noise = np.concatenate([np.full(p - 2, sysm.layout.tension_noise),
                                 np.full(2, sysm.layout.speed_noise)])
         self._noisy = noise > 0
-        rows = sysm.tension_rows
+        rows = sysm.tension_rows.tocsr()
+        rows.sort_indices()
+        counts = np.diff(rows.indptr)
+        width = int(counts.max())
+        self._row_idx = np.zeros((rows.shape[0], width), dtype=int)
+        self._row_val = np.zeros((rows.shape[0], width))
+        for i in range(rows.shape[0]):
+            sl = slice(rows.indptr[i], rows.indptr[i + 1])
+            self._row_idx[i, :counts[i]] = rows.indices[sl]
+            self._row_val[i, :counts[i]] = rows.data[sl]
         self._steady_std = None
         if not design.time_varying:
             self._steady_std = self._tension_std(design.gain.P_post)
@@ -112,9 +121,11 @@ class Estimator:
         self._rows = rows
 
     def _tension_std(self, p_post: np.ndarray) -> np.ndarray:
-        rows = self.design.system.tension_rows
-        rp = rows @ p_post
-        return np.sqrt(np.maximum(np.einsum("ij,ij->i", rp, rows.toarray()), 0.0))
+        # each tension row has 3 non-zeros (s_i, v_i, v_{i+1}): diag(R P R^T) in O(9 n)
+        idx, val = self._row_idx, self._row_val
+        block = p_post[idx[:, :, None], idx[:, None, :]]
+        var = np.einsum("ia,iab,ib->i", val, block, val)
+        return np.sqrt(np.maximum(var, 0.0))
 
     def step(self, t: float, y: np.ndarray, u: np.ndarray) -> EstimateSample:
         """Take one sample and return the estimate at its time.
@@ -133,9 +144,16 @@ class Estimator:
         Raises
         ------
         DataError
-            On a wrong shape, or a time not after the previous one.
+            On a wrong shape, a time that is not a finite number or not after the previous
+            one, or an infinite reading (the filter's state would never recover from it).
         """
         sysm = self.design.system
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise DataError(f"Estimator.step: time {t!r} is not a number") from None
+        if not np.isfinite(t):
+            raise DataError(f"Estimator.step: time {t!r} s is not finite")
         y = np.asarray(y, dtype=float)
         u = np.asarray(u, dtype=float)
         if y.shape != (sysm.n_outputs,):
@@ -143,6 +161,14 @@ class Estimator:
                             f"({sysm.n_outputs},): {', '.join(sysm.names)}")
         if u.shape != (2,):
             raise DataError(f"Estimator.step: u has shape {u.shape}, expected (2,) torques")
+        if np.isinf(y).any():
+            j = int(np.flatnonzero(np.isinf(y))[0])
+            raise DataError(f"Estimator.step: time {t!r} s: {sysm.names[j]} = "
+                            f"{float(y[j])!r} is infinite (use NaN for a missing sample)")
+        if np.isinf(u).any():
+            j = int(np.flatnonzero(np.isinf(u))[0])
+            raise DataError(f"Estimator.step: time {t!r} s: torque_{DRIVES[j]} = "
+                            f"{float(u[j])!r} is infinite (use NaN to hold the previous value)")
         if self._t_prev is not None:
             steps = int(round((t - self._t_prev) / sysm.dt))
             if steps < 1:
@@ -183,7 +209,8 @@ class Estimator:
         e2 = np.where(available, nu**2 / var, 0.0)
         self._ewma = np.where(available, (1 - alpha) * self._ewma + alpha * e2, self._ewma)
         same = available & (y == self._last)
-        self._run = np.where(same, self._run + 1, 0)
+        # a missing sample is no evidence that the reading changed: it keeps the run
+        self._run = np.where(same, self._run + 1, np.where(available, 0, self._run))
         self._last = np.where(available, y, self._last)
         stuck = self._noisy & (self._run >= f.flat_samples)
         drift = (t - self._t0 >= f.warmup_s) & (self._ewma > f.threshold)
@@ -356,7 +383,8 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
                        progress: bool = False) -> EstimateResult:
     """Design an observer for the data's sensors and run it.
 
-    ``kalman`` is replaced by ``kalman-tv`` when the data have missing samples.
+    ``kalman`` is replaced by ``kalman-tv`` when the data have missing samples (NaN cells
+    or absent rows).
 
     Parameters
     ----------
@@ -371,7 +399,8 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
     layout = SensorLayout(points=tuple(int(p) for p in data.points), rate=1.0 / data.dt,
                           tension_noise=layout_noise.tension_noise,
                           speed_noise=layout_noise.speed_noise)
-    if method == "kalman" and data.n_missing:
+    absent_rows = bool(np.any(np.round(np.diff(data.time) / data.dt) > 1))
+    if method == "kalman" and (data.n_missing or absent_rows):
         method = "kalman-tv"
     design = design_observer(model, layout, method=method, noise=noise)
     return estimate(design, data, faults=faults, progress=progress)

@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
 from .gains import Gain
 from .system import ObserverSystem
@@ -72,7 +71,7 @@ def initial_state(system: ObserverSystem, gain: Gain, *, time_varying: bool) -> 
 def _subset_gain(p_prior: np.ndarray, h: np.ndarray) -> np.ndarray:
     ph = p_prior @ h.T
     s = h @ ph + np.eye(h.shape[0])
-    return sla.solve(s, ph.T, assume_a="pos").T
+    return np.linalg.solve(s, ph.T).T
 
 
 def update(system: ObserverSystem, gain: Gain, state: FilterState, y: np.ndarray,
@@ -99,9 +98,10 @@ def update(system: ObserverSystem, gain: Gain, state: FilterState, y: np.ndarray
         hs = h[mask]
         ph = state.P @ hs.T
         s = hs @ ph + np.eye(hs.shape[0])
-        k = sla.solve(s, ph.T, assume_a="pos").T if hs.shape[0] else np.zeros((h.shape[1], 0))
-        ikh = np.eye(h.shape[1]) - k @ hs
-        p_post = ikh @ state.P @ ikh.T + k @ k.T
+        k = np.linalg.solve(s, ph.T).T if hs.shape[0] else np.zeros((h.shape[1], 0))
+        # Joseph form (I - K H) P (I - K H)^T + K K^T, expanded to O(N^2 p) operations
+        kph = k @ ph.T
+        p_post = state.P - kph - kph.T + k @ s @ k.T
         var = np.ones(h.shape[0])
         var[mask] = np.diag(s)
         return Update(x=state.x + k @ nu[mask], P=(p_post + p_post.T) / 2, innovation=nu,
