@@ -34,9 +34,10 @@ and the baseline cost the same per step whatever the state; ``bdf`` is adaptive 
 cost depends on the transient. ``exact`` costs the same per sample, so its window may be
 stretched (up to ``_EXACT_MAX_DURATION``) or cut to resolve its per-sample cost.
 
-Dense BLAS (the baseline; ``exact``'s norm estimates) runs on all cores, so another busy
-process slows these cases far more than its share: the report gives the CPU time other
-processes took during the run and warns when it is large.
+Multithreaded BLAS (the baseline's matrix-vector products, and some numpy/scipy internals)
+uses every core, so another busy process slows some cases far more than its share (seen
+here: ``dense_rk4`` 10x slower at ``n = 1000`` beside one busy process on two cores). The
+report gives the CPU time other processes took during the run and warns when it is large.
 
 Loops
 -----
@@ -288,7 +289,7 @@ def _loop_info(n: int, cfg: ConveyorConfig, model: ChainModel, paper: ConveyorCo
                rk4_step: float | None) -> LoopInfo:
     ss = model.steady_state()
     return LoopInfo(n=n, links_per_strand=cfg.links_per_strand,
-                    scaled=cfg.conveyor.pretension != paper.conveyor.pretension,
+                    scaled=cfg.links_per_strand > paper.links_per_strand,
                     pretension_N=cfg.conveyor.pretension,
                     rated_torque_Nm=cfg.drive.rated_torque,
                     inertia_kgm2=cfg.sprocket_head.inertia,

@@ -229,12 +229,11 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
-    method = args.observer
-    if method == "kalman" and data.n_missing:
-        print(f"{data.n_missing} samples are missing: using the time-varying Kalman filter "
-              "(kalman-tv)", file=sys.stderr)
-    res = estimate_from_data(model, data, layout_noise=cfg.sensors, method=method,
+    res = estimate_from_data(model, data, layout_noise=cfg.sensors, method=args.observer,
                              progress=not args.quiet)
+    if res.design.name != args.observer:
+        print(f"samples are missing ({data.n_missing} empty cells): used the time-varying "
+              f"Kalman filter ({res.design.name})", file=sys.stderr)
     res.write(args.out)
     faults = [n for n, f in zip(res.design.system.names, res.sensor_fault) if f]
     print(f"wrote {args.out}: {res.time.size} samples x {model.n} contact points, observer "

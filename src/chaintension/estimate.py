@@ -183,16 +183,16 @@ class Estimator:
         available = ~np.isnan(y)
         mask = available & ~self.flagged
         y_s = np.where(available, y, 0.0) / sysm.y_sigma
-        pred = sysm.H @ self._state.x + sysm.y_offset
-        upd = update(sysm, self.design.gain, self._state, y_s, mask, cache=self._cache)
+        pred = sysm.H @ self._state.x + sysm.y_offset + sysm.Du @ u
+        upd = update(sysm, self.design.gain, self._state, y_s, mask, u=u, cache=self._cache)
         self._upd = upd
         self._monitor(t, y, y_s - pred, available, upd.innovation_var)
 
         x = upd.x
-        tension = self._t_offset + sysm.tension_rows @ x
+        tension = self._t_offset + sysm.tension_rows @ x + sysm.tension_u @ u
         std = self._steady_std if upd.P is None else self._tension_std(upd.P)
         residual = np.where(available, (y_s - pred) * sysm.y_sigma, 0.0)
-        speed = sysm.H[-2:] @ x * sysm.y_sigma[-2:]
+        speed = (sysm.H[-2:] @ x + sysm.Du[-2:] @ u) * sysm.y_sigma[-2:]
         self._t_prev = t
         return EstimateSample(time=float(t), tension=tension, tension_std=std,
                               residual=residual, measured=mask, speed=speed,

@@ -75,7 +75,8 @@ def _subset_gain(p_prior: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 def update(system: ObserverSystem, gain: Gain, state: FilterState, y: np.ndarray,
-           mask: np.ndarray, *, cache: dict | None = None) -> Update:
+           mask: np.ndarray, *, u: np.ndarray | None = None,
+           cache: dict | None = None) -> Update:
     """Correct the prior with the measured rows of ``y``.
 
     Parameters
@@ -87,11 +88,15 @@ def update(system: ObserverSystem, gain: Gain, state: FilterState, y: np.ndarray
         Measurements in units of their noise (``y_raw / y_sigma``); rows outside ``mask``
         are ignored (may be NaN).
     mask : ndarray of bool, (p,)
+    u : ndarray, (2,), optional
+        Drive torques at this sample (N m per strand), for models with feedthrough.
     cache : dict, optional
         Memo of subset gains by mask, for steady gains.
     """
     h = system.H
     pred = h @ state.x + system.y_offset
+    if u is not None:
+        pred = pred + system.Du @ u
     nu = np.zeros(h.shape[0])
     nu[mask] = y[mask] - pred[mask]
     if state.P is not None:  # time-varying Kalman filter

@@ -42,7 +42,7 @@ from ..model import ChainModel
 from ..sensors import SensorLayout
 from ..statespace import state_space
 
-__all__ = ["ObserverNoise", "ObserverSystem", "observer_system", "sensor_rows",
+__all__ = ["ObserverNoise", "ObserverSystem", "observer_system", "sensor_rows", "assemble",
            "DENSE_OBSERVER_LIMIT"]
 
 #: Largest state dimension for which the dense estimation model is built.
@@ -126,6 +126,16 @@ class ObserverSystem:
         Initial scaled state: at rest, nominal pretension and resistance.
     names : tuple of str
         Measurement names (``tension_<i>``, ``speed_head``, ``speed_tail``).
+    noise : ObserverNoise
+    Du : ndarray, (p, 2)
+        Feedthrough of the torques into the (noise-scaled) measurements (static correction of
+        a modal model; zero for nodal ones).
+    tension_u : ndarray, (n_obs, 2)
+        Feedthrough of the torques into the contact tensions, N per N m.
+    pretension_row : ndarray, (N,)
+        Pretension deviation (N) as a row on the scaled state.
+    kind : str
+        ``"nodal"`` (full or lumped element model) or ``"modal"`` (truncated modes).
     """
 
     model: ChainModel
@@ -142,6 +152,10 @@ class ObserverSystem:
     x0: np.ndarray
     names: tuple[str, ...]
     noise: ObserverNoise
+    Du: np.ndarray
+    tension_u: np.ndarray
+    pretension_row: np.ndarray
+    kind: str = "nodal"
 
     @property
     def n_states(self) -> int:
@@ -151,22 +165,10 @@ class ObserverSystem:
     def n_outputs(self) -> int:
         return int(self.H.shape[0])
 
-    @property
-    def pretension_direction(self) -> np.ndarray:
-        """Scaled state direction of a unit (1 N) pretension change, shape (N,)."""
-        n = self.model.n
-        g = np.zeros(self.n_states)
-        g[:n] = 1.0
-        return g / self.scale
-
     def pretension(self, x_hat: np.ndarray) -> np.ndarray:
-        """Estimated pretension (N) from scaled states ``(..., N)``: P + mean elongation tension
-        weighted by compliance (the take-up's total elongation)."""
-        t = self.model.table
-        n = t.n
-        s = x_hat[..., :n] * self.scale[:n]
-        comp = 1.0 / t.stiffness
-        return t.pretension + (s * comp).sum(axis=-1) / comp.sum()
+        """Estimated pretension (N) from scaled states ``(..., N)``: the configured one plus the
+        compliance-weighted mean elongation tension (the take-up's total elongation)."""
+        return self.model.table.pretension + x_hat @ self.pretension_row
 
     def resistance(self, x_hat: np.ndarray) -> np.ndarray:
         """Estimated resistance multipliers ``[return, carrying]`` from states ``(..., N)``."""
@@ -223,8 +225,7 @@ def observer_system(model: ChainModel, layout: SensorLayout, *,
 
     a_hat = a * (scale[None, :] / scale[:, None])
     b_hat = b / scale[:, None]
-    h_hat = c * scale[None, :] / sigma[:, None]
-    dt = 1.0 / layout.rate
+    c_hat = c * scale[None, :]
 
     # process noise (continuous, scaled): force on each element, pretension, resistance
     qc = np.zeros((big_n, big_n))
@@ -236,21 +237,52 @@ def observer_system(model: ChainModel, layout: SensorLayout, *,
     qc += noise.pretension**2 * np.outer(g_p, g_p)
     qc[-2, -2] = qc[-1, -1] = noise.resistance**2
 
+    sel = sp.eye_array(n, format="csr")
+    d = model.difference()
+    t_rows = sp.hstack([sel, sp.diags_array(t.damping) @ d, sp.csr_array((n, 2))], format="csr")
+    t_rows = (t_rows @ sp.diags_array(scale)).tocsr()
+    comp = 1.0 / t.stiffness
+    p_row = np.zeros(big_n)
+    p_row[:n] = comp / comp.sum() * scale[:n]
+    return assemble(model, layout, a_hat=a_hat, b_hat=b_hat, c_hat=c_hat,
+                    du=np.zeros((rows.size + 2, 2)), qc_hat=qc, scale=scale, sigma=sigma,
+                    y_offset=ss.y_offset, tension_rows=t_rows, tension_u=np.zeros((n, 2)),
+                    pretension_row=p_row, noise=noise, kind="nodal")
+
+
+def assemble(model: ChainModel, layout: SensorLayout, *, a_hat: np.ndarray, b_hat: np.ndarray,
+             c_hat: np.ndarray, du: np.ndarray, qc_hat: np.ndarray, scale: np.ndarray,
+             sigma: np.ndarray, y_offset: np.ndarray, tension_rows: sp.csr_array,
+             tension_u: np.ndarray, pretension_row: np.ndarray, noise: ObserverNoise,
+             kind: str) -> ObserverSystem:
+    """Discretise a scaled continuous estimation model (shared by nodal and modal builds).
+
+    The last two states must be the resistance multipliers (initial value 1).
+
+    Parameters
+    ----------
+    a_hat, b_hat, c_hat, qc_hat : ndarray
+        ``A``, ``B`` (torques), ``C`` (raw output units) and the process-noise intensity, all
+        on the scaled state; shapes (N, N), (N, 2), (p, N), (N, N).
+    du : ndarray, (p, 2)
+        Torque feedthrough in raw output units.
+    sigma : ndarray, (p,)
+        Measurement noise, raw units; outputs are divided by it.
+    """
+    big_n = a_hat.shape[0]
+    dt = 1.0 / layout.rate
     # Van Loan: Phi and Qd from one exponential; Gamma from another
-    vl = sla.expm(np.block([[-a_hat, qc], [np.zeros_like(a_hat), a_hat.T]]) * dt)
+    vl = sla.expm(np.block([[-a_hat, qc_hat], [np.zeros_like(a_hat), a_hat.T]]) * dt)
     phi = vl[big_n:, big_n:].T
     qd = phi @ vl[:big_n, big_n:]
     qd = (qd + qd.T) / 2
     zb = sla.expm(np.block([[a_hat, b_hat], [np.zeros((2, big_n + 2))]]) * dt)
     gamma = zb[:big_n, big_n:]
-
-    sel = sp.eye_array(n, format="csr")
-    d = model.difference()
-    t_rows = sp.hstack([sel, sp.diags_array(t.damping) @ d, sp.csr_array((n, 2))], format="csr")
-    t_rows = (t_rows @ sp.diags_array(scale)).tocsr()
     x0 = np.zeros(big_n)
-    x0[-2:] = 1.0
+    x0[-2:] = 1.0 / scale[-2:]
     names = tuple([f"tension_{p}" for p in layout.points] + ["speed_head", "speed_tail"])
-    return ObserverSystem(model=model, layout=layout, dt=dt, Phi=phi, Gamma=gamma, H=h_hat,
-                          y_offset=ss.y_offset / sigma, y_sigma=sigma, Qd=qd,
-                          tension_rows=t_rows, scale=scale, x0=x0, names=names, noise=noise)
+    return ObserverSystem(model=model, layout=layout, dt=dt, Phi=phi, Gamma=gamma,
+                          H=c_hat / sigma[:, None], y_offset=y_offset / sigma, y_sigma=sigma,
+                          Qd=qd, tension_rows=tension_rows, scale=scale, x0=x0, names=names,
+                          noise=noise, Du=du / sigma[:, None], tension_u=tension_u,
+                          pretension_row=pretension_row, kind=kind)
