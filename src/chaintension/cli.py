@@ -305,6 +305,37 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+@command("reproduce")
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .model import build_model
+    from .report import write_report
+    from .study import StudySettings, run_study
+
+    if args.config is None and args.preset is None:
+        args.preset = "paper"
+    cfg = _config(args)
+    settings = StudySettings(truth=args.truth, q=args.q or 8, duration=args.duration,
+                             seed=args.seed, I0s=tuple(args.I0s))
+    model = build_model(cfg)
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    result = run_study(model, settings, progress=say)
+    source = f"--preset {args.preset}" if args.preset else args.config
+    cmd = (f"chaintension reproduce {source} --truth {args.truth} --q {settings.q} "
+           f"--out {args.out}")
+    path = write_report(result, args.out, command=cmd)
+    from .report import markdown_table
+
+    print(markdown_table(result.table[["I0", "N_prime", "M0", "q", "method", "rms_N",
+                                       "rms_relative", "max_error_N", "design_s",
+                                       "run_s_per_sim_s"]]))
+    print(f"wrote {path} (figures, table.csv, table.md, truth.nc) in {result.wall_s:.1f} s")
+    return 0
+
+
 def _window(text: str) -> list[float]:
     try:
         a, b = (float(x) for x in text.split(","))
@@ -386,6 +417,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--I0", type=_positive_int, default=1,
                    help="observer model lumps I0 links per element")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("reproduce", help="the paper's study: reduced observers for I0 = 1..9")
+    _add_source(p)
+    p.add_argument("--truth", default="lumped", help="truth plant: lumped (default), linear, "
+                   "or prototype once the virtual prototype exists")
+    p.add_argument("--q", type=_positive_int, default=None, help="tension sensors (default 8)")
+    p.add_argument("--out", default="results", help="output folder (default results/)")
+    p.add_argument("--duration", type=_positive_float, default=5.0, help="s")
+    p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
+    p.add_argument("--I0s", type=_int_list, default=[1, 2, 3, 4, 6, 8, 9],
+                   help="lumping factors, e.g. 1,2,3,4,6,8,9")
+    p.add_argument("--quiet", action="store_true")
 
     p = sub.add_parser("evaluate", help="RMS error of an estimate against a truth run")
     p.add_argument("estimate", help="estimate netCDF")

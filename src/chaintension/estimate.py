@@ -108,6 +108,7 @@ class Estimator:
         rows.sort_indices()
         counts = np.diff(rows.indptr)
         width = int(counts.max())
+        self._rows_dense = rows.toarray() if width > 8 else None
         self._row_idx = np.zeros((rows.shape[0], width), dtype=int)
         self._row_val = np.zeros((rows.shape[0], width))
         for i in range(rows.shape[0]):
@@ -121,7 +122,10 @@ class Estimator:
         self._rows = rows
 
     def _tension_std(self, p_post: np.ndarray) -> np.ndarray:
-        # each tension row has 3 non-zeros (s_i, v_i, v_{i+1}): diag(R P R^T) in O(9 n)
+        if self._rows_dense is not None:  # modal models: every row is dense
+            var = np.einsum("ij,ij->i", self._rows_dense @ p_post, self._rows_dense)
+            return np.sqrt(np.maximum(var, 0.0))
+        # each nodal tension row has 3 non-zeros (s_i, v_i, v_{i+1}): diag(R P R^T) in O(9 n)
         idx, val = self._row_idx, self._row_val
         block = p_post[idx[:, :, None], idx[:, None, :]]
         var = np.einsum("ia,iab,ib->i", val, block, val)

@@ -59,7 +59,8 @@ class ObserverDesign:
 
 
 def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "kalman",
-                    noise: ObserverNoise | None = None) -> ObserverDesign:
+                    noise: ObserverNoise | None = None,
+                    modes: int | None = None) -> ObserverDesign:
     """Design an observer of ``model`` (full or lumped) for a sensor layout.
 
     Parameters
@@ -70,6 +71,9 @@ def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "k
     method : str
         A key of :data:`OBSERVERS`.
     noise : ObserverNoise, optional
+    modes : int, optional
+        Build a modal observer of ``model`` keeping this many flexible modes
+        (:func:`chaintension.observe.modal.modal_observer_system`) instead of the nodal one.
 
     Raises
     ------
@@ -82,7 +86,12 @@ def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "k
     import time
 
     t0 = time.perf_counter()
-    system = observer_system(model, layout, noise=noise)
+    if modes is None:
+        system = observer_system(model, layout, noise=noise)
+    else:
+        from .modal import modal_observer_system
+
+        system = modal_observer_system(model, layout, modes=modes, noise=noise)
     m = OBSERVERS[method]
     gain = m.design(system)
     from dataclasses import replace

@@ -1,0 +1,148 @@
+"""A reduced observer by modal truncation with a static correction (beyond the paper).
+
+The paper reduces its observer by merging links (:meth:`ChainModel.lumped`). The other
+classical reduction keeps the lowest modes of the *full* model and represents the rest by
+their quasi-static response (residual flexibility, "static correction"). At equal order it
+tells which reduction estimates better.
+
+With torque inputs the chain's damping is stiffness-proportional, so the undamped,
+mass-normalised modes ``K phi_j = omega_j**2 M phi_j`` decouple it exactly:
+
+.. math::
+
+    \\ddot\\eta_j + \\beta \\omega_j^2 \\dot\\eta_j + \\omega_j^2 \\eta_j = \\phi_j^T f,
+    \\qquad f = B_u \\tau - W_{ret} w_{ret} - W_{car} w_{car}.
+
+State (``N = 2 r + 4``): the uniform elongation tension ``e`` (the pretension change), the
+rigid-body velocity ``eta_0'``, ``(omega_j eta_j, eta_j')`` for the ``r`` lowest flexible
+modes, and the two resistance multipliers: the same order as a lumped model with
+``N' = r + 1`` elements. Tension at contact ``i``:
+
+.. math::
+
+    T_i = P + e + \\sum_{j \\le r} (k D \\phi_j)_i \\eta_j + (c D \\phi_j)_i \\dot\\eta_j
+          + \\sum_{j > r} (k D \\phi_j)_i \\, \\phi_j^T f / \\omega_j^2 .
+
+The last sum (the static correction) makes the tension depend instantly on the torques
+(a feedthrough) and on the resistance states. The modes come from a dense symmetric
+eigensolve of the full model (``O(n**3)``, fine up to a few thousand elements).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ModelError
+from ..model import ChainModel
+from ..observability import _modes
+from ..sensors import SensorLayout
+from .system import ObserverNoise, ObserverSystem, _measurement_sigma, assemble, sensor_rows
+
+__all__ = ["modal_observer_system"]
+
+
+def modal_observer_system(model: ChainModel, layout: SensorLayout, *, modes: int,
+                          noise: ObserverNoise | None = None,
+                          static_correction: bool = True) -> ObserverSystem:
+    """Estimation model of ``model`` truncated to its ``modes`` lowest flexible modes.
+
+    Parameters
+    ----------
+    model : ChainModel
+        The full (or any nodal) model whose modes are kept.
+    layout : SensorLayout
+    modes : int
+        Flexible modes kept, ``1 .. n - 1``; ``n - 1`` keeps all (equal to the nodal model).
+    noise : ObserverNoise, optional
+    static_correction : bool
+        Add the truncated modes' quasi-static response (default ``True``).
+
+    Returns
+    -------
+    ObserverSystem
+        ``2 modes + 4`` states, ``kind = "modal"``.
+
+    Raises
+    ------
+    ModelError
+        If ``modes`` is out of range or the model has drive damping in its modes' way
+        (never: the observer's drives are torque inputs).
+    """
+    noise = noise or ObserverNoise()
+    t = model.table
+    n = t.n
+    if isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or not 1 <= modes <= n - 1:
+        raise ModelError(f"modes = {modes!r}: expected an integer in 1..{n - 1}")
+    beta = t.damping / t.stiffness
+    if np.ptp(beta) > 1e-12 * max(beta.max(), 1e-300):
+        raise ModelError("modal observer needs stiffness-proportional damping (c = beta k)")
+    beta = float(beta[0])
+    layout.check_loop(t.element_group.size)
+    rows = sensor_rows(model, layout)
+    sigma = _measurement_sigma(model, layout, rows)
+
+    omega, phi = _modes(model)
+    order = np.argsort(omega)
+    omega, phi = omega[order], phi[:, order]
+    keep = np.arange(1, modes + 1)
+    rest = np.arange(modes + 1, n)
+    w_k = omega[keep]
+    dphi = np.roll(phi, -1, axis=0) - phi
+    kd = t.stiffness[:, None] * dphi  # (n, n): tension per unit modal coordinate
+    cd = t.damping[:, None] * dphi
+
+    f_tau = model.drive_input_matrix().toarray()  # (n, 2)
+    f_w = -model.strand_resistance()  # (n, 2): force per unit resistance multiplier
+    big_n = 2 * modes + 4
+    ie, i0 = 0, 1
+    ieta = 2 + 2 * np.arange(modes)
+    idot = ieta + 1
+    iw = np.array([big_n - 2, big_n - 1])
+
+    a = np.zeros((big_n, big_n))
+    b = np.zeros((big_n, 2))
+    a[ieta, idot] = w_k
+    a[idot, ieta] = -w_k
+    a[idot, idot] = -beta * w_k**2
+    # modal forces of the torques and of the resistance states
+    a[i0, iw] = phi[:, 0] @ f_w
+    b[i0] = phi[:, 0] @ f_tau
+    a[np.ix_(idot, iw)] = phi[:, keep].T @ f_w
+    b[idot] = phi[:, keep].T @ f_tau
+
+    # the state is energy-normalised by construction; e_hat = e / scale_e
+    scale_e = 1.0 / np.sqrt(float((1.0 / t.stiffness).sum()))
+
+    # tension at every contact point, on the scaled state
+    t_rows = np.zeros((n, big_n))
+    t_rows[:, ie] = scale_e
+    t_rows[:, ieta] = kd[:, keep] / w_k
+    t_rows[:, idot] = cd[:, keep]
+    t_u = np.zeros((n, 2))
+    if static_correction and rest.size:
+        g = (kd[:, rest] / omega[rest] ** 2) @ phi[:, rest].T  # (n, n) residual flexibility
+        t_u = g @ f_tau
+        t_rows[:, iw] = g @ f_w
+    spr = model.sprocket_rows()
+    r = t.radii
+    c = np.zeros((rows.size + 2, big_n))
+    c[:rows.size] = t_rows[rows]
+    c[rows.size:, i0] = phi[spr, 0] / r
+    c[rows.size:, idot] = phi[spr][:, keep] / r[:, None]
+    du = np.vstack([t_u[rows], np.zeros((2, 2))])
+    y_offset = np.concatenate([np.full(rows.size, t.pretension), np.zeros(2)])
+
+    qc = np.zeros((big_n, big_n))
+    f_var = noise.force**2 * t.I0
+    dots = np.concatenate([[i0], idot])
+    modal = phi[:, np.concatenate([[0], keep])]
+    qc[np.ix_(dots, dots)] = f_var * modal.T @ modal
+    qc[ie, ie] = (noise.pretension / scale_e) ** 2  # d e_hat = d e / scale_e
+    qc[iw, iw] = noise.resistance**2
+
+    p_row = np.zeros(big_n)
+    p_row[ie] = scale_e
+    return assemble(model, layout, a_hat=a, b_hat=b, c_hat=c, du=du, qc_hat=qc,
+                    scale=np.ones(big_n), sigma=sigma, y_offset=y_offset, tension_rows=sp.csr_array(t_rows),
+                    tension_u=t_u, pretension_row=p_row, noise=noise, kind="modal")

@@ -1,0 +1,139 @@
+"""The dimension-minimized observer, the modal reduction, interpolation and the study."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from chaintension.cli import main
+from chaintension.config import load_preset
+from chaintension.errors import SimulationError
+from chaintension.estimate import estimate
+from chaintension.model import build_model
+from chaintension.observability import observability, q_min
+from chaintension.observe import ObserverError, design_observer
+from chaintension.observe.system import observer_system
+from chaintension.report import findings, markdown_table
+from chaintension.resolution import interpolation_matrix, to_full_resolution
+from chaintension.sensors import SensorLayout, equal_interval_points, synthesize
+from chaintension.simulate import simulate
+from chaintension.study import TABLE_COLUMNS, StudySettings, run_study
+
+
+@pytest.fixture(scope="module")
+def full():
+    return build_model(load_preset("paper"))
+
+
+@pytest.fixture(scope="module")
+def truth(full):
+    return simulate(full, duration=2.0, plant="lumped", solver="bdf").to_xarray()
+
+
+def _layout(model, q):
+    pts = model.table.contact_origin[equal_interval_points(model.n, q)]
+    return SensorLayout(points=tuple(int(p) for p in pts))
+
+
+def test_I0_one_is_exactly_the_full_order_observer(full):
+    lay = _layout(full, 8)
+    a = design_observer(full.lumped(1), lay)
+    b = design_observer(full, lay)
+    np.testing.assert_array_equal(a.gain.K, b.gain.K)
+    np.testing.assert_array_equal(a.system.Phi, b.system.Phi)
+
+
+def test_modal_observer_with_all_modes_equals_the_full_one(full, truth):
+    lay = _layout(full, 8)
+    data = synthesize(truth, lay, rng=np.random.default_rng(0))
+    nodal = estimate(design_observer(full, lay), data)
+    modal = estimate(design_observer(full, lay, modes=full.n - 1), data)
+    span = np.ptp(nodal.tension)
+    assert np.max(np.abs(modal.tension - nodal.tension)) < 1e-6 * span
+    np.testing.assert_allclose(modal.tension_std, nodal.tension_std, rtol=1e-5)
+    # a truncated one has the lumped order and still estimates sensibly
+    red = full.lumped(6)
+    lay6 = _layout(red, 8)
+    trunc = design_observer(full, lay6, modes=red.n - 1)
+    assert trunc.system.n_states == observer_system(red, lay6).n_states == 2 * red.n + 2
+    with pytest.raises(Exception, match="modes = 0"):
+        design_observer(full, lay, modes=0)
+
+
+@pytest.mark.parametrize("I0", [2, 4, 9])
+def test_q_min_agrees_with_the_observability_test_and_the_riccati_solver(full, I0):
+    red = full.lumped(I0)
+    qm = q_min(red, _layout(red, 1))
+    assert qm is not None
+    assert observability(red, _layout(red, qm)).observable
+    design_observer(red, _layout(red, qm))
+    if qm > 1:
+        assert not observability(red, _layout(red, qm - 1)).observable
+        with pytest.raises(ObserverError):
+            design_observer(red, _layout(red, qm - 1))
+
+
+def test_interpolation_follows_the_steady_slope(full):
+    red = full.lumped(4)
+    pts = red.table.contact_origin
+    ss = full.steady_state().tension
+    w = interpolation_matrix(full, pts)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0)
+    # a lumped estimate equal to the steady state at retained points interpolates exactly
+    times = np.array([0.0, 0.1])
+    ds = xr.Dataset({"tension": (("time", "contact_point"), np.tile(ss[pts], (2, 1))),
+                     "tension_std": (("time", "contact_point"), np.ones((2, pts.size)))},
+                    coords={"time": times, "contact_point": pts,
+                            "position": ("contact_point", full.table.contact_position[pts]),
+                            "strand": ("contact_point", full.table.contact_strand[pts])})
+    out = to_full_resolution(ds, full)
+    np.testing.assert_allclose(out["tension"].values[0], ss, rtol=1e-12)
+    assert out["retained"].values.sum() == pts.size
+    with pytest.raises(Exception, match="both ends"):
+        interpolation_matrix(full, pts[1:])
+
+
+def test_study_table_and_report(full, tmp_path):
+    settings = StudySettings(I0s=(1, 4, 9), duration=4.2, q=8)
+    res = run_study(full, settings)
+    tab = res.table
+    assert list(tab.columns) == TABLE_COLUMNS
+    assert len(tab) == 3 * 2
+    assert set(zip(tab["I0"], tab["method"])) == {(i, m) for i in (1, 4, 9)
+                                                   for m in ("lumped", "modal")}
+    num = tab.drop(columns=["method"]).to_numpy(dtype=float)
+    assert np.isfinite(num).all()
+    assert (tab["rms_relative"] < 0.02).all()
+    np.testing.assert_array_equal(tab["M0"], 2 * tab["N_prime"])
+    # I0 = 1: both reductions are the full observer
+    one = tab[tab["I0"] == 1].set_index("method")["rms_N"]
+    assert one["lumped"] == pytest.approx(one["modal"], rel=1e-6)
+    lines = findings(res)
+    assert any("rises along both strands" in s for s in lines)
+    assert markdown_table(tab).count("\n") == len(tab) + 1
+    from chaintension.report import write_report
+
+    path = write_report(res, tmp_path)
+    for f in ("report.md", "table.csv", "table.md", "surfaces.png", "trajectories.png",
+              "rms_cost.png", "drives.png"):
+        assert (tmp_path / f).exists(), f
+    assert "![RMS and cost" in path.read_text()
+
+
+def test_study_settings_validation(full):
+    with pytest.raises(SimulationError, match="prototype"):
+        StudySettings(truth="prototype")
+    with pytest.raises(SimulationError, match="unknown reduction"):
+        StudySettings(methods=("bogus",))
+    with pytest.raises(SimulationError, match="ends after"):
+        StudySettings(duration=2.0)
+    with pytest.raises(Exception, match="I0 = 5 does not divide"):
+        run_study(full, StudySettings(I0s=(5,)))
+
+
+def test_reproduce_cli_prototype_is_a_clear_error(capsys, tmp_path):
+    rc = main(["reproduce", "--truth", "prototype", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and "prototype" in err[0] and "Traceback" not in err[0]
