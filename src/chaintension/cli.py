@@ -336,6 +336,29 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+@command("bench")
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench, scaling
+
+    if args.config is None and args.preset is None:
+        args.preset = "face-300"
+    cfg = _config(args)
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    out = run_bench(cfg, q=args.q, duration=args.duration, budget_s=args.budget_s,
+                    baseline_sizes=tuple(args.baseline_sizes), say=say)
+    if args.scaling:
+        out["scaling"] = scaling(cfg, sizes=tuple(args.scaling), say=say)
+    if args.json:
+        print(json.dumps(out, default=float))
+    else:
+        print(json.dumps(out, indent=2, default=float))
+    return 0
+
+
 def _window(text: str) -> list[float]:
     try:
         a, b = (float(x) for x in text.split(","))
@@ -428,6 +451,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
     p.add_argument("--I0s", type=_int_list, default=[1, 2, 3, 4, 6, 8, 9],
                    help="lumping factors, e.g. 1,2,3,4,6,8,9")
+    p.add_argument("--quiet", action="store_true")
+
+    p = sub.add_parser("bench", help="whole-face estimation benchmark against the dense "
+                       "baseline")
+    _add_source(p)
+    p.add_argument("--q", type=_positive_int, default=16)
+    p.add_argument("--duration", type=_positive_float, default=None,
+                   help="truth duration, s (default ramp + 2)")
+    p.add_argument("--budget-s", type=_positive_float, default=300.0,
+                   help="time limit per measured run, s")
+    p.add_argument("--baseline-sizes", type=_int_list, default=[146, 246, 402],
+                   help="loop sizes n for the dense baseline")
+    p.add_argument("--scaling", type=_int_list, default=None,
+                   help="also time a step at these n, e.g. 500,2000,8000,16000")
+    p.add_argument("--json", action="store_true", help="one line of JSON")
     p.add_argument("--quiet", action="store_true")
 
     p = sub.add_parser("evaluate", help="RMS error of an estimate against a truth run")

@@ -354,6 +354,94 @@ def estimate(design: ObserverDesign, data: SensorData, *, faults: FaultSettings 
     EstimateResult
     """
     _check_data(design, data)
+    faults = faults or FaultSettings()
+    if not design.time_varying and _regular_and_complete(design, data):
+        t0 = _time.perf_counter()
+        fast = _steady_batch(design, data, faults)
+        if fast is not None:
+            return fast(_time.perf_counter() - t0)
+    return _streaming_batch(design, data, faults, progress)
+
+
+def _regular_and_complete(design: ObserverDesign, data: SensorData) -> bool:
+    steps = np.diff(data.time) / design.system.dt
+    return bool(np.all(np.abs(steps - 1) < 1e-6) and not np.isnan(data.measurements).any()
+                and np.isfinite(data.torque).all())
+
+
+def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSettings):
+    """The steady-gain filter over complete, regular data, vectorised.
+
+    The prior obeys the LTI recursion ``x_{k+1} = Phi (I - K H) x_k + c_k`` with ``c_k``
+    computed for all samples in one product, so the loop is one ``N x N`` matrix-vector
+    product per sample; innovations, posteriors and the tension at every contact point then
+    come from matrix products over all samples (``O(T N n)`` in BLAS, chunked). The fault
+    monitor runs on the innovations afterwards with the same rules as :class:`Estimator`;
+    if it would flag a channel, ``None`` is returned and the streaming path (which drops
+    the channel from then on) takes over. Same numbers as :class:`Estimator` otherwise.
+    """
+    from scipy.signal import lfilter
+
+    s, g = design.system, design.gain
+    n_t = data.time.size
+    y = data.measurements / s.y_sigma
+    u = data.torque
+    resid_in = y - s.y_offset - u @ s.Du.T  # innovation = resid_in - H x_prior
+    phik = s.Phi @ g.K
+    a_f = s.Phi - phik @ s.H
+    c = resid_in @ phik.T + u @ s.Gamma.T
+    prior = np.empty((n_t, s.n_states))
+    x = s.x0.copy()
+    for k in range(n_t):
+        prior[k] = x
+        x = a_f @ x + c[k]
+    nu = resid_in - prior @ s.H.T
+    post = prior + nu @ g.K.T
+
+    if faults.enabled:
+        var = np.einsum("ij,jk,ik->i", s.H, g.P_prior, s.H) + 1.0
+        alpha = min(1.0, s.dt / faults.window_s)
+        ewma = lfilter([alpha], [1.0, alpha - 1.0], nu**2 / var, axis=0)
+        late = (data.time - data.time[0]) >= faults.warmup_s
+        raw = data.measurements
+        same = np.vstack([np.zeros((1, raw.shape[1]), bool), raw[1:] == raw[:-1]])
+        # run length of equal consecutive readings
+        idx = np.where(~same, np.arange(n_t)[:, None], 0)
+        run = np.arange(n_t)[:, None] - np.maximum.accumulate(idx, axis=0)
+        noisy = np.concatenate([np.full(s.n_outputs - 2, s.layout.tension_noise),
+                                np.full(2, s.layout.speed_noise)]) > 0
+        if ((ewma > faults.threshold) & late[:, None]).any() or (
+                (run >= faults.flat_samples) & noisy).any():
+            return None
+
+    rows = s.tension_rows
+    n_obs = rows.shape[0]
+    dense = rows.nnz > 0.1 * rows.shape[0] * rows.shape[1]
+    rows_t = rows.toarray().T if dense else None  # modal rows are dense: use BLAS
+    tension = np.empty((n_t, n_obs))
+    chunk = max(1, int(2e7 // max(n_obs, 1)))
+    for a in range(0, n_t, chunk):
+        b = min(n_t, a + chunk)
+        part = post[a:b] @ rows_t if dense else (rows @ post[a:b].T).T
+        tension[a:b] = part + u[a:b] @ s.tension_u.T
+    tension += s.model.table.pretension
+    std = np.broadcast_to(Estimator(design, faults=faults)._steady_std, (n_t, n_obs))
+    residual = nu * s.y_sigma
+    speed = (post @ s.H[-2:].T + u @ s.Du[-2:].T) * s.y_sigma[-2:]
+
+    def finish(run_s: float) -> EstimateResult:
+        return EstimateResult(design=design, time=data.time.copy(), tension=tension,
+                              tension_std=std, residual=residual,
+                              measured=np.ones((n_t, s.n_outputs), bool), speed=speed,
+                              pretension=s.pretension(post), resistance=s.resistance(post),
+                              sensor_fault=np.zeros(s.n_outputs, bool),
+                              fault_time=np.full(s.n_outputs, -1.0), run_s=run_s)
+
+    return finish
+
+
+def _streaming_batch(design: ObserverDesign, data: SensorData, faults: FaultSettings,
+                     progress: bool) -> EstimateResult:
     est = Estimator(design, faults=faults)
     y_all = data.measurements
     n_t = data.time.size

@@ -16,7 +16,8 @@ import scipy.sparse.linalg as spla
 from .errors import ModelError
 from .model import ChainModel
 
-__all__ = ["natural_frequencies", "max_angular_frequency", "damped_spectrum_bound"]
+__all__ = ["natural_frequencies", "max_angular_frequency", "damped_spectrum_bound",
+           "lowest_modes", "static_elongation"]
 
 
 def _symmetric_stiffness(model: ChainModel) -> sp.csc_array:
@@ -95,3 +96,57 @@ def damped_spectrum_bound(model: ChainModel, *, extra_real: np.ndarray | None = 
     if extra_real is not None:
         lam = np.concatenate([lam, -np.abs(np.asarray(extra_real, dtype=float))])
     return lam
+
+
+def lowest_modes(model: ChainModel, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``count + 1`` lowest undamped modes, rigid mode first, mass-normalised.
+
+    Dense ``eigh`` for small models (``n <= 400``), else ARPACK in shift-invert mode about a
+    small negative shift (sparse LU of the banded cyclic matrix: ``O(n)`` memory).
+
+    Returns
+    -------
+    omega : ndarray, (count + 1,), rad/s
+    phi : ndarray, (n, count + 1)
+        ``phi.T M phi = I``.
+    """
+    n = model.n
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= n - 1:
+        raise ModelError(f"count = {count!r}: expected an integer in 1..{n - 1}")
+    m = model.table.mass
+    ks = _symmetric_stiffness(model)
+    k = count + 1
+    if n <= 400 or k >= n - 1:
+        lam, vec = np.linalg.eigh(ks.toarray())
+        lam, vec = lam[:k], vec[:, :k]
+    else:
+        scale = float(np.median(model.table.stiffness / model.table.mass))
+        sigma = -1e-2 * scale * (np.pi / n) ** 2
+        lam, vec = spla.eigsh(ks, k=k, sigma=sigma, which="LM")
+        order = np.argsort(lam)
+        lam, vec = lam[order], vec[:, order]
+    return np.sqrt(np.clip(lam, 0.0, None)), vec / np.sqrt(m)[:, None]
+
+
+def static_elongation(model: ChainModel, forces: np.ndarray) -> np.ndarray:
+    """Static contact elongations ``D x`` under element forces, with inertia relief.
+
+    Solves ``K x = f - M 1 (1^T f) / (1^T M 1)`` (the net force accelerates the loop as a
+    rigid body; the rest deforms it) by sparse LU with element 0 held (positions are defined
+    up to a rigid shift, elongations are not).
+
+    Parameters
+    ----------
+    forces : ndarray, (n, m), N
+
+    Returns
+    -------
+    ndarray, (n, m), m: elongation of every contact point per load case.
+    """
+    f = np.atleast_2d(np.asarray(forces, dtype=float).T).T
+    m = model.table.mass
+    relieved = f - np.outer(m, f.sum(axis=0)) / m.sum()
+    k = model.stiffness_matrix().tocsc()
+    x = np.zeros_like(relieved)
+    x[1:] = spla.splu(k[1:, 1:]).solve(relieved[1:])
+    return model.difference() @ x

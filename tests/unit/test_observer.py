@@ -97,7 +97,7 @@ def test_steady_kalman_gain_is_the_limit_of_the_time_varying_filter(small):
     state = dataclasses.replace(initial_state(sysm, gain, time_varying=True), P=p)
     mask = np.ones(sysm.n_outputs, dtype=bool)
     y = np.zeros(sysm.n_outputs)
-    for _ in range(6000):
+    for _ in range(20000):
         upd = update(sysm, gain, state, y, mask)
         state = predict(sysm, upd, np.zeros(2))
     k_tv = np.linalg.solve(sysm.H @ state.P @ sysm.H.T + np.eye(sysm.n_outputs),

@@ -24,8 +24,10 @@ modes, and the two resistance multipliers: the same order as a lumped model with
           + \\sum_{j > r} (k D \\phi_j)_i \\, \\phi_j^T f / \\omega_j^2 .
 
 The last sum (the static correction) makes the tension depend instantly on the torques
-(a feedthrough) and on the resistance states. The modes come from a dense symmetric
-eigensolve of the full model (``O(n**3)``, fine up to a few thousand elements).
+(a feedthrough) and on the resistance states. The kept modes come from a sparse
+shift-invert eigensolve and the correction from one sparse static solve per load case, so
+nothing ``n x n`` is built: this is the large-scale observer (whole faces at link
+resolution), its cost set by the number of kept modes, not by ``n``.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ import scipy.sparse as sp
 
 from ..errors import ModelError
 from ..model import ChainModel
-from ..observability import _modes
+from ..modes import lowest_modes, static_elongation
 from ..sensors import SensorLayout
 from .system import ObserverNoise, ObserverSystem, _measurement_sigma, assemble, sensor_rows
 
@@ -82,14 +84,11 @@ def modal_observer_system(model: ChainModel, layout: SensorLayout, *, modes: int
     rows = sensor_rows(model, layout)
     sigma = _measurement_sigma(model, layout, rows)
 
-    omega, phi = _modes(model)
-    order = np.argsort(omega)
-    omega, phi = omega[order], phi[:, order]
+    omega, phi = lowest_modes(model, modes)  # rigid mode first; sparse for large n
     keep = np.arange(1, modes + 1)
-    rest = np.arange(modes + 1, n)
     w_k = omega[keep]
     dphi = np.roll(phi, -1, axis=0) - phi
-    kd = t.stiffness[:, None] * dphi  # (n, n): tension per unit modal coordinate
+    kd = t.stiffness[:, None] * dphi  # (n, r + 1): tension per unit modal coordinate
     cd = t.damping[:, None] * dphi
 
     f_tau = model.drive_input_matrix().toarray()  # (n, 2)
@@ -120,10 +119,15 @@ def modal_observer_system(model: ChainModel, layout: SensorLayout, *, modes: int
     t_rows[:, ieta] = kd[:, keep] / w_k
     t_rows[:, idot] = cd[:, keep]
     t_u = np.zeros((n, 2))
-    if static_correction and rest.size:
-        g = (kd[:, rest] / omega[rest] ** 2) @ phi[:, rest].T  # (n, n) residual flexibility
-        t_u = g @ f_tau
-        t_rows[:, iw] = g @ f_w
+    if static_correction and modes < n - 1:
+        # residual flexibility of the truncated modes on the 4 load cases, without an n x n
+        # matrix: the full static response (sparse solve) minus the kept modes' share
+        loads = np.hstack([f_tau, f_w])
+        full_static = t.stiffness[:, None] * static_elongation(model, loads)
+        kept = (kd[:, keep] / w_k**2) @ (phi[:, keep].T @ loads)
+        corr = full_static - kept
+        t_u = corr[:, :2]
+        t_rows[:, iw] = corr[:, 2:]
     spr = model.sprocket_rows()
     r = t.radii
     c = np.zeros((rows.size + 2, big_n))

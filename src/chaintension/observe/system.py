@@ -65,7 +65,7 @@ class ObserverNoise:
         Random-walk intensity of each strand's resistance multiplier.
     """
 
-    force: float = 5.0
+    force: float = 20.0
     pretension: float = 200.0
     resistance: float = 0.05
 

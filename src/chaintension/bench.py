@@ -1,0 +1,222 @@
+"""Whole-face estimation benchmark: the large-scale observer against the dense baseline.
+
+The large-scale observer is the modal Kalman filter of :mod:`chaintension.observe.modal`:
+the lowest modes of the full link-resolution model (sparse shift-invert eigensolve), a
+static correction for the rest (sparse solves), a dense Riccati solve only on the kept
+modal states, and a batch estimator whose per-sample loop is on those states; the tension
+at every link is reconstructed by one matrix product over all samples. Design cost is
+``O(n r)`` plus ``O(r**3)``; estimation ``O(r**2)`` per sample plus ``O(n r)`` for the
+reconstruction, so it is linear in ``n`` at fixed ``r``.
+
+The baseline is the dense full-order steady-state Kalman filter of the same model
+(``scipy.linalg.solve_discrete_are`` on ``2 n + 2`` states, ``O(n**3)``), measured at the
+largest sizes that finish within the time budget, with python-control's ``dlqe`` timed
+beside it where installed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import resource
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from .config import ConveyorConfig
+from .errors import SimulationError
+from .estimate import estimate
+from .evaluate import rms_error
+from .model import ChainModel, build_model
+from .observe import design_observer
+from .sensors import SensorData, SensorLayout, equal_interval_points, synthesize
+from .simulate import simulate
+
+__all__ = ["default_modes", "run_bench", "scaling", "sprocket_mask"]
+
+
+def default_modes(model: ChainModel, rate: float, *, cap: int = 160) -> int:
+    """Kept modes: those below a tenth of the sample rate, at least 24, at most ``cap``."""
+    t = model.table
+    c = float(np.sqrt(np.median(t.stiffness / t.mass)))  # links per second
+    spacing_hz = c * (t.loop_length / t.n) / t.loop_length  # first-mode spacing ~ c / L
+    count = int(0.1 * rate / spacing_hz)
+    return int(min(model.n - 1, max(24, min(cap, count))))
+
+
+def sprocket_mask(model: ChainModel, distance: float) -> np.ndarray:
+    """True for contact points farther than ``distance`` (m, along the loop) from both
+    sprockets."""
+    t = model.table
+    pos = t.contact_position
+    head = np.minimum(pos, t.loop_length - pos)
+    tail_pos = t.element_position[t.tail_index]
+    return (head > distance) & (np.abs(pos - tail_pos) > distance + np.pi * t.tail_radius / 2)
+
+
+def _sized(cfg: ConveyorConfig, n: int) -> ConveyorConfig:
+    ns = (n - 2) // 2
+    return cfg.replace(conveyor=dataclasses.replace(cfg.conveyor,
+                                                    centre_distance=ns * cfg.chain.pitch))
+
+
+def _layout(model: ChainModel, q: int, cfg: ConveyorConfig) -> SensorLayout:
+    pts = equal_interval_points(model.n, q)
+    s = cfg.sensors
+    return SensorLayout(points=tuple(int(p) for p in pts), rate=s.rate,
+                        tension_noise=s.tension_noise, speed_noise=s.speed_noise)
+
+
+def _measure(fn: Callable[[], dict], queue) -> None:  # runs in a child process
+    out = fn()
+    out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    queue.put(out)
+
+
+def _in_child(fn: Callable[[], dict], timeout: float) -> dict | None:
+    """Run ``fn`` in a fresh process (its own peak memory); None if it overruns."""
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=_measure, args=(fn, q))
+    p.start()
+    try:
+        out = q.get(timeout=timeout)
+    except Exception:  # noqa: BLE001 - queue.Empty: the budget ran out
+        out = None
+    p.join(timeout=5)
+    if p.is_alive():
+        p.kill()
+    return out
+
+
+def _observer_run(model: ChainModel, data: SensorData, layout: SensorLayout, truth,
+                  modes: int | None, window, away: np.ndarray) -> Callable[[], dict]:
+    def run() -> dict:
+        t0 = time.perf_counter()
+        design = design_observer(model, layout, modes=modes)
+        design_s = time.perf_counter() - t0
+        res = estimate(design, data)
+        err = rms_error(res.to_xarray(), truth, window=window)
+        return {"n_elements": model.n, "n_states": design.system.n_states,
+                "modes": modes, "design_s": design_s,
+                "realtime_factor": res.realtime_factor, "rms_relative": err.rms_relative,
+                "max_rms_relative_away": float(err.rms[away].max() / err.mean_tension),
+                "max_rms_relative_near": float(err.rms[~away].max() / err.mean_tension)
+                if (~away).any() else 0.0}
+    return run
+
+
+def _dlqe_time(model: ChainModel, layout: SensorLayout) -> float | None:
+    try:
+        import control
+    except ImportError:
+        return None
+    from .observe.system import observer_system
+
+    s = observer_system(model, layout)
+    t0 = time.perf_counter()
+    control.dlqe(s.Phi, np.eye(s.n_states), s.H, s.Qd, np.eye(s.n_outputs))
+    return time.perf_counter() - t0
+
+
+def run_bench(cfg: ConveyorConfig, *, q: int = 16, duration: float | None = None,
+              baseline_sizes=(146, 246, 402), budget_s: float = 300.0,
+              say: Callable[[str], None] = lambda _m: None) -> dict:
+    """Benchmark whole-conveyor estimation on ``cfg`` and the dense baseline.
+
+    Returns a dict with ``n_elements, design_s, realtime_factor, rms_relative,
+    peak_rss_mib`` for the large-scale method on ``cfg`` (lumped truth, ``q`` sensors,
+    the configured noise), and under ``"baseline"`` the same figures for the dense full-order
+    Kalman filter at each size that finished, with our method on the same data and the
+    ratios.
+    """
+    ramp = cfg.drive.ramp_time
+    duration = duration or ramp + 2.0
+    window = (ramp + 0.5, duration)
+    if window[0] >= window[1]:
+        raise SimulationError(f"duration {duration} s leaves no steady window after the ramp")
+    model = build_model(cfg)
+    say(f"truth: lumped plant, {model.n} elements, {duration:g} s ...")
+    truth = simulate(model, duration=duration, plant="lumped", solver="rk4",
+                     sample_rate=cfg.sensors.rate).to_xarray()
+    layout = _layout(model, q, cfg)
+    data = synthesize(truth, layout, rng=np.random.default_rng(0))
+    away = sprocket_mask(model, 5.0)
+    modes = default_modes(model, cfg.sensors.rate)
+    say(f"large-scale observer: {modes} modes ...")
+    ours = _in_child(_observer_run(model, data, layout, truth, modes, window, away), budget_s)
+    if ours is None:
+        raise SimulationError("the large-scale observer did not finish within the budget")
+    out = dict(ours)
+    out["method"] = "modal Kalman filter with static correction"
+    out["window_s"] = list(window)
+    base = []
+    for n in baseline_sizes:
+        c = _sized(cfg, n)
+        m = build_model(c)
+        say(f"dense baseline at n = {m.n} ...")
+        tr = simulate(m, duration=duration, plant="lumped", solver="rk4",
+                      sample_rate=c.sensors.rate).to_xarray()
+        lay = _layout(m, q, c)
+        d = synthesize(tr, lay, rng=np.random.default_rng(0))
+        aw = sprocket_mask(m, 5.0)
+        dense = _in_child(_observer_run(m, d, lay, tr, None, window, aw), budget_s)
+        if dense is None:
+            say(f"dense baseline at n = {m.n} did not finish in {budget_s:g} s")
+            break
+        mine = _in_child(_observer_run(m, d, lay, tr, default_modes(m, c.sensors.rate), window,
+                                       aw), budget_s)
+        entry = {"method": "dense full-order Kalman (scipy solve_discrete_are)", **dense,
+                 "dlqe_design_s": _dlqe_time(m, lay) if m.n <= 250 else None,
+                 "ours_same_data": mine,
+                 "rms_ratio_ours_over_dense": mine["rms_relative"] / dense["rms_relative"],
+                 "design_ratio_dense_over_ours": dense["design_s"] / mine["design_s"]}
+        base.append(entry)
+    out["baseline"] = base
+    if base:
+        big = base[-1]
+        # dense design is O(N^3): extrapolate the largest measured one to this size
+        factor = (model.n / big["n_elements"]) ** 3
+        out["dense_extrapolated"] = {
+            "label": "EXTRAPOLATED (not measured): dense design time scaled by n^3 from "
+                     f"n = {big['n_elements']}",
+            "n_elements": model.n, "design_s": big["design_s"] * factor,
+            "design_ratio_dense_over_ours": big["design_s"] * factor / out["design_s"]}
+    return out
+
+
+def scaling(cfg: ConveyorConfig, sizes=(500, 2000, 8000, 16000), *, samples: int = 500,
+            q: int = 16, say: Callable[[str], None] = lambda _m: None) -> dict:
+    """Cost per estimation step against ``n`` (fixed kept modes), and the fitted exponent."""
+    rows = []
+    modes = None
+    for n in sizes:
+        c = _sized(cfg, n)
+        m = build_model(c)
+        lay = _layout(m, q, c)
+        modes = modes or default_modes(build_model(_sized(cfg, sizes[0])), c.sensors.rate,
+                                       cap=160)
+        say(f"scaling: n = {m.n}, {modes} modes ...")
+        t0 = time.perf_counter()
+        design = design_observer(m, lay, modes=modes)
+        design_s = time.perf_counter() - t0
+        ss = m.steady_state()
+        t = np.arange(samples) / c.sensors.rate
+        rng = np.random.default_rng(0)
+        ten = ss.tension[list(lay.points)] * (1 + 0.01 * rng.standard_normal((samples, lay.q)))
+        spd = ss.sprocket_speed + 0.001 * rng.standard_normal((samples, 2))
+        data = SensorData(time=t, points=np.array(lay.points), tension=ten, speed=spd,
+                          torque=np.tile(ss.torque, (samples, 1)))
+        res = estimate(design, data)
+        rows.append({"n_elements": m.n, "design_s": design_s,
+                     "step_us": 1e6 * res.run_s / samples})
+    ns = np.array([r["n_elements"] for r in rows], float)
+    cost = np.array([r["step_us"] for r in rows])
+    slope = float(np.polyfit(np.log(ns), np.log(cost), 1)[0]) if len(rows) > 1 else float("nan")
+    return {"modes": modes, "rows": rows, "exponent": slope}
+
+
+def main_json(result: dict) -> str:
+    return json.dumps(result, indent=None, default=float)
