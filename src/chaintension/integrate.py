@@ -14,6 +14,9 @@ and returns the states at ``times``, shape ``(len(times), n_states)``.
   of the sparse augmented generator to each step's state with ``expm_multiply``
   (Al-Mohy and Higham's truncated Taylor method), which stays sparse and ``O(n)`` per
   matrix-vector product. Both work in energy-normalised coordinates.
+- ``modal``: the linear plant in its lowest modes with a static correction for the rest,
+  discretised exactly (:mod:`chaintension.integrate_modal`): an approximation for very
+  long loops (``O(r**2 + n r)`` per sample instead of ``O(n)`` ten thousand times).
 - ``bdf``, ``radau``: scipy's stiff implicit solvers with the plant's sparse analytic
   Jacobian (sparse LU inside), adaptive in step; for the nonlinear plants.
 
@@ -35,6 +38,7 @@ from scipy.integrate import solve_ivp
 from tqdm.auto import tqdm
 
 from .errors import SimulationError
+from .integrate_modal import modal_integrate
 from .plants.base import Plant
 
 __all__ = ["INTEGRATORS", "integrate", "rk4_stable_step", "DENSE_EXACT_LIMIT",
@@ -103,6 +107,8 @@ def _rk4(plant: Plant, times: np.ndarray, *, z0: np.ndarray, step: float | None,
         target = step
     else:
         target = RK4_SAFETY * bound
+    if hasattr(plant, "rk4_native"):
+        return plant.rk4_native(times, z0=z0, step=target, progress=progress)
     f = plant.rhs
     out = np.empty((times.size, z0.size))
     out[0] = z = z0.copy()
@@ -200,6 +206,7 @@ INTEGRATORS: dict[str, Callable[..., np.ndarray]] = {
     "exact": _exact,
     "bdf": _implicit("BDF"),
     "radau": _implicit("Radau"),
+    "modal": modal_integrate,
 }
 
 

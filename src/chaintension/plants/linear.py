@@ -64,7 +64,12 @@ class LinearPlant:
         t = self.model.table
         n = t.n
         s, v = states[:, :n], states[:, n:]
-        tension = t.pretension + s + t.damping * (np.roll(v, -1, axis=1) - v)
+        tension = np.empty_like(s)
+        chunk = max(1, int(4e6 // n))  # blocks keep the temporaries small for long loops
+        for a in range(0, s.shape[0], chunk):
+            b = min(s.shape[0], a + chunk)
+            vb = v[a:b]
+            tension[a:b] = t.pretension + s[a:b] + t.damping * (np.roll(vb, -1, axis=1) - vb)
         omega = v[:, self.drives.rows] / t.radii
         return PlantOutputs(tension=tension, velocity=v, speed=omega,
                             torque=self.drives.torque(times, omega))
