@@ -25,7 +25,8 @@ a case: once stepping has run ``--target-s`` wall seconds it stops the run and t
 is measured over the simulated time reached (a "partial" figure, labelled). ``exact``
 has no per-step callback; its setup is deterministic, so it is timed as the difference
 of two ``simulate`` calls (one sample, and a duration sized from a probe), which cancels
-the setup.
+the setup. A run that never calls the drive (a plant with its own native stepper) cannot
+be split: its rate then includes the setup, and the row says so.
 
 Every run starts from rest with the droop drives' start-up ramp, over the first
 ``--duration`` simulated seconds (default 0.5 s: long enough that the fast small-``n``
@@ -123,6 +124,7 @@ class _Clock:
 
     def __init__(self, *, target_s: float, budget_s: float, min_window: float) -> None:
         self.first: float | None = None
+        self.first_is_step = False
         self._deadline = -math.inf
         self._target = target_s
         self._budget = budget_s
@@ -133,11 +135,13 @@ class _Clock:
         now = time.perf_counter()
         if now < self._deadline:
             return
+        size = getattr(t, "size", 1)
         if self.first is None:
+            # a right-hand side passes one time; a whole grid means no stepping through here
             self.first = now
+            self.first_is_step = size == 1
             self._deadline = now + min(self._target, self._budget)
             return
-        size = getattr(t, "size", 1)
         if size != 1:  # a whole time grid (exact's inputs, outputs): not a step
             return
         sim_time = float(np.max(t))
@@ -245,6 +249,7 @@ class _Timing:
     partial: bool
     over_budget: bool
     states: np.ndarray | None = None
+    split: bool = True
 
 
 # --------------------------------------------------------------------------- loops
@@ -316,12 +321,9 @@ def time_simulate(model: ChainModel, *, plant: str, solver: str, duration: float
     Returns
     -------
     _Timing
-        With the states when the whole window ran.
-
-    Raises
-    ------
-    RuntimeError
-        If the run never called the drive (so the split is unknown).
+        With the states when the whole window ran. When the run did not call the drive's
+        ``sync_speed`` per step (a plant with its own native stepper) the split is unknown:
+        then ``split`` is false and ``step_wall_s`` is the whole call, setup included.
     """
     clock = _Clock(target_s=target_s, budget_s=budget_s, min_window=1.0 / sample_rate)
     timed = _timed(model, clock)
@@ -334,22 +336,28 @@ def time_simulate(model: ChainModel, *, plant: str, solver: str, duration: float
         return _Timing(setup_s=first - t0, step_wall_s=stop.wall - first,
                        window_s=stop.sim_time, partial=True, over_budget=stop.over_budget)
     t_end = time.perf_counter()
-    if clock.first is None:
-        raise RuntimeError(f"{solver}/{plant}: the drive was never called; cannot time steps")
+    if clock.first is None or not clock.first_is_step:
+        return _Timing(setup_s=0.0, step_wall_s=t_end - t0,
+                       window_s=float(res.time[-1] - res.time[0]), partial=False,
+                       over_budget=False, states=res.states, split=False)
     return _Timing(setup_s=clock.first - t0, step_wall_s=t_end - clock.first,
                    window_s=float(res.time[-1] - res.time[0]), partial=False,
                    over_budget=False, states=res.states)
 
 
-def time_exact(model: ChainModel, *, duration: float, sample_rate: float, target_s: float,
-               budget_s: float, log: Callable[[str], None]) -> _Timing | str:
-    """Time ``exact`` on the linear plant by differencing whole ``simulate`` calls.
+def time_by_difference(model: ChainModel, *, plant: str, solver: str, duration: float,
+                       sample_rate: float, target_s: float, budget_s: float,
+                       log: Callable[[str], None]) -> _Timing | str:
+    """Time a solver by differencing whole ``simulate`` calls (for ``exact``).
+
+    For solvers with a deterministic setup and a cost per sample that does not depend on
+    the state, as ``exact``; an ``rk4`` setup varies too much for this.
 
     A one-sample call ``T1`` (best of three) is the setup plus one sample; an
     eleven-sample probe, and up to three longer calls each sized from the last, bring the
     stepping of the measuring call to at least ``0.3 * target_s``; the cost per simulated
-    second is ``(T - T1) / (d - d1)``, in which the (deterministic) setup cancels. The
-    window may exceed ``duration`` (up to ``_EXACT_MAX_DURATION``) where samples are cheap.
+    second is ``(T - T1) / (d - d1)``, in which the setup cancels. The window may exceed
+    ``duration`` (up to ``_EXACT_MAX_DURATION``) where samples are cheap.
 
     Returns
     -------
@@ -362,7 +370,7 @@ def time_exact(model: ChainModel, *, duration: float, sample_rate: float, target
     def wall(d: float) -> float:
         timed = _timed(model, _Clock(**clock_args))
         t0 = time.perf_counter()
-        simulate(timed, duration=d, plant="linear", solver="exact", sample_rate=sample_rate)
+        simulate(timed, duration=d, plant=plant, solver=solver, sample_rate=sample_rate)
         return time.perf_counter() - t0
 
     t1 = wall(dt)
@@ -384,7 +392,7 @@ def time_exact(model: ChainModel, *, duration: float, sample_rate: float, target
         projected = t1 + max(per_s, 0.0) * (d_new - dt)
         if projected > budget_s:
             break  # keep the measurement we have
-        log(f"    exact: probe {per_s:.3g} s/s over {d - dt:g} s; measuring over {d_new:g} s")
+        log(f"    {solver}: probe {per_s:.3g} s/s over {d - dt:g} s; measuring over {d_new:g} s")
         d, t = d_new, wall(d_new)
     rate = (t - t1) / (d - dt)
     return _Timing(setup_s=max(t1 - rate * dt, 0.0), step_wall_s=t - t1, window_s=d - dt,
@@ -476,6 +484,8 @@ def _result(n: int, method: str, timing: _Timing, duration: float,
             note: str = "") -> CaseResult:
     rate = timing.step_wall_s / timing.window_s if timing.window_s > 0 else None
     notes = [note] if note else []
+    if not timing.split:
+        notes.insert(0, "no per-step callback (native stepper?): setup included in the rate")
     status = "measured"
     if timing.partial:
         status = "partial"
@@ -484,7 +494,8 @@ def _result(n: int, method: str, timing: _Timing, duration: float,
         notes.insert(0, f"partial ({why}): rate from the first {timing.window_s * 1e3:.3g} ms"
                         f" of {duration * 1e3:.3g} ms; full window extrapolated to "
                         f"{projected:.3g} s")
-    return CaseResult(n=n, method=method, status=status, setup_s=timing.setup_s,
+    return CaseResult(n=n, method=method, status=status,
+                      setup_s=timing.setup_s if timing.split else None,
                       window_s=timing.window_s, step_wall_s=timing.step_wall_s,
                       wall_per_sim_s=rate, note="; ".join(notes))
 
@@ -555,8 +566,9 @@ def run_benchmark(sizes: Sequence[int], *, duration: float, sample_rate: float,
         for method, plant, solver in CASES[1:]:
             log(f"  {method}")
             if solver == "exact":
-                timing = time_exact(model, duration=duration, sample_rate=sample_rate,
-                                    target_s=target_s, budget_s=budget_s, log=log)
+                timing = time_by_difference(model, plant=plant, solver=solver,
+                                            duration=duration, sample_rate=sample_rate,
+                                            target_s=target_s, budget_s=budget_s, log=log)
                 if isinstance(timing, str):
                     rows.append(CaseResult(n=n, method=method, status="skipped", note=timing))
                     continue

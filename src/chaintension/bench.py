@@ -192,17 +192,17 @@ def run_bench(cfg: ConveyorConfig, *, q: int = 16, duration: float | None = None
     return out
 
 
-def scaling(cfg: ConveyorConfig, sizes=(500, 2000, 8000, 16000), *, samples: int = 500,
-            q: int = 16, say: Callable[[str], None] = lambda _m: None) -> dict:
-    """Cost per estimation step against ``n`` (fixed kept modes), and the fitted exponent."""
+def scaling(cfg: ConveyorConfig, sizes=(500, 2000, 8000, 16000), *, samples: int = 1000,
+            q: int = 16, modes: int | None = None,
+            say: Callable[[str], None] = lambda _m: None) -> dict:
+    """Cost per estimation step against ``n`` at fixed kept modes (default: what ``cfg``'s
+    own loop keeps), and the exponent of a power-law fit."""
     rows = []
-    modes = None
+    modes = modes or default_modes(build_model(cfg), cfg.sensors.rate)
     for n in sizes:
         c = _sized(cfg, n)
         m = build_model(c)
         lay = _layout(m, q, c)
-        modes = modes or default_modes(build_model(_sized(cfg, sizes[0])), c.sensors.rate,
-                                       cap=160)
         say(f"scaling: n = {m.n}, {modes} modes ...")
         t0 = time.perf_counter()
         design = design_observer(m, lay, modes=modes)

@@ -168,12 +168,27 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         if bad:
             raise ChaintensionError(f"--points: contact point {bad[0]} is not in {args.file} "
                                     f"(0..{max(valid)})")
+    if args.loop_at is not None:
+        _save_loop_figure(ds, args.loop_at, args.out)
+        return 0
     if args.truth or "tension_std" in ds:
         truth = read_result(args.truth) if args.truth else None
         _save_estimate_figure(ds, truth, args.out, args.points)
     else:
         _save_simulation_figure(ds, args.out, args.points)
     return 0
+
+
+def _save_loop_figure(ds, at: float, out: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .plot import plot_loop
+
+    ax = plot_loop(ds, time=at)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    ax.figure.savefig(out, dpi=120)
+    print(f"wrote {out}")
 
 
 def _save_estimate_figure(ds, truth, out: str, points) -> None:
@@ -351,7 +366,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     out = run_bench(cfg, q=args.q, duration=args.duration, budget_s=args.budget_s,
                     baseline_sizes=tuple(args.baseline_sizes), say=say)
     if args.scaling:
-        out["scaling"] = scaling(cfg, sizes=tuple(args.scaling), say=say)
+        out["scaling"] = scaling(cfg, sizes=tuple(args.scaling), modes=out["modes"], say=say)
     if args.json:
         print(json.dumps(out, default=float))
     else:
@@ -417,6 +432,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="contact points for the trajectories, e.g. 10,40,90")
     p.add_argument("--truth", default=None,
                    help="a simulation to compare an estimate against (actual tension)")
+    p.add_argument("--loop-at", type=float, default=None, metavar="T",
+                   help="instead: the loop at time T (s) coloured by tension")
 
     p = sub.add_parser("sensors", help="synthesise sensor data from a simulation")
     p.add_argument("run", help="simulation netCDF")
@@ -443,8 +460,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="the paper's study: reduced observers for I0 = 1..9")
     _add_source(p)
-    p.add_argument("--truth", default="lumped", help="truth plant: lumped (default), linear, "
-                   "or prototype once the virtual prototype exists")
+    p.add_argument("--truth", default="lumped", help="truth plant: lumped (default), "
+                   "prototype (the multibody virtual prototype) or linear")
     p.add_argument("--q", type=_positive_int, default=None, help="tension sensors (default 8)")
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--duration", type=_positive_float, default=5.0, help="s")

@@ -12,7 +12,8 @@ import numpy as np
 import xarray as xr
 
 __all__ = ["default_points", "plot_tension_surface", "plot_tension_trajectories",
-           "plot_drives", "plot_rms_along_loop", "simulation_figure", "estimate_figure"]
+           "plot_drives", "plot_rms_along_loop", "simulation_figure", "estimate_figure",
+           "plot_loop"]
 
 
 def default_points(ds: xr.Dataset, count: int = 4) -> list[int]:
@@ -185,3 +186,119 @@ def estimate_figure(ds: xr.Dataset, truth: xr.Dataset | None = None,
     obs = ds.attrs.get("observer", "")
     fig.suptitle(f"chaintension estimate ({obs}, I0 = {ds.attrs.get('I0', 1)})")
     return fig
+
+
+def _ideal_loop_xy(s: np.ndarray, length: float, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points at distance ``s`` (m) along the ideal loop from the head's departure point:
+    return strand at ``y = -radius`` (head at ``x = 0`` to tail at ``x = length``), the tail
+    half circle, the carrying strand at ``y = +radius`` back to the head, the head half circle."""
+    wrap = np.pi * radius
+    s = np.mod(s, 2 * length + 2 * wrap)
+    x = np.empty_like(s)
+    y = np.empty_like(s)
+    a = s < length
+    b = (s >= length) & (s < length + wrap)
+    c = (s >= length + wrap) & (s < 2 * length + wrap)
+    d = s >= 2 * length + wrap
+    x[a], y[a] = s[a], -radius
+    th = (s[b] - length) / radius - np.pi / 2
+    x[b], y[b] = length + radius * np.cos(th), radius * np.sin(th)
+    x[c], y[c] = length - (s[c] - length - wrap), radius
+    th = (s[d] - 2 * length - wrap) / radius + np.pi / 2
+    x[d], y[d] = radius * np.cos(th), radius * np.sin(th)
+    return x, y
+
+
+def plot_loop(data, ax=None, *, time: float | None = None, cmap: str = "viridis",
+              vmin: float | None = None, vmax: float | None = None, colorbar: bool = True):
+    """The chain loop at one instant, coloured by link tension (kN).
+
+    Parameters
+    ----------
+    data : xarray.Dataset or dict
+        A result (the layout of :mod:`chaintension.simulate`, with its ``config``
+        attribute): the contact points are drawn on the ideal loop (straight strands,
+        half circles of the effective radius ``R = z pitch / pi``) at their ``position``,
+        coloured by ``tension`` at ``time``. Or a snapshot of the prototype plant
+        (:meth:`chaintension.plants.prototype.PrototypePlant.loop_snapshot`): ``x``, ``y``
+        joint positions (m, shape (N,)) and ``tension`` of link ``i`` (joint ``i`` to
+        ``i + 1``, N), optionally ``sprockets`` (drawn as their pocket polygons).
+    ax : matplotlib.axes.Axes, optional
+    time : float, optional, s
+        For a dataset: the instant (nearest sample; default the last).
+    cmap, vmin, vmax : colour map and its limits (kN; default the data's range)
+    colorbar : bool
+        Add a colour bar.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    DataError
+        If a dataset has no ``config`` attribute or ``time`` is outside it, or a snapshot
+        misses ``x``, ``y`` or ``tension`` or their shapes differ.
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    from .errors import DataError
+
+    if ax is None:
+        ax = plt.figure(figsize=(11, 3.2), layout="constrained").add_subplot()
+    title = ""
+    sprockets = None
+    if isinstance(data, xr.Dataset):
+        from .config import config_from_toml
+
+        if "config" not in data.attrs:
+            raise DataError("plot_loop: the dataset has no 'config' attribute (geometry unknown)")
+        cfg = config_from_toml(data.attrs["config"])
+        t = data["time"].values
+        ti = t.size - 1 if time is None else int(np.argmin(np.abs(t - time)))
+        if time is not None and not (t[0] - 1e-9 <= time <= t[-1] + 1e-9):
+            raise DataError(f"plot_loop: time = {time!r} s is outside the result "
+                            f"({t[0]:g}..{t[-1]:g} s)")
+        radius = cfg.sprocket_head.pockets * cfg.chain.pitch / np.pi
+        length = cfg.links_per_strand * cfg.chain.pitch
+        pos = data["position"].values
+        tension = data["tension"].values[ti]
+        order = np.argsort(pos)
+        x, y = _ideal_loop_xy(pos[order], length, radius)
+        tension = tension[order]
+        title = f"t = {t[ti]:.3f} s"
+    else:
+        try:
+            x, y = np.asarray(data["x"], float), np.asarray(data["y"], float)
+            tension = np.asarray(data["tension"], float)
+        except (KeyError, TypeError, IndexError):
+            raise DataError("plot_loop: expected a result dataset or a dict with 'x', 'y' "
+                            "and 'tension'") from None
+        if not (x.ndim == 1 and x.shape == y.shape == tension.shape):
+            raise DataError(f"plot_loop: x, y, tension must have one shape (N,), got "
+                            f"{x.shape}, {y.shape}, {tension.shape}")
+        sprockets = data.get("sprockets") if isinstance(data, dict) else None
+    pts = np.stack([x, y], 1)
+    segs = np.stack([pts, np.roll(pts, -1, 0)], 1)
+    kn = tension / 1e3
+    lc = LineCollection(segs, cmap=cmap, linewidths=2.5)
+    lc.set_array(kn)
+    lc.set_clim(kn.min() if vmin is None else vmin, kn.max() if vmax is None else vmax)
+    ax.add_collection(lc)
+    ax.plot(x, y, "k.", ms=1.5)
+    if sprockets is not None:
+        z = int(sprockets["pockets"])
+        for (cx, cy), phi in zip(sprockets["centre"], sprockets["angle"]):
+            ang = phi + np.pi / (2 * z) + np.arange(2 * z + 1) * np.pi / z
+            ax.plot(cx + sprockets["radius"] * np.cos(ang), cy + sprockets["radius"] * np.sin(ang),
+                    color="0.5", lw=0.8)
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("x (m), head at 0")
+    ax.set_ylabel("y (m)")
+    if title:
+        ax.set_title(title)
+    if colorbar:
+        ax.figure.colorbar(lc, ax=ax, label="tension (kN)", shrink=0.8)
+    return ax

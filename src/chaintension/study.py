@@ -63,8 +63,9 @@ class StudySettings:
     seed : int
         Sensor-noise seed.
     methods : tuple of str
-    solver : str
-        Integrator for the truth.
+    solver : str, optional
+        Integrator for the truth (default: ``rk4`` for the multibody prototype, whose
+        compiled loop is explicit, ``bdf`` otherwise).
     """
 
     I0s: tuple[int, ...] = (1, 2, 3, 4, 6, 8, 9)
@@ -74,15 +75,13 @@ class StudySettings:
     window: tuple[float, float] = STEADY_WINDOW
     seed: int = 0
     methods: tuple[str, ...] = METHODS
-    solver: str = "bdf"
+    solver: str | None = None
     noise: ObserverNoise = field(default_factory=ObserverNoise)
 
     def __post_init__(self) -> None:
         if self.truth not in PLANTS:
             raise SimulationError(
-                f"truth plant {self.truth!r} is not available; available: {', '.join(PLANTS)}"
-                + (" (the multibody virtual prototype is not built yet)"
-                   if self.truth == "prototype" else ""))
+                f"truth plant {self.truth!r} is not available; available: {', '.join(PLANTS)}")
         bad = [m for m in self.methods if m not in METHODS]
         if bad:
             raise SimulationError(f"unknown reduction {bad[0]!r}; expected {', '.join(METHODS)}")
@@ -148,8 +147,9 @@ def run_study(full: ChainModel, settings: StudySettings | None = None, *,
         full.lumped(i0)  # validate every I0 before the long work
     t_start = time.perf_counter()
     say(f"truth: {settings.truth} plant, {full.n} elements, {settings.duration:g} s ...")
+    solver = settings.solver or ("rk4" if settings.truth == "prototype" else "bdf")
     truth = simulate(full, duration=settings.duration, plant=settings.truth,
-                     solver=settings.solver, sample_rate=cfg.sensors.rate).to_xarray()
+                     solver=solver, sample_rate=cfg.sensors.rate).to_xarray()
     say(f"truth done in {time.perf_counter() - t_start:.1f} s")
     rng_seed = settings.seed
     rows, estimates = [], {}

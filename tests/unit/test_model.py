@@ -194,7 +194,7 @@ def test_rk4_stability_radius_known_values():
 
 def test_registries_and_errors(paper):
     assert set(PLANTS) >= {"linear", "lumped"}
-    assert set(INTEGRATORS) == {"rk4", "exact", "bdf", "radau"}
+    assert set(INTEGRATORS) == {"rk4", "exact", "bdf", "radau", "modal"}
     with pytest.raises(SimulationError, match="unknown plant 'bogus'"):
         make_plant("bogus", paper)
     with pytest.raises(SimulationError, match="unknown solver 'bogus'"):

@@ -122,8 +122,8 @@ def test_study_table_and_report(full, tmp_path):
 
 
 def test_study_settings_validation(full):
-    with pytest.raises(SimulationError, match="prototype"):
-        StudySettings(truth="prototype")
+    with pytest.raises(SimulationError, match="truth plant 'bogus' is not available"):
+        StudySettings(truth="bogus")
     with pytest.raises(SimulationError, match="unknown reduction"):
         StudySettings(methods=("bogus",))
     with pytest.raises(SimulationError, match="ends after"):
@@ -132,8 +132,8 @@ def test_study_settings_validation(full):
         run_study(full, StudySettings(I0s=(5,)))
 
 
-def test_reproduce_cli_prototype_is_a_clear_error(capsys, tmp_path):
-    rc = main(["reproduce", "--truth", "prototype", "--out", str(tmp_path)])
+def test_reproduce_cli_unknown_truth_is_a_clear_error(capsys, tmp_path):
+    rc = main(["reproduce", "--truth", "bogus", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
-    assert len(err) == 1 and "prototype" in err[0] and "Traceback" not in err[0]
+    assert len(err) == 1 and "bogus" in err[0] and "Traceback" not in err[0]
