@@ -60,17 +60,30 @@ def natural_frequencies(model: ChainModel, count: int = 20) -> np.ndarray:
 
 
 def max_angular_frequency(model: ChainModel) -> float:
-    """Highest undamped natural angular frequency ``omega_max``, rad/s (Lanczos, sparse)."""
+    """Highest undamped natural angular frequency ``omega_max``, rad/s.
+
+    Exact (dense) up to 400 elements. Above, the top of a ring Laplacian's spectrum is
+    tightly clustered and Lanczos needs many seconds at 16,000 elements, so we take the
+    smaller of Gershgorin's bound on ``M^{-1/2} K M^{-1/2}`` (an upper bound, exact for a
+    uniform ring: ``4 k / m``) and a loose Lanczos estimate raised by its tolerance.
+    Either way the value is never below the true one, so a step chosen from it is stable.
+    """
     ks = _symmetric_stiffness(model)
     if model.n <= 400:
-        lam = float(np.linalg.eigvalsh(ks.toarray())[-1])
-    else:
-        lam = float(spla.eigsh(ks, k=1, which="LA", return_eigenvectors=False, tol=1e-6)[0])
-    return float(np.sqrt(lam))
+        return float(np.sqrt(np.linalg.eigvalsh(ks.toarray())[-1]))
+    gersh = float(np.max(np.abs(ks).sum(axis=1)))
+    try:
+        lam = float(spla.eigsh(ks, k=1, which="LA", return_eigenvectors=False, tol=1e-3,
+                               maxiter=200, ncv=32)[0])
+        # |lambda_true - lambda| <= tol * |lambda| for the returned Ritz value
+        gersh = min(gersh, lam * (1 + 2e-3))
+    except spla.ArpackNoConvergence:
+        pass
+    return float(np.sqrt(gersh))
 
 
 def damped_spectrum_bound(model: ChainModel, *, extra_real: np.ndarray | None = None,
-                          samples: int = 400) -> np.ndarray:
+                          samples: int = 120) -> np.ndarray:
     """Eigenvalues that bound the linearised spectrum, for choosing explicit steps.
 
     With stiffness-proportional damping ``c = beta k`` the system is classically damped and
