@@ -249,9 +249,17 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     if res.design.name != args.observer:
         print(f"samples are missing ({data.n_missing} empty cells): used the time-varying "
               f"Kalman filter ({res.design.name})", file=sys.stderr)
-    res.write(args.out)
+    ds = res.to_xarray()
+    if model.table.I0 != 1:  # every link, interpolated on the full model's steady slope
+        from .model import build_model
+        from .resolution import to_full_resolution
+
+        ds = to_full_resolution(ds, build_model(cfg))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(args.out, engine="netcdf4")
     faults = [n for n, f in zip(res.design.system.names, res.sensor_fault) if f]
-    print(f"wrote {args.out}: {res.time.size} samples x {model.n} contact points, observer "
+    print(f"wrote {args.out}: {res.time.size} samples x {ds.sizes['contact_point']} contact "
+          f"points, observer "
           f"{res.design.name} ({res.design.system.n_states} states, I0 = {args.I0}); design "
           f"{res.design.design_s:.2f} s, estimation {res.run_s:.2f} s = "
           f"{res.realtime_factor:.3g}x real time")

@@ -73,7 +73,7 @@ def findings(result: StudyResult) -> list[str]:
             f"{method}: estimation cost falls from {cost[0]:.3f} to {cost[-1]:.3f} s per "
             f"simulated second and design time from {design[0]:.2f} s to {design[-1]:.3f} s "
             f"from I0 = {i0[0]} to {i0[-1]}"
-            f"{'' if cost[-1] < cost[0] else ' (the estimation cost does not fall: at these sizes the per-sample overhead dominates)'}.")
+            f"{'' if cost[-1] < cost[0] else ' (the estimation cost does not fall here: where the fault monitor flags a channel the estimator leaves its vectorised path for the sample-by-sample one; see faults_flagged)'}.")
     if {"lumped", "modal"} <= set(tab["method"]):
         wins = []
         for i0, grp in tab.groupby("I0"):
@@ -207,7 +207,8 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         "",
         md_tab,
         "",
-        "`M0 = 2 N'` is the paper's observer order; `n_states` adds the two resistance states.",
+        "`M0 = 2 N'` is the paper's observer order; `n_states` adds the two resistance states; "
+        "`faults_flagged` counts channels the fault monitor dropped.",
         "",
         "## Figures",
         "",

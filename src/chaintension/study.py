@@ -42,7 +42,7 @@ METHODS = ("lumped", "modal")
 
 TABLE_COLUMNS = ["I0", "N_prime", "M0", "q", "method", "rms_N", "rms_relative", "max_error_N",
                  "design_s", "run_s_per_sim_s", "q_min", "n_states", "rms_retained_N",
-                 "coverage_2sigma"]
+                 "coverage_2sigma", "faults_flagged"]
 
 
 @dataclass(frozen=True)
@@ -180,7 +180,8 @@ def run_study(full: ChainModel, settings: StudySettings | None = None, *,
                          "run_s_per_sim_s": res.run_s / span, "q_min": qmin,
                          "n_states": design.system.n_states,
                          "rms_retained_N": err_ret.rms_overall,
-                         "coverage_2sigma": err.coverage_2sigma})
+                         "coverage_2sigma": err.coverage_2sigma,
+                         "faults_flagged": int(res.sensor_fault.sum())})
     table = pd.DataFrame(rows, columns=TABLE_COLUMNS)
     return StudyResult(table=table, truth=truth, estimates=estimates, settings=settings,
                        wall_s=time.perf_counter() - t_start)
