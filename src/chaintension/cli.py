@@ -245,7 +245,8 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
     res = estimate_from_data(model, data, layout_noise=cfg.sensors, method=args.observer,
-                             progress=not args.quiet)
+                             progress=not args.quiet,
+                             modes="auto" if args.modes is None else (args.modes or None))
     if res.design.name != args.observer:
         print(f"samples are missing ({data.n_missing} empty cells): used the time-varying "
               f"Kalman filter ({res.design.name})", file=sys.stderr)
@@ -260,7 +261,8 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     faults = [n for n, f in zip(res.design.system.names, res.sensor_fault) if f]
     print(f"wrote {args.out}: {res.time.size} samples x {ds.sizes['contact_point']} contact "
           f"points, observer "
-          f"{res.design.name} ({res.design.system.n_states} states, I0 = {args.I0}); design "
+          f"{res.design.name} ({res.design.system.kind}, {res.design.system.n_states} states, "
+          f"I0 = {args.I0}); design "
           f"{res.design.design_s:.2f} s, estimation {res.run_s:.2f} s = "
           f"{res.realtime_factor:.3g}x real time")
     if faults:
@@ -464,6 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--observer", choices=list(OBSERVERS), default="kalman")
     p.add_argument("--I0", type=_positive_int, default=1,
                    help="observer model lumps I0 links per element")
+    p.add_argument("--modes", type=int, default=None,
+                   help="large-scale modal observer keeping this many modes (0: the nodal "
+                        "observer; default: nodal up to 1000 states, modal beyond)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("reproduce", help="the paper's study: reduced observers for I0 = 1..9")

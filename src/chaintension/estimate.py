@@ -26,7 +26,11 @@ from .observe import ObserverDesign, design_observer
 from .observe.filter import FilterState, initial_state, predict, update
 from .sensors import SensorData
 
-__all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate"]
+__all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate",
+           "estimate_from_data", "AUTO_MODAL_STATES"]
+
+#: Above this many nodal states, :func:`estimate_from_data` uses the large-scale modal observer.
+AUTO_MODAL_STATES = 1000
 
 
 @dataclass(frozen=True)
@@ -472,7 +476,7 @@ def _streaming_batch(design: ObserverDesign, data: SensorData, faults: FaultSett
 
 def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "kalman",
                        noise=None, faults: FaultSettings | None = None,
-                       progress: bool = False) -> EstimateResult:
+                       progress: bool = False, modes: int | str | None = "auto") -> EstimateResult:
     """Design an observer for the data's sensors and run it.
 
     ``kalman`` is replaced by ``kalman-tv`` when the data have missing samples (NaN cells
@@ -485,6 +489,10 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
     data : SensorData
     layout_noise : SensorSpec-like
         Anything with ``tension_noise`` and ``speed_noise`` (the configured noise levels).
+    modes : int, "auto" or None
+        Kept modes of a modal (large-scale) observer; ``None``: the nodal model as given;
+        ``"auto"``: nodal up to :data:`AUTO_MODAL_STATES` states, modal beyond
+        (:func:`chaintension.bench.default_modes`).
     """
     from .sensors import SensorLayout
 
@@ -494,5 +502,11 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
     absent_rows = bool(np.any(np.round(np.diff(data.time) / data.dt) > 1))
     if method == "kalman" and (data.n_missing or absent_rows):
         method = "kalman-tv"
-    design = design_observer(model, layout, method=method, noise=noise)
+    if modes == "auto":
+        # the dense nodal observer up to AUTO_MODAL_STATES states, the modal one beyond
+        from .bench import default_modes
+
+        modes = None if 2 * model.n + 2 <= AUTO_MODAL_STATES else default_modes(
+            model, layout.rate)
+    design = design_observer(model, layout, method=method, noise=noise, modes=modes)
     return estimate(design, data, faults=faults, progress=progress)
