@@ -79,7 +79,7 @@ def _layout(model: ChainModel, q: int, cfg: ConveyorConfig) -> SensorLayout:
                         tension_noise=s.tension_noise, speed_noise=s.speed_noise)
 
 
-def _in_process(fn: Callable[[], dict], budget_s: float) -> dict | None:
+def _in_process(fn: Callable[[], dict], budget_s: float) -> dict:
     """Run ``fn`` and record the process's peak resident memory so far (MiB).
 
     The peak includes everything the process did before (the truth simulation), so it is an
@@ -92,6 +92,16 @@ def _in_process(fn: Callable[[], dict], budget_s: float) -> dict | None:
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["over_budget"] = out["wall_s"] > budget_s
     return out
+
+
+def _truth_and_data(cfg: ConveyorConfig, q: int, duration: float):
+    """Lumped truth, equal-interval sensor data (seed 0) and the far-from-sprocket mask."""
+    model = build_model(cfg)
+    truth = simulate(model, duration=duration, plant="lumped", solver="rk4",
+                     sample_rate=cfg.sensors.rate).to_xarray()
+    layout = _layout(model, q, cfg)
+    data = synthesize(truth, layout, rng=np.random.default_rng(0))
+    return model, truth, layout, data, sprocket_mask(model, 5.0)
 
 
 def _observer_run(model: ChainModel, data: SensorData, layout: SensorLayout, truth,
@@ -140,31 +150,19 @@ def run_bench(cfg: ConveyorConfig, *, q: int = 16, duration: float | None = None
     window = (ramp + 0.5, duration)
     if window[0] >= window[1]:
         raise SimulationError(f"duration {duration} s leaves no steady window after the ramp")
-    model = build_model(cfg)
-    say(f"truth: lumped plant, {model.n} elements, {duration:g} s ...")
-    truth = simulate(model, duration=duration, plant="lumped", solver="rk4",
-                     sample_rate=cfg.sensors.rate).to_xarray()
-    layout = _layout(model, q, cfg)
-    data = synthesize(truth, layout, rng=np.random.default_rng(0))
-    away = sprocket_mask(model, 5.0)
+    say(f"truth: lumped plant, {cfg.n_elements} elements, {duration:g} s ...")
+    model, truth, layout, data, away = _truth_and_data(cfg, q, duration)
     modes = default_modes(model, cfg.sensors.rate)
     say(f"large-scale observer: {modes} modes ...")
     ours = _in_process(_observer_run(model, data, layout, truth, modes, window, away), budget_s)
-    if ours is None:
-        raise SimulationError("the large-scale observer did not finish within the budget")
     out = dict(ours)
     out["method"] = "modal Kalman filter with static correction"
     out["window_s"] = list(window)
     base = []
     for n in baseline_sizes:
         c = _sized(cfg, n)
-        m = build_model(c)
-        say(f"dense baseline at n = {m.n} ...")
-        tr = simulate(m, duration=duration, plant="lumped", solver="rk4",
-                      sample_rate=c.sensors.rate).to_xarray()
-        lay = _layout(m, q, c)
-        d = synthesize(tr, lay, rng=np.random.default_rng(0))
-        aw = sprocket_mask(m, 5.0)
+        say(f"dense baseline at n = {c.n_elements} ...")
+        m, tr, lay, d, aw = _truth_and_data(c, q, duration)
         dense = _in_process(_observer_run(m, d, lay, tr, None, window, aw), budget_s)
         if dense["over_budget"]:
             say(f"dense baseline at n = {m.n} took {dense['wall_s']:.0f} s > {budget_s:g} s: "

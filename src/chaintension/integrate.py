@@ -38,7 +38,7 @@ from scipy.integrate import solve_ivp
 from tqdm.auto import tqdm
 
 from .errors import SimulationError
-from .integrate_modal import modal_integrate
+from .integrate_modal import linear_form_on_grid, modal_integrate
 from .plants.base import Plant
 
 __all__ = ["INTEGRATORS", "integrate", "rk4_stable_step", "DENSE_EXACT_LIMIT",
@@ -134,14 +134,7 @@ def _rk4(plant: Plant, times: np.ndarray, *, z0: np.ndarray, step: float | None,
 
 def _exact(plant: Plant, times: np.ndarray, *, z0: np.ndarray, step: float | None,
            rtol: float, progress: bool) -> np.ndarray:
-    form = plant.linear_form()
-    if form is None:
-        raise SimulationError(f"solver 'exact' needs a linear plant; plant {plant.name!r} is "
-                              "nonlinear (use rk4, bdf or radau)")
-    dt = np.diff(times)
-    if not np.allclose(dt, dt[0], rtol=1e-9, atol=0):
-        raise SimulationError("solver 'exact' needs equally spaced sample times")
-    h = float(dt[0])
+    form, h = linear_form_on_grid(plant, times, "exact")
     s = form.state_scale
     nz = s.size
     a = sp.diags_array(1.0 / s) @ form.A @ sp.diags_array(s)

@@ -32,7 +32,25 @@ from .errors import SimulationError
 from .model import ChainModel
 from .modes import lowest_modes, static_elongation
 
-__all__ = ["modal_integrate", "modal_mode_count"]
+__all__ = ["modal_integrate", "modal_mode_count", "linear_form_on_grid"]
+
+
+def linear_form_on_grid(plant, times: np.ndarray, solver: str):
+    """The plant's linear form and the sample interval, for solvers that need both.
+
+    Raises
+    ------
+    SimulationError
+        If the plant is nonlinear or the sample times are not equally spaced.
+    """
+    form = plant.linear_form()
+    if form is None:
+        raise SimulationError(f"solver {solver!r} needs a linear plant; plant {plant.name!r} "
+                              "is nonlinear (use rk4, bdf or radau)")
+    dt = np.diff(times)
+    if not np.allclose(dt, dt[0], rtol=1e-9, atol=0):
+        raise SimulationError(f"solver {solver!r} needs equally spaced sample times")
+    return form, float(dt[0])
 
 
 def modal_mode_count(model: ChainModel, sample_rate: float, *, cap: int = 64) -> int:
@@ -50,14 +68,7 @@ def modal_integrate(plant, times: np.ndarray, *, z0: np.ndarray, step: float | N
 
     Returns the states ``[s; v]`` at ``times``, shape ``(T, 2 n)``.
     """
-    form = plant.linear_form()
-    if form is None:
-        raise SimulationError(f"solver 'modal' needs a linear plant; plant {plant.name!r} is "
-                              "nonlinear")
-    dt = np.diff(times)
-    if not np.allclose(dt, dt[0], rtol=1e-9, atol=0):
-        raise SimulationError("solver 'modal' needs equally spaced sample times")
-    h = float(dt[0])
+    form, h = linear_form_on_grid(plant, times, "modal")
     model: ChainModel = plant.model
     t = model.table
     n = t.n

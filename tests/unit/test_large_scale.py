@@ -95,3 +95,15 @@ def test_modal_integrator_matches_exact_discretisation(paper):
     np.testing.assert_allclose(z, exact.states, atol=1e-6 * np.abs(exact.states).max())
     with pytest.raises(Exception, match="needs a linear plant"):
         simulate(paper, duration=0.01, plant="lumped", solver="modal")
+
+
+def test_bench_reports_the_contract_keys_and_the_baseline_ratio():
+    from chaintension.bench import run_bench
+
+    out = run_bench(load_preset("paper"), q=8, duration=2.2, baseline_sizes=(146,))
+    for key in ("n_elements", "design_s", "realtime_factor", "rms_relative", "peak_rss_mib"):
+        assert np.isfinite(out[key]), key
+    base = out["baseline"][0]
+    assert base["n_states"] == 294 and base["modes"] is None
+    assert base["rms_ratio_ours_over_dense"] < 1.10
+    assert "EXTRAPOLATED" in out["dense_extrapolated"]["label"]
