@@ -53,9 +53,10 @@ def linear_form_on_grid(plant, times: np.ndarray, solver: str):
     return form, float(dt[0])
 
 
-def modal_mode_count(model: ChainModel, sample_rate: float, *, cap: int = 64) -> int:
+def modal_mode_count(model: ChainModel, sample_rate: float, *, cap: int = 48) -> int:
     """Modes kept by the ``modal`` integrator: those below a quarter of the sample rate,
-    at least 32 (or all of a short loop), at most ``cap``."""
+    at least 32 (or all of a short loop), at most ``cap`` (48: the rebuild of every
+    element costs ``O(n r)`` per sample and bounds the speed of a 16,000-element loop)."""
     t = model.table
     c = float(np.sqrt(np.median(t.stiffness / t.mass)))
     count = int(0.25 * sample_rate / (c / model.n))
@@ -127,15 +128,18 @@ def modal_integrate(plant, times: np.ndarray, *, z0: np.ndarray, step: float | N
     full_static = t.stiffness[:, None] * static_elongation(model, loads)
     kept = (ksd / w**2) @ (phi[:, 1:].T @ loads)
     corr = full_static - kept  # (n, m + 2)
+    # every element's [s, v] is linear in [reduced state, inputs]: one weight matrix, one
+    # matrix product per block of samples written straight into the output
+    fb = -(phi[rows].T * np.clip(d_spr, 0.0, None)) @ corr[:, m_in:].T  # droop feedback
+    weight = np.zeros((big + m_in, 2 * n))
+    weight[ie, :n] = (ksd / w).T
+    weight[iv, :n] = fb
+    weight[iv, n:] = phi.T
+    weight[big:, :n] = corr[:, :m_in].T
+    x = np.hstack([red, u])
     out = np.empty((times.size, 2 * n))
-    s_modes = (ksd / w).T  # (r, n)
-    phi_t = phi.T
-    chunk = max(1, int(4e6 // n))  # rows per block: keeps temporaries small
+    chunk = max(1, int(8e6 // (2 * n)))
     for a0 in range(0, times.size, chunk):
         a1 = min(times.size, a0 + chunk)
-        v_blk = red[a0:a1, iv] @ phi_t
-        feedback = -(v_blk[:, rows] * np.clip(d_spr, 0.0, None))  # droop force on sprockets
-        out[a0:a1, :n] = (red[a0:a1, ie] @ s_modes + u[a0:a1] @ corr[:, :m_in].T
-                          + feedback @ corr[:, m_in:].T)
-        out[a0:a1, n:] = v_blk
+        np.matmul(x[a0:a1], weight, out=out[a0:a1])
     return out

@@ -135,7 +135,8 @@ def lowest_modes(model: ChainModel, count: int) -> tuple[np.ndarray, np.ndarray]
     else:
         scale = float(np.median(model.table.stiffness / model.table.mass))
         sigma = -1e-2 * scale * (np.pi / n) ** 2
-        lam, vec = spla.eigsh(ks, k=k, sigma=sigma, which="LM")
+        v0 = np.random.default_rng(0).standard_normal(n)  # reproducible Lanczos start
+        lam, vec = spla.eigsh(ks, k=k, sigma=sigma, which="LM", v0=v0)
         order = np.argsort(lam)
         lam, vec = lam[order], vec[:, order]
     return np.sqrt(np.clip(lam, 0.0, None)), vec / np.sqrt(m)[:, None]

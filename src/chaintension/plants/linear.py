@@ -65,11 +65,15 @@ class LinearPlant:
         n = t.n
         s, v = states[:, :n], states[:, n:]
         tension = np.empty_like(s)
-        chunk = max(1, int(4e6 // n))  # blocks keep the temporaries small for long loops
+        chunk = max(1, int(4e6 // n))  # blocks, in place: no temporaries for long loops
         for a in range(0, s.shape[0], chunk):
             b = min(s.shape[0], a + chunk)
-            vb = v[a:b]
-            tension[a:b] = t.pretension + s[a:b] + t.damping * (np.roll(vb, -1, axis=1) - vb)
+            vb, tb = v[a:b], tension[a:b]
+            np.subtract(vb[:, 1:], vb[:, :-1], out=tb[:, :-1])  # v_{i+1} - v_i
+            np.subtract(vb[:, 0], vb[:, -1], out=tb[:, -1])
+            tb *= t.damping
+            tb += s[a:b]
+            tb += t.pretension
         omega = v[:, self.drives.rows] / t.radii
         return PlantOutputs(tension=tension, velocity=v, speed=omega,
                             torque=self.drives.torque(times, omega))
