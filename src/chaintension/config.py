@@ -229,7 +229,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "regularisation_speed": _Key(_Real(gt=0), 0.01),
     },
     "drive": {
-        "mode": _Key(_OneOf(("droop", "torque")), "droop"),
+        "mode": _Key(_OneOf(("droop", "torque", "speed")), "droop"),
         "head": _Key(_Bool(), True),
         "tail": _Key(_Bool(), True),
         "speed": _Key(_Real(gt=0)),
@@ -321,8 +321,9 @@ class FrictionSpec:
 
 @dataclass(frozen=True)
 class DriveSpec:
-    """Drives: ``mode`` (droop or torque), which ends are driven, nominal sprocket speed
-    (rad/s), start-up ramp (s), rated torque per shaft (N m) and rated slip."""
+    """Drives: ``mode`` (droop, torque, or speed: the sprocket speed prescribed and the torque
+    read from the constraint, prototype plant only), which ends are driven, nominal
+    sprocket speed (rad/s), start-up ramp (s), rated torque per shaft (N m), rated slip."""
 
     mode: str
     head: bool

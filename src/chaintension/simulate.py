@@ -14,7 +14,7 @@ The netCDF layout is the project's result format (simulations and, later, estima
 from __future__ import annotations
 
 import time as _time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +58,9 @@ class SimulationResult:
         ``[s; v]`` at each sample (see :mod:`chaintension.statespace`).
     plant, solver : str
     wall_time : float, s
+    extras : dict
+        Plant-specific ``(time, joint)`` outputs (the prototype's chain path and contact
+        forces), ``name -> (array, units)``; empty for the element plants.
     """
 
     model: ChainModel
@@ -67,6 +70,7 @@ class SimulationResult:
     plant: str
     solver: str
     wall_time: float
+    extras: dict = field(default_factory=dict)
 
     def to_xarray(self) -> xr.Dataset:
         """The result as an :class:`xarray.Dataset` in the layout of the module docstring."""
@@ -108,6 +112,8 @@ class SimulationResult:
         }
         if self.model.config is not None:
             attrs["config"] = config_to_toml(self.model.config)
+        for name, (values, units) in self.extras.items():
+            data[name] = (("time", "joint"), values, {"units": units})
         return xr.Dataset(data, coords=coords, attrs=attrs)
 
     def write(self, path: str | Path) -> Path:
@@ -175,6 +181,7 @@ def simulate(model: ChainModel, *, duration: float, plant: str = "lumped",
     t0 = _time.perf_counter()
     states = integrate(p, times, solver=solver, z0=z0, step=step, rtol=rtol, progress=progress)
     outputs = p.outputs(times, states)
+    extras = p.extra_outputs(times, states) if hasattr(p, "extra_outputs") else {}
     wall = _time.perf_counter() - t0
     return SimulationResult(model=model, time=times, outputs=outputs, states=states,
-                            plant=plant, solver=solver, wall_time=wall)
+                            plant=plant, solver=solver, wall_time=wall, extras=extras)

@@ -219,3 +219,34 @@ def test_plot_loop(run, tmp_path):
         plot_loop(res.to_xarray(), time=99.0)
     with pytest.raises(DataError, match="expected a result dataset"):
         plot_loop({"x": [0.0]})
+
+
+def test_prescribed_speed_drive_reads_the_torque_from_the_constraint():
+    import dataclasses
+
+    import numpy as np
+    import pytest
+
+    from chaintension import build_model, load_preset
+    from chaintension.errors import ConfigError, SimulationError
+    from chaintension.simulate import simulate
+
+    cfg = load_preset("paper")
+    cfg = cfg.replace(drive=dataclasses.replace(cfg.drive, mode="speed"))
+    model = build_model(cfg)
+    res = simulate(model, duration=2.5, plant="prototype", solver="rk4", sample_rate=500)
+    w = res.time >= 1.5
+    np.testing.assert_allclose(res.outputs.speed[w].mean(axis=0), cfg.drive.speed, rtol=5e-3)
+    total = res.outputs.torque[w].mean(axis=0).sum()
+    expected = model.table.resistance.sum() * model.table.head_radius
+    assert total == pytest.approx(expected, rel=0.05)
+    # the result file carries the chain path and the sprocket contact forces
+    ds = res.to_xarray()
+    fx, fy = ds["contact_force_x"].values, ds["contact_force_y"].values
+    assert fx.shape == ds["joint_x"].shape == (res.time.size, 158)
+    touching = (np.hypot(fx, fy) > 0).mean(axis=1)
+    assert 0 < touching[-1] < 0.2  # only the joints on the two sprockets
+    with pytest.raises(SimulationError, match="prototype' plant only"):
+        simulate(model, duration=0.01, plant="lumped")
+    with pytest.raises(ConfigError, match="drive.mode = 'bogus'"):
+        cfg.replace(drive=dataclasses.replace(cfg.drive, mode="bogus"))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import SimulationError
 from ..model import ChainModel
 from .base import TorqueSchedule
 
@@ -15,10 +16,17 @@ class DriveForces:
     ``(T, 2)`` for vector ``t``); ``omega`` are the sprocket speeds (rad/s).
     """
 
-    def __init__(self, model: ChainModel, torque: TorqueSchedule | None) -> None:
+    def __init__(self, model: ChainModel, torque: TorqueSchedule | None, *,
+                 allow_speed: bool = False) -> None:
         self.model = model
         self.schedule = torque
-        self.mode = "torque" if (torque is not None or model.drive.mode == "torque") else "droop"
+        if torque is None and model.drive.mode == "speed" and not allow_speed:
+            raise SimulationError(
+                "drive.mode = 'speed' (prescribed sprocket speed, torque read from the "
+                "constraint) is built into the 'prototype' plant only; the linear and lumped "
+                "plants take droop or torque drives")
+        self.mode = ("torque" if torque is not None else
+                     model.drive.mode if model.drive.mode in ("torque", "speed") else "droop")
         self.rows = model.sprocket_rows()
         self.radii = model.table.radii
 

@@ -16,8 +16,9 @@ from numba import njit
 # parameter vector layout
 (_K, _C, _L0, _G, _KC, _CC, _MUS, _VES, _KT, _CT, _VE, _RF, _RTIP, _A, _Z, _XT, _JH, _JT,
  _XA, _XB, _RAMPW, _YU, _YL, _BAND, _DMODE, _SPEED, _RAMPT, _GH, _GT, _TSH, _TST, _TAH,
- _TAT, _MUC, _MUCOAL, _ALPHA, _LOCK, _RSEARCH, _DRH, _DRT, _CFX, _CFY, _RHO) = range(43)
-_NPAR = 43
+ _TAT, _MUC, _MUCOAL, _ALPHA, _LOCK, _RSEARCH, _DRH, _DRT, _CFX, _CFY, _RHO, _PHI0H, _PHI0T,
+ _KPH, _KPT, _KDH, _KDT) = range(49)
+_NPAR = 49
 
 
 @njit(cache=True)
@@ -207,6 +208,21 @@ def _rhs(t, z, dz, par, mdry, cx, cm, st, sm):
             ramping = t < par[_RAMPT]
             md_h = par[_TSH] + (par[_TAH] if ramping else 0.0)
             md_t = par[_TST] + (par[_TAT] if ramping else 0.0)
+        elif mode == 3.0:
+            # prescribed speed: a stiff PD servo on the ramped reference angle; its torque
+            # is the constraint's reaction (penalty form of the speed constraint)
+            rt = par[_RAMPT]
+            if rt <= 0.0:
+                frac, ang = 1.0, t
+            elif t < rt:
+                frac, ang = t / rt, t * t / (2.0 * rt)
+            else:
+                frac, ang = 1.0, t - rt / 2.0
+            wref, aref = frac * par[_SPEED], ang * par[_SPEED]
+            md_h = par[_DRH] * (par[_KPH] * (par[_PHI0H] + aref - ph)
+                                + par[_KDH] * (wref - wh))
+            md_t = par[_DRT] * (par[_KPT] * (par[_PHI0T] + aref - pt)
+                                + par[_KDT] * (wref - wt))
         else:
             md_h = _table(t, st, sm[:, 0])[0]
             md_t = _table(t, st, sm[:, 1])[0]
@@ -280,3 +296,22 @@ def _loop_coordinate(x, y, length, radius, wrap):
     tx = np.where(head, -np.sin(ang_h), np.where(tail, -np.sin(ang_t), tx))
     ty = np.where(head, np.cos(ang_h), np.where(tail, np.cos(ang_t), ty))
     return np.mod(s, 2 * length + 2 * wrap), tx, ty
+
+
+@njit(cache=True)
+def _contact_forces(z, par, nj):
+    """Sprocket contact force on every joint, shape (nj, 2), N (same law as ``_rhs``)."""
+    n4 = 4 * nj
+    ph, pt, wh, wt = z[n4], z[n4 + 1], z[n4 + 2], z[n4 + 3]
+    xt = par[_XT]
+    rs2 = par[_RSEARCH] * par[_RSEARCH]
+    out = np.zeros((nj, 2))
+    for i in range(nj):
+        x, y, vx, vy = z[i], z[nj + i], z[2 * nj + i], z[3 * nj + i]
+        if x * x + y * y < rs2:
+            cfx, cfy, _, _ = _pocket(x, y, vx, vy, ph, wh, par)
+            out[i, 0], out[i, 1] = cfx, cfy
+        elif (x - xt) * (x - xt) + y * y < rs2:
+            cfx, cfy, _, _ = _pocket(x - xt, y, vx, vy, pt, wt, par)
+            out[i, 0], out[i, 1] = cfx, cfy
+    return out

@@ -84,8 +84,8 @@ from ._drive import DriveForces
 from ._prototype_kernel import (  # the parameter layout and the kernels
     _K, _C, _L0, _G, _KC, _CC, _MUS, _VES, _KT, _CT, _VE, _RF, _RTIP, _A, _Z, _XT, _JH, _JT,
     _XA, _XB, _RAMPW, _YU, _YL, _BAND, _DMODE, _SPEED, _RAMPT, _GH, _GT, _TSH, _TST, _TAH,
-    _TAT, _MUC, _MUCOAL, _ALPHA, _LOCK, _RSEARCH, _DRH, _DRT, _CFX, _CFY, _RHO, _NPAR, _rhs,
-    _rk4_run, _loop_coordinate,
+    _TAT, _MUC, _MUCOAL, _ALPHA, _LOCK, _RSEARCH, _DRH, _DRT, _CFX, _CFY, _RHO, _PHI0H,
+    _PHI0T, _KPH, _KPT, _KDH, _KDT, _NPAR, _contact_forces, _rhs, _rk4_run, _loop_coordinate,
 )
 from .base import PlantOutputs, TorqueSchedule, register_plant
 
@@ -106,6 +106,10 @@ DECK_FREQUENCY = 2000.0
 DECK_DAMPING = 0.5
 #: Damping ratio of the sprocket contact for one link mass.
 CONTACT_DAMPING = 0.2
+#: Prescribed-speed drives: bandwidth (rad/s) and damping ratio of the PD servo that
+#: enforces the sprocket angle; its torque is the constraint's reaction.
+SPEED_SERVO_BANDWIDTH = 200.0
+SPEED_SERVO_DAMPING = 0.7
 
 @register_plant("prototype")
 class PrototypePlant:
@@ -144,7 +148,7 @@ class PrototypePlant:
                 f"plant 'prototype' needs equal pockets on head and tail, got "
                 f"{cfg.sprocket_head.pockets} and {cfg.sprocket_tail.pockets}")
         self.model = model
-        self.drives = DriveForces(model, torque)
+        self.drives = DriveForces(model, torque, allow_speed=True)
         self._schedule = torque
         ch, cv, fr = cfg.chain, cfg.conveyor, cfg.friction
         p, d, zp = ch.pitch, ch.wire_diameter, cfg.sprocket_head.pockets
@@ -190,7 +194,13 @@ class PrototypePlant:
         par[_MUC], par[_MUCOAL] = fr.chain_trough, fr.coal_trough
         par[_RSEARCH] = par[_RTIP] / np.cos(np.pi / zp)
         dm = model.drive
-        par[_DMODE] = 0.0 if self.drives.mode == "droop" else (1.0 if torque is None else 2.0)
+        par[_DMODE] = {"droop": 0.0, "torque": 1.0 if torque is None else 2.0,
+                       "speed": 3.0}[self.drives.mode]
+        # prescribed speed: PD servo of bandwidth SPEED_SERVO_BANDWIDTH on each sprocket
+        wb = SPEED_SERVO_BANDWIDTH
+        j_eff = np.array([par[_JH], par[_JT]]) + np.pi * self.radius**3 * ch.mass_per_metre
+        par[_KPH], par[_KPT] = j_eff * wb**2
+        par[_KDH], par[_KDT] = 2 * SPEED_SERVO_DAMPING * j_eff * wb
         par[_SPEED], par[_RAMPT] = dm.speed, dm.ramp_time
         par[_GH], par[_GT] = dm.gain
         par[_DRH], par[_DRT] = dm.driven.astype(float)
@@ -339,9 +349,13 @@ class PrototypePlant:
         extra = [2 * max(par[_MUC], par[_MUCOAL]) * par[_G] / par[_VE],
                  par[_MUS] * f_n / (par[_VES] * m), par[_CT] / m,
                  (par[_GH] + 1e-30) / par[_JH], (par[_GT] + 1e-30) / par[_JT]]
+        if par[_DMODE] == 3.0:
+            extra += [par[_KDH] / par[_JH], par[_KDT] / par[_JT]]
         w_sp = np.sqrt((self.pockets + 1) * kc * self.polygon_radius**2
                        / min(par[_JH], par[_JT]))
-        return np.concatenate([lam, -np.abs(np.array(extra)), [1j * w_sp]])
+        servo = ([1j * np.sqrt(par[_KPH] / par[_JH]), 1j * np.sqrt(par[_KPT] / par[_JT])]
+                 if par[_DMODE] == 3.0 else [])
+        return np.concatenate([lam, -np.abs(np.array(extra)), [1j * w_sp], servo])
 
     def stable_step(self) -> float:
         """Largest stable RK4 step (s) from :meth:`spectrum_bound`."""
@@ -381,6 +395,8 @@ class PrototypePlant:
         if not (np.isfinite(step) and step > 0):
             raise SimulationError(f"step = {step!r}: expected a number > 0")
         self._prepare_schedule(times)
+        nj = self.n_joints
+        self._par[_PHI0H], self._par[_PHI0T] = z0[4 * nj], z0[4 * nj + 1]  # servo reference
         out = np.empty((times.size, z0.size))
         out[0] = z0
         chunk = max(1, int(np.ceil(0.1 / max(float(np.mean(np.diff(times))), 1e-12))))
@@ -446,7 +462,41 @@ class PrototypePlant:
         rows = self.model.sprocket_rows()
         vel[:, rows] = omega * self.radius
         return PlantOutputs(tension=tension, velocity=vel, speed=omega,
-                            torque=self.drives.torque(times, omega))
+                            torque=self.drive_torque(times, states))
+
+    def drive_torque(self, times: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Drive torques per strand (N m, shape (T, 2)); for prescribed-speed drives the
+        servo's reaction, i.e. the torque the speed constraint needs."""
+        nj = self.n_joints
+        phi = states[:, 4 * nj:4 * nj + 2]
+        omega = states[:, 4 * nj + 2:4 * nj + 4]
+        if self.drives.mode != "speed":
+            return self.drives.torque(times, omega)
+        par = self._par
+        dm = self.model.drive
+        rt = dm.ramp_time
+        t = np.asarray(times, dtype=float)
+        if rt <= 0:
+            frac, ang = np.ones_like(t), t
+        else:
+            frac = np.clip(t / rt, 0.0, 1.0)
+            ang = np.where(t < rt, t**2 / (2 * rt), t - rt / 2)
+        wref, aref = frac * dm.speed, ang * dm.speed
+        kp = np.array([par[_KPH], par[_KPT]])
+        kd = np.array([par[_KDH], par[_KDT]])
+        phi0 = np.array([par[_PHI0H], par[_PHI0T]])
+        return dm.driven * (kp * (phi0 + aref[:, None] - phi) + kd * (wref[:, None] - omega))
+
+    def extra_outputs(self, times: np.ndarray, states: np.ndarray) -> dict:
+        """The chain path and the sprocket contact forces at every sample, for the result
+        file: ``joint_x``, ``joint_y`` (m) and ``contact_force_x``, ``contact_force_y`` (N),
+        each shape (T, N joints)."""
+        self._ensure_settled()
+        x, y, _, _ = self.joints(states)
+        nj = self.n_joints
+        f = np.stack([_contact_forces(np.ascontiguousarray(z), self._par, nj) for z in states])
+        return {"joint_x": (x, "m"), "joint_y": (y, "m"),
+                "contact_force_x": (f[:, :, 0], "N"), "contact_force_y": (f[:, :, 1], "N")}
 
     def energy(self, states: np.ndarray) -> dict[str, np.ndarray]:
         """Energy terms along a run, J, each shape (T,).
@@ -488,7 +538,8 @@ class PrototypePlant:
         -------
         dict
             ``x``, ``y`` joint positions (m, shape (N,)), ``tension`` of link ``i`` from
-            joint ``i`` to ``i + 1`` (N, shape (N,)), and ``sprockets``: centres (m), angles
+            joint ``i`` to ``i + 1`` (N, shape (N,)), ``contact_force`` of the sprockets on
+            each joint (N, shape (N, 2)), and ``sprockets``: centres (m), angles
             (rad), polygon radius (m) and pockets, for drawing the wheels.
         """
         state = np.asarray(state, dtype=float)
@@ -497,6 +548,7 @@ class PrototypePlant:
         x, y, _, _ = self.joints(state)
         nj = self.n_joints
         return {"x": x[0], "y": y[0], "tension": self.link_tension(state)[0],
+                "contact_force": _contact_forces(state, self._par, nj),
                 "sprockets": {"centre": np.array([[0.0, 0.0], [self.length, 0.0]]),
                               "angle": state[4 * nj:4 * nj + 2].copy(),
                               "radius": float(self.polygon_radius),
