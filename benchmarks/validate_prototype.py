@@ -65,7 +65,7 @@ def steady(res, window):
     r = m.table.head_radius
     mean_prof = o.tension[w].mean(0)
     shape = (mean_prof - mean_prof.mean()) - (ss.tension - ss.tension.mean())
-    print("1. steady running, window %.1f-%.1f s" % window)
+    print(f"1. steady running, window {window[0]:.1f}-{window[1]:.1f} s")
     print(f"   torque per strand head/tail {tq[0]:.0f} / {tq[1]:.0f} N m; closed form "
           f"{ss.torque[0]:.0f} / {ss.torque[1]:.0f}; total {tq.sum():.0f} against "
           f"sum(W) R = {total_w * r:.0f} ({100 * (tq.sum() / (total_w * r) - 1):+.2f} %)")
@@ -131,7 +131,8 @@ def halving(cfg, duration, window):
                      np.sqrt(np.mean((o.tension[w] - o.tension[w].mean(0)) ** 2))))
     (t1, r1, f1), (t2, r2, f2) = rows
     print(f"3a. step halving (h = {h:.3g} s): mean torque {100 * (t2 / t1 - 1):+.3f} %, RMS "
-          f"tension {100 * (r2 / r1 - 1):+.3f} %, RMS of the fluctuation {100 * (f2 / f1 - 1):+.2f} %")
+          f"tension {100 * (r2 / r1 - 1):+.3f} %, "
+          f"RMS of the fluctuation {100 * (f2 / f1 - 1):+.2f} %")
 
 
 def energy(res, window):

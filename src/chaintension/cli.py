@@ -13,8 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from . import __version__
-from .config import (PRESETS, ConveyorConfig, config_to_toml, load_config, load_preset,
-                     preset_text)
+from .config import PRESETS, ConveyorConfig, config_to_toml, load_config, load_preset, preset_text
 from .errors import ChaintensionError
 from .integrate import INTEGRATORS
 from .observe import OBSERVERS
@@ -96,11 +95,12 @@ def _cmd_config(args: argparse.Namespace) -> int:
 
     model = build_model(cfg)
     ss = model.steady_state()
+    shafts = zip(("head", "tail"), ss.torque)
     slip = 1 - ss.sprocket_speed / cfg.drive.speed
     print(f"{cfg.name}: valid. Ns = {cfg.links_per_strand} links per strand, "
           f"n = {model.n} elements, loop {model.table.loop_length:.2f} m")
     print(f"steady state: chain speed {ss.chain_speed:.4f} m/s, torque per shaft "
-          f"{', '.join(f'{d} {t * cfg.chain.strands / 1e3:.1f} kN m' for d, t in zip(('head', 'tail'), ss.torque))}"
+          f"{', '.join(f'{d} {t * cfg.chain.strands / 1e3:.1f} kN m' for d, t in shafts)}"
           f" (rated {cfg.drive.rated_torque / 1e3:.1f}), slip {slip.max():.4f} "
           f"(rated {cfg.drive.rated_slip})")
     print(f"tension {ss.tension.min() / 1e3:.1f} .. {ss.tension.max() / 1e3:.1f} kN "
@@ -326,7 +326,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
           f"mean actual tension {d['mean_tension_N'] / 1e3:.2f} kN")
     print(f"RMS error overall {d['rms_N']:.1f} N ({100 * d['rms_relative']:.3f} %), worst point "
           f"{d['max_rms_point']}: {d['max_rms_N']:.1f} N ({100 * d['max_rms_relative']:.3f} %), "
-          f"max |error| {d['max_error_N']:.1f} N, within 2 sigma {100 * d['coverage_2sigma']:.1f} %")
+          f"max |error| {d['max_error_N']:.1f} N, "
+          f"within 2 sigma {100 * d['coverage_2sigma']:.1f} %")
     return 0
 
 

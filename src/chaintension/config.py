@@ -104,7 +104,8 @@ class _Int:
 class _Bool:
     def check(self, where: str, value: Any) -> bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{where} = {value!r}: expected true or false, got {_typename(value)}")
+            raise ConfigError(
+                f"{where} = {value!r}: expected true or false, got {_typename(value)}")
         return value
 
     def describe(self) -> str:
@@ -368,7 +369,7 @@ class ConveyorConfig:
         """``n = 2 Ns + 2``."""
         return 2 * self.links_per_strand + 2
 
-    def replace(self, **sections: Any) -> "ConveyorConfig":
+    def replace(self, **sections: Any) -> ConveyorConfig:
         """Return a copy with whole sections replaced, validated again.
 
         Examples

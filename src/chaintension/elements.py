@@ -160,7 +160,7 @@ class ElementTable:
 
     @classmethod
     def uniform_ring(cls, n: int, *, mass: float, stiffness: float, damping: float = 0.0,
-                     pretension: float = 0.0, spacing: float = 1.0) -> "ElementTable":
+                     pretension: float = 0.0, spacing: float = 1.0) -> ElementTable:
         """A ring of ``n`` equal masses and springs, for closed-form checks.
 
         Element 0 is labelled the head and element ``n // 2`` the tail; both have zero
@@ -278,7 +278,8 @@ def lump(table: ElementTable, I0: int) -> ElementTable:
     if I0 == 1:
         return table
     if table.I0 != 1:
-        raise ModelError(f"lump: the table is already lumped (I0 = {table.I0}); lump the full model")
+        raise ModelError(f"lump: the table is already lumped (I0 = {table.I0}); "
+                         "lump the full model")
     ns = table.links_per_strand
     if ns % I0:
         divisors = [d for d in range(1, ns + 1) if ns % d == 0]

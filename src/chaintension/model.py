@@ -99,8 +99,8 @@ class ChainModel:
         d = self.difference()
         c = (d.T @ sp.diags_array(self.table.damping) @ d).tocsr()
         if include_drives and self.drive.mode == "droop":
-            c = c + sp.csr_array((self.drive_damping(), (self.sprocket_rows(), self.sprocket_rows())),
-                                 shape=c.shape)
+            rows = self.sprocket_rows()
+            c = c + sp.csr_array((self.drive_damping(), (rows, rows)), shape=c.shape)
         return c.tocsr()
 
     def sprocket_rows(self) -> np.ndarray:
@@ -124,7 +124,7 @@ class ChainModel:
                          np.where(kind == "carrying", w, 0.0)], axis=1)
 
     # ------------------------------------------------------------------ transforms
-    def lumped(self, I0: int) -> "ChainModel":
+    def lumped(self, I0: int) -> ChainModel:
         """The model with ``I0`` adjacent links of each strand merged (MODEL.md §8).
 
         Returns ``self`` when ``I0 == 1``. Raises :class:`~chaintension.errors.ModelError`

@@ -20,6 +20,14 @@ __all__ = ["natural_frequencies", "max_angular_frequency", "damped_spectrum_boun
            "lowest_modes", "static_elongation"]
 
 
+def check_count(name: str, value, largest: int) -> int:
+    """Validate a number of modes: an integer in ``1 .. largest``, else :class:`ModelError`."""
+    if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
+            or not 1 <= value <= largest):
+        raise ModelError(f"{name} = {value!r}: expected an integer in 1..{largest}")
+    return int(value)
+
+
 def _symmetric_stiffness(model: ChainModel) -> sp.csc_array:
     m = sp.diags_array(1.0 / np.sqrt(model.table.mass))
     return (m @ model.stiffness_matrix() @ m).tocsc()
@@ -44,8 +52,7 @@ def natural_frequencies(model: ChainModel, count: int = 20) -> np.ndarray:
         If ``count < 1`` or ``count > n - 1``.
     """
     n = model.n
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= n - 1:
-        raise ModelError(f"count = {count!r}: expected an integer in 1..{n - 1}")
+    check_count("count", count, n - 1)
     ks = _symmetric_stiffness(model)
     k = count + 1
     if n <= 400 or k >= n - 1:
@@ -124,8 +131,7 @@ def lowest_modes(model: ChainModel, count: int) -> tuple[np.ndarray, np.ndarray]
         ``phi.T M phi = I``.
     """
     n = model.n
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= n - 1:
-        raise ModelError(f"count = {count!r}: expected an integer in 1..{n - 1}")
+    check_count("count", count, n - 1)
     m = model.table.mass
     ks = _symmetric_stiffness(model)
     k = count + 1

@@ -107,7 +107,8 @@ def observability(model: ChainModel, layout: SensorLayout, *,
     flex = np.argsort(omega)[1:]
     w = omega[flex]
     lam = -beta * w**2 / 2 + 1j * w * np.sqrt(np.clip(1 - (beta * w / 2) ** 2, 0, None))
-    ten = (1 + beta * lam)[None, :] * (t.stiffness[rows, None] * dphi[rows][:, flex]) / sig_t[:, None]
+    modal_tension = t.stiffness[rows, None] * dphi[rows][:, flex]
+    ten = (1 + beta * lam)[None, :] * modal_tension / sig_t[:, None]
     spd = lam[None, :] * phi[spr][:, flex] / t.radii[:, None] / sig_w
     out = np.vstack([ten, spd])  # (p, n-1)
     energy = np.sqrt(w**2 + np.abs(lam) ** 2)  # ||[s/sqrt(k); v sqrt(m)]|| of each mode

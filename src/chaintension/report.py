@@ -21,6 +21,12 @@ from .study import StudyResult
 
 __all__ = ["write_report", "markdown_table", "findings"]
 
+_MONO = {True: "growing monotonically with I0, as the paper says",
+         False: "not monotonic in I0, unlike the paper"}
+_NO_FALL = (" (the estimation cost does not fall here: where the fault monitor flags a "
+            "channel the estimator leaves its vectorised path for the sample-by-sample one; "
+            "see faults_flagged)")
+
 
 def markdown_table(df: pd.DataFrame, *, floatfmt: str = ".4g") -> str:
     """A GitHub Markdown table of a DataFrame (no extra dependency)."""
@@ -65,7 +71,7 @@ def findings(result: StudyResult) -> list[str]:
         lines.append(
             f"{method}: RMS error over all links goes from {rms[0]:.0f} N at I0 = {i0[0]} to "
             f"{rms[-1]:.0f} N at I0 = {i0[-1]} "
-            f"({'growing monotonically with I0, as the paper says' if mono else 'not monotonic in I0, unlike the paper'}"
+            f"({_MONO[mono]}"
             f"; largest {rms.max():.0f} N at I0 = {i0[int(np.argmax(rms))]}).")
         cost = t["run_s_per_sim_s"].to_numpy()
         design = t["design_s"].to_numpy()
@@ -73,7 +79,7 @@ def findings(result: StudyResult) -> list[str]:
             f"{method}: estimation cost falls from {cost[0]:.3f} to {cost[-1]:.3f} s per "
             f"simulated second and design time from {design[0]:.2f} s to {design[-1]:.3f} s "
             f"from I0 = {i0[0]} to {i0[-1]}"
-            f"{'' if cost[-1] < cost[0] else ' (the estimation cost does not fall here: where the fault monitor flags a channel the estimator leaves its vectorised path for the sample-by-sample one; see faults_flagged)'}.")
+            f"{'' if cost[-1] < cost[0] else _NO_FALL}.")
     if {"lumped", "modal"} <= set(tab["method"]):
         wins = []
         for i0, grp in tab.groupby("I0"):

@@ -84,7 +84,7 @@ class StateSpace:
     def n_states(self) -> int:
         return int(self.A.shape[0])
 
-    def scaled(self) -> "StateSpace":
+    def scaled(self) -> StateSpace:
         """The same system in energy-normalised state coordinates (see module docstring)."""
         s = sp.diags_array(self.state_scale)
         si = sp.diags_array(1.0 / self.state_scale)

@@ -15,8 +15,14 @@ import pytest
 import tomli_w
 
 from chaintension.cli import main
-from chaintension.config import (SCHEMA, config_from_toml, config_to_toml, load_config,
-                                 load_preset, preset_text)
+from chaintension.config import (
+    SCHEMA,
+    config_from_toml,
+    config_to_toml,
+    load_config,
+    load_preset,
+    preset_text,
+)
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

@@ -18,6 +18,7 @@ import pytest
 import tomli_w
 
 from chaintension.config import (
+    _REQUIRED,
     MIN_LINKS_PER_STRAND,
     PRESETS,
     SCHEMA,
@@ -29,7 +30,6 @@ from chaintension.config import (
     _Points,
     _Profile,
     _Real,
-    _REQUIRED,
     config_from_dict,
     config_from_toml,
     config_to_dict,

@@ -10,8 +10,7 @@ import scipy.sparse as sp
 
 from chaintension.config import load_preset
 from chaintension.errors import ModelError, SimulationError
-from chaintension.integrate import (INTEGRATORS, integrate, rk4_stability_radius,
-                                    rk4_stable_step)
+from chaintension.integrate import INTEGRATORS, integrate, rk4_stability_radius, rk4_stable_step
 from chaintension.model import build_model
 from chaintension.plants import PLANTS, make_plant
 from chaintension.simulate import sample_times, simulate

@@ -29,8 +29,14 @@ from chaintension.errors import DataError
 from chaintension.estimate import Estimator, FaultSettings, estimate, estimate_from_data
 from chaintension.model import build_model
 from chaintension.observe import design_observer
-from chaintension.sensors import (SensorData, SensorLayout, equal_interval_points,
-                                  read_sensor_table, synthesize, write_sensor_table)
+from chaintension.sensors import (
+    SensorData,
+    SensorLayout,
+    equal_interval_points,
+    read_sensor_table,
+    synthesize,
+    write_sensor_table,
+)
 from chaintension.simulate import simulate
 
 N_CONTACTS = 146

@@ -37,7 +37,7 @@ import scipy.sparse as sp
 
 from ..errors import ModelError
 from ..model import ChainModel
-from ..modes import lowest_modes, static_elongation
+from ..modes import check_count, lowest_modes, static_elongation
 from ..sensors import SensorLayout
 from .system import ObserverNoise, ObserverSystem, _measurement_sigma, assemble, sensor_rows
 
@@ -74,8 +74,7 @@ def modal_observer_system(model: ChainModel, layout: SensorLayout, *, modes: int
     noise = noise or ObserverNoise()
     t = model.table
     n = t.n
-    if isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or not 1 <= modes <= n - 1:
-        raise ModelError(f"modes = {modes!r}: expected an integer in 1..{n - 1}")
+    check_count("modes", modes, n - 1)
     beta = t.damping / t.stiffness
     if np.ptp(beta) > 1e-12 * max(beta.max(), 1e-300):
         raise ModelError("modal observer needs stiffness-proportional damping (c = beta k)")
@@ -148,5 +147,6 @@ def modal_observer_system(model: ChainModel, layout: SensorLayout, *, modes: int
     p_row = np.zeros(big_n)
     p_row[ie] = scale_e
     return assemble(model, layout, a_hat=a, b_hat=b, c_hat=c, du=du, qc_hat=qc,
-                    scale=np.ones(big_n), sigma=sigma, y_offset=y_offset, tension_rows=sp.csr_array(t_rows),
+                    scale=np.ones(big_n), sigma=sigma, y_offset=y_offset,
+                    tension_rows=sp.csr_array(t_rows),
                     tension_u=t_u, pretension_row=p_row, noise=noise, kind="modal")
