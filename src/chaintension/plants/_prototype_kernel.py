@@ -13,6 +13,23 @@ import math
 import numpy as np
 from numba import njit
 
+#: Chain-sprocket friction coefficient and its regularisation speed (m/s).
+SPROCKET_FRICTION = 0.1
+SPROCKET_SLIP_SPEED = 0.1
+#: Flank clearance (the arc radius is ``p - 2 FLANK_CLEARANCE d``), in wire diameters;
+#: tooth tip above the joint centre-line, in wire diameters.
+FLANK_CLEARANCE = 0.05
+TOOTH_TIP = 1.0
+#: Deck bounce frequency per link mass (rad/s) and its damping ratio.
+DECK_FREQUENCY = 2000.0
+DECK_DAMPING = 0.5
+#: Damping ratio of the sprocket contact for one link mass.
+CONTACT_DAMPING = 0.2
+#: Prescribed-speed drives: bandwidth (rad/s) and damping ratio of the PD servo that
+#: enforces the sprocket angle; its torque is the constraint's reaction.
+SPEED_SERVO_BANDWIDTH = 200.0
+SPEED_SERVO_DAMPING = 0.7
+
 # parameter vector layout
 (_K, _C, _L0, _G, _KC, _CC, _MUS, _VES, _KT, _CT, _VE, _RF, _RTIP, _A, _Z, _XT, _JH, _JT,
  _XA, _XB, _RAMPW, _YU, _YL, _BAND, _DMODE, _SPEED, _RAMPT, _GH, _GT, _TSH, _TST, _TAH,

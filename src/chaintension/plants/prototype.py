@@ -80,6 +80,7 @@ from tqdm.auto import tqdm
 from ..elements import STANDARD_GRAVITY
 from ..errors import SimulationError
 from ..model import ChainModel
+from . import _prototype_kernel as _kern  # contact and drive constants
 from ._drive import DriveForces
 from ._prototype_kernel import (  # the parameter layout and the kernels
     _A,
@@ -144,23 +145,6 @@ __all__ = ["PrototypePlant", "N_ENERGY"]
 #: Number of energy integrals appended to the state.
 N_ENERGY = 7
 
-#: Chain-sprocket friction coefficient and its regularisation speed (m/s).
-SPROCKET_FRICTION = 0.1
-SPROCKET_SLIP_SPEED = 0.1
-#: Flank clearance (the arc radius is ``p - 2 FLANK_CLEARANCE d``), in wire diameters;
-#: tooth tip above the joint centre-line, in wire diameters.
-FLANK_CLEARANCE = 0.05
-TOOTH_TIP = 1.0
-#: Deck bounce frequency per link mass (rad/s) and its damping ratio.
-DECK_FREQUENCY = 2000.0
-DECK_DAMPING = 0.5
-#: Damping ratio of the sprocket contact for one link mass.
-CONTACT_DAMPING = 0.2
-#: Prescribed-speed drives: bandwidth (rad/s) and damping ratio of the PD servo that
-#: enforces the sprocket angle; its torque is the constraint's reaction.
-SPEED_SERVO_BANDWIDTH = 200.0
-SPEED_SERVO_DAMPING = 0.7
-
 @register_plant("prototype")
 class PrototypePlant:
     """Planar multibody chain on toothed sprockets (MODEL.md §7.3); see the module docstring.
@@ -220,22 +204,22 @@ class PrototypePlant:
                 cv.scraper_mass / ch.strands)
         self.joint_dry_mass = mdry
         m_link = p * ch.mass_per_metre
-        kt = m_link * DECK_FREQUENCY**2
+        kt = m_link * _kern.DECK_FREQUENCY**2
         par = np.zeros(_NPAR)
         par[_K], par[_C] = k, ch.damping_time * k
         par[_L0] = p - cv.pretension / k
         par[_G] = STANDARD_GRAVITY
         par[_KC] = k
-        par[_CC] = 2 * CONTACT_DAMPING * np.sqrt(k * m_link)
-        par[_MUS], par[_VES] = SPROCKET_FRICTION, SPROCKET_SLIP_SPEED
-        par[_KT], par[_CT] = kt, 2 * DECK_DAMPING * np.sqrt(kt * m_link)
+        par[_CC] = 2 * _kern.CONTACT_DAMPING * np.sqrt(k * m_link)
+        par[_MUS], par[_VES] = _kern.SPROCKET_FRICTION, _kern.SPROCKET_SLIP_SPEED
+        par[_KT], par[_CT] = kt, 2 * _kern.DECK_DAMPING * np.sqrt(kt * m_link)
         par[_VE] = fr.regularisation_speed
-        par[_RF], par[_RTIP] = rf, rf + TOOTH_TIP * d
-        par[_A] = p / 2 + FLANK_CLEARANCE * d
+        par[_RF], par[_RTIP] = rf, rf + _kern.TOOTH_TIP * d
+        par[_A] = p / 2 + _kern.FLANK_CLEARANCE * d
         par[_Z] = zp
         dl = np.pi / (2 * zp)
         par[_CFX], par[_CFY] = rj * np.sin(3 * dl), rj * np.cos(3 * dl)
-        par[_RHO] = p - 2 * FLANK_CLEARANCE * d
+        par[_RHO] = p - 2 * _kern.FLANK_CLEARANCE * d
         par[_XT] = self.length
         par[_JH] = cfg.sprocket_head.inertia / ch.strands
         par[_JT] = cfg.sprocket_tail.inertia / ch.strands
@@ -246,11 +230,11 @@ class PrototypePlant:
         dm = model.drive
         par[_DMODE] = {"droop": 0.0, "torque": 1.0 if torque is None else 2.0,
                        "speed": 3.0}[self.drives.mode]
-        # prescribed speed: PD servo of bandwidth SPEED_SERVO_BANDWIDTH on each sprocket
-        wb = SPEED_SERVO_BANDWIDTH
+        # prescribed speed: PD servo of bandwidth _kern.SPEED_SERVO_BANDWIDTH on each sprocket
+        wb = _kern.SPEED_SERVO_BANDWIDTH
         j_eff = np.array([par[_JH], par[_JT]]) + np.pi * self.radius**3 * ch.mass_per_metre
         par[_KPH], par[_KPT] = j_eff * wb**2
-        par[_KDH], par[_KDT] = 2 * SPEED_SERVO_DAMPING * j_eff * wb
+        par[_KDH], par[_KDT] = 2 * _kern.SPEED_SERVO_DAMPING * j_eff * wb
         par[_SPEED], par[_RAMPT] = dm.speed, dm.ramp_time
         par[_GH], par[_GT] = dm.gain
         par[_DRH], par[_DRT] = dm.driven.astype(float)
