@@ -17,7 +17,6 @@ beside it where installed.
 from __future__ import annotations
 
 import dataclasses
-import json
 import resource
 import time
 from collections.abc import Callable
@@ -30,30 +29,11 @@ from .estimate import estimate
 from .evaluate import rms_error
 from .model import ChainModel, build_model
 from .observe import design_observer
-from .sensors import SensorData, SensorLayout, equal_interval_points, synthesize
+from .observe.modal import default_modes
+from .sensors import SensorData, SensorLayout, equal_interval_layout, synthesize
 from .simulate import simulate
 
-__all__ = ["default_modes", "run_bench", "scaling", "sprocket_mask"]
-
-
-def default_modes(model: ChainModel, rate: float, *, cap: int = 160,
-                  small: int = 600) -> int:
-    """How many modes the large-scale observer keeps.
-
-    Short loops (``n <= small``, where a dense filter is affordable anyway) keep 70 % of
-    their modes: measured on the paper's 146-element loop, 40 / 73 / 100 kept modes give
-    1.37 / 1.15 / 1.08 times the dense filter's RMS error. Long loops keep the modes below a
-    tenth of the sample rate (the wave content a 1 kHz sensor record can follow), at least
-    24 and at most ``cap``: about 60 for a 300 m face.
-    """
-    n = model.n
-    if n <= small:
-        return int(min(n - 1, np.ceil(0.7 * n)))
-    t = model.table
-    c = float(np.sqrt(np.median(t.stiffness / t.mass)))  # links per second
-    spacing_hz = c / n  # first-mode spacing ~ wave speed / loop length
-    count = int(0.1 * rate / spacing_hz)
-    return int(min(n - 1, max(24, min(cap, count))))
+__all__ = ["run_bench", "scaling", "sprocket_mask"]
 
 
 def sprocket_mask(model: ChainModel, distance: float) -> np.ndarray:
@@ -70,13 +50,6 @@ def _sized(cfg: ConveyorConfig, n: int) -> ConveyorConfig:
     ns = (n - 2) // 2
     return cfg.replace(conveyor=dataclasses.replace(cfg.conveyor,
                                                     centre_distance=ns * cfg.chain.pitch))
-
-
-def _layout(model: ChainModel, q: int, cfg: ConveyorConfig) -> SensorLayout:
-    pts = equal_interval_points(model.n, q)
-    s = cfg.sensors
-    return SensorLayout(points=tuple(int(p) for p in pts), rate=s.rate,
-                        tension_noise=s.tension_noise, speed_noise=s.speed_noise)
 
 
 def _in_process(fn: Callable[[], dict], budget_s: float) -> dict:
@@ -99,7 +72,7 @@ def _truth_and_data(cfg: ConveyorConfig, q: int, duration: float):
     model = build_model(cfg)
     truth = simulate(model, duration=duration, plant="lumped", solver="rk4",
                      sample_rate=cfg.sensors.rate).to_xarray()
-    layout = _layout(model, q, cfg)
+    layout = equal_interval_layout(model, q, cfg.sensors)
     data = synthesize(truth, layout, rng=np.random.default_rng(0))
     return model, truth, layout, data, sprocket_mask(model, 5.0)
 
@@ -200,7 +173,7 @@ def scaling(cfg: ConveyorConfig, sizes=(500, 2000, 8000, 16000), *, samples: int
     for n in sizes:
         c = _sized(cfg, n)
         m = build_model(c)
-        lay = _layout(m, q, c)
+        lay = equal_interval_layout(m, q, c.sensors)
         say(f"scaling: n = {m.n}, {modes} modes ...")
         t0 = time.perf_counter()
         design = design_observer(m, lay, modes=modes)
@@ -219,7 +192,3 @@ def scaling(cfg: ConveyorConfig, sizes=(500, 2000, 8000, 16000), *, samples: int
     cost = np.array([r["step_us"] for r in rows])
     slope = float(np.polyfit(np.log(ns), np.log(cost), 1)[0]) if len(rows) > 1 else float("nan")
     return {"modes": modes, "rows": rows, "exponent": slope}
-
-
-def main_json(result: dict) -> str:
-    return json.dumps(result, indent=None, default=float)

@@ -141,17 +141,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
           f"{args.plant}/{res.solver}, {res.wall_time:.2f} s wall "
           f"({res.wall_time / args.duration:.3g} s per simulated s)")
     if args.plot:
-        _save_simulation_figure(res.to_xarray(), args.plot, None)
+        _save_figure("simulation", args.plot, res.to_xarray(), None)
     return 0
 
 
-def _save_simulation_figure(ds, out: str, points) -> None:
+def _save_figure(kind: str, out: str, *args, **kwargs) -> None:
+    """Draw with :mod:`chaintension.plot` (``simulation``, ``estimate`` or ``loop``) and save."""
     import matplotlib
 
     matplotlib.use("Agg")
-    from .plot import simulation_figure
+    from . import plot
 
-    fig = simulation_figure(ds, points)
+    drawn = getattr(plot, "plot_loop" if kind == "loop" else f"{kind}_figure")(*args, **kwargs)
+    fig = getattr(drawn, "figure", drawn)  # plot_loop returns its axes
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
     print(f"wrote {out}")
@@ -169,38 +171,14 @@ def _cmd_plot(args: argparse.Namespace) -> int:
             raise ChaintensionError(f"--points: contact point {bad[0]} is not in {args.file} "
                                     f"(0..{max(valid)})")
     if args.loop_at is not None:
-        _save_loop_figure(ds, args.loop_at, args.out)
+        _save_figure("loop", args.out, ds, time=args.loop_at)
         return 0
     if args.truth or "tension_std" in ds:
         truth = read_result(args.truth) if args.truth else None
-        _save_estimate_figure(ds, truth, args.out, args.points)
+        _save_figure("estimate", args.out, ds, truth, args.points)
     else:
-        _save_simulation_figure(ds, args.out, args.points)
+        _save_figure("simulation", args.out, ds, args.points)
     return 0
-
-
-def _save_loop_figure(ds, at: float, out: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from .plot import plot_loop
-
-    ax = plot_loop(ds, time=at)
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    ax.figure.savefig(out, dpi=120)
-    print(f"wrote {out}")
-
-
-def _save_estimate_figure(ds, truth, out: str, points) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from .plot import estimate_figure
-
-    fig = estimate_figure(ds, truth, points)
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    print(f"wrote {out}")
 
 
 @command("sensors")
@@ -273,7 +251,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 @command("observability")
 def _cmd_observability(args: argparse.Namespace) -> int:
     from .observability import observability, q_min
-    from .sensors import SensorLayout, layout_from_config
+    from .sensors import equal_interval_layout, layout_from_config
 
     cfg, model = _observer_model(args)
     if args.points is None and args.q is None:
@@ -281,12 +259,7 @@ def _cmd_observability(args: argparse.Namespace) -> int:
         if model.table.I0 != 1 or not set(base.points) <= set(model.table.contact_origin):
             args.q = base.q
     if args.points is None and args.q is not None:
-        from .sensors import equal_interval_points
-
-        pts = model.table.contact_origin[equal_interval_points(model.n, args.q)]
-        layout = SensorLayout(points=tuple(int(p) for p in pts), rate=cfg.sensors.rate,
-                              tension_noise=cfg.sensors.tension_noise,
-                              speed_noise=cfg.sensors.speed_noise)
+        layout = equal_interval_layout(model, args.q, cfg.sensors)
     else:
         layout = layout_from_config(cfg, points=args.points)
     rep = observability(model, layout)

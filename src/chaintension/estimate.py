@@ -74,6 +74,35 @@ class EstimateSample:
     resistance: np.ndarray
 
 
+class _TensionStd:
+    """1-sigma of the tension at every contact point from a state covariance.
+
+    ``diag(R P R^T)`` for the tension rows ``R``: nodal rows have 3 non-zeros
+    (``s_i, v_i, v_{i+1}``), so it costs ``O(9 n)``; modal rows are dense (BLAS).
+    """
+
+    def __init__(self, rows) -> None:
+        rows = rows.tocsr()
+        rows.sort_indices()
+        counts = np.diff(rows.indptr)
+        width = int(counts.max())
+        self._dense = rows.toarray() if width > 8 else None
+        self._idx = np.zeros((rows.shape[0], width), dtype=int)
+        self._val = np.zeros((rows.shape[0], width))
+        for i in range(rows.shape[0]):
+            sl = slice(rows.indptr[i], rows.indptr[i + 1])
+            self._idx[i, :counts[i]] = rows.indices[sl]
+            self._val[i, :counts[i]] = rows.data[sl]
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        if self._dense is not None:
+            var = np.einsum("ij,ij->i", self._dense @ p, self._dense)
+        else:
+            block = p[self._idx[:, :, None], self._idx[:, None, :]]
+            var = np.einsum("ia,iab,ib->i", self._val, block, self._val)
+        return np.sqrt(np.maximum(var, 0.0))
+
+
 class Estimator:
     """Streaming estimation: feed samples one at a time with :meth:`step`.
 
@@ -108,32 +137,9 @@ class Estimator:
         noise = np.concatenate([np.full(p - 2, sysm.layout.tension_noise),
                                 np.full(2, sysm.layout.speed_noise)])
         self._noisy = noise > 0
-        rows = sysm.tension_rows.tocsr()
-        rows.sort_indices()
-        counts = np.diff(rows.indptr)
-        width = int(counts.max())
-        self._rows_dense = rows.toarray() if width > 8 else None
-        self._row_idx = np.zeros((rows.shape[0], width), dtype=int)
-        self._row_val = np.zeros((rows.shape[0], width))
-        for i in range(rows.shape[0]):
-            sl = slice(rows.indptr[i], rows.indptr[i + 1])
-            self._row_idx[i, :counts[i]] = rows.indices[sl]
-            self._row_val[i, :counts[i]] = rows.data[sl]
-        self._steady_std = None
-        if not design.time_varying:
-            self._steady_std = self._tension_std(design.gain.P_post)
+        self._std = _TensionStd(sysm.tension_rows)
+        self._steady_std = None if design.time_varying else self._std(design.gain.P_post)
         self._t_offset = sysm.model.table.pretension
-        self._rows = rows
-
-    def _tension_std(self, p_post: np.ndarray) -> np.ndarray:
-        if self._rows_dense is not None:  # modal models: every row is dense
-            var = np.einsum("ij,ij->i", self._rows_dense @ p_post, self._rows_dense)
-            return np.sqrt(np.maximum(var, 0.0))
-        # each nodal tension row has 3 non-zeros (s_i, v_i, v_{i+1}): diag(R P R^T) in O(9 n)
-        idx, val = self._row_idx, self._row_val
-        block = p_post[idx[:, :, None], idx[:, None, :]]
-        var = np.einsum("ia,iab,ib->i", val, block, val)
-        return np.sqrt(np.maximum(var, 0.0))
 
     def step(self, t: float, y: np.ndarray, u: np.ndarray) -> EstimateSample:
         """Take one sample and return the estimate at its time.
@@ -198,7 +204,7 @@ class Estimator:
 
         x = upd.x
         tension = self._t_offset + sysm.tension_rows @ x + sysm.tension_u @ u
-        std = self._steady_std if upd.P is None else self._tension_std(upd.P)
+        std = self._steady_std if upd.P is None else self._std(upd.P)
         residual = np.where(available, (y_s - pred) * sysm.y_sigma, 0.0)
         speed = (sysm.H[-2:] @ x + sysm.Du[-2:] @ u) * sysm.y_sigma[-2:]
         self._t_prev = t
@@ -429,7 +435,7 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
         part = post[a:b] @ rows_t if dense else (rows @ post[a:b].T).T
         tension[a:b] = part + u[a:b] @ s.tension_u.T
     tension += s.model.table.pretension
-    std = np.broadcast_to(Estimator(design, faults=faults)._steady_std, (n_t, n_obs))
+    std = np.broadcast_to(_TensionStd(rows)(g.P_post), (n_t, n_obs))
     residual = nu * s.y_sigma
     speed = (post @ s.H[-2:].T + u @ s.Du[-2:].T) * s.y_sigma[-2:]
 
@@ -504,7 +510,7 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
         method = "kalman-tv"
     if modes == "auto":
         # the dense nodal observer up to AUTO_MODAL_STATES states, the modal one beyond
-        from .bench import default_modes
+        from .observe.modal import default_modes
 
         modes = None if 2 * model.n + 2 <= AUTO_MODAL_STATES else default_modes(
             model, layout.rate)

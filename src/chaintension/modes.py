@@ -17,7 +17,7 @@ from .errors import ModelError
 from .model import ChainModel
 
 __all__ = ["natural_frequencies", "max_angular_frequency", "damped_spectrum_bound",
-           "lowest_modes", "static_elongation"]
+           "all_modes", "lowest_modes", "static_elongation", "check_count"]
 
 
 def check_count(name: str, value, largest: int) -> int:
@@ -118,6 +118,15 @@ def damped_spectrum_bound(model: ChainModel, *, extra_real: np.ndarray | None = 
     return lam
 
 
+def all_modes(model: ChainModel) -> tuple[np.ndarray, np.ndarray]:
+    """Every undamped mode, ascending, mass-normalised: ``omega`` (n,) rad/s and ``phi``
+    (n, n). Dense ``eigh`` of ``M^{-1/2} K M^{-1/2}``, so ``O(n**3)`` (a few seconds at
+    n = 4000): for the PBH test and small models."""
+    m = model.table.mass
+    lam, vec = np.linalg.eigh(_symmetric_stiffness(model).toarray())
+    return np.sqrt(np.clip(lam, 0.0, None)), vec / np.sqrt(m)[:, None]
+
+
 def lowest_modes(model: ChainModel, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``count + 1`` lowest undamped modes, rigid mode first, mass-normalised.
 
@@ -132,19 +141,18 @@ def lowest_modes(model: ChainModel, count: int) -> tuple[np.ndarray, np.ndarray]
     """
     n = model.n
     check_count("count", count, n - 1)
-    m = model.table.mass
-    ks = _symmetric_stiffness(model)
     k = count + 1
     if n <= 400 or k >= n - 1:
-        lam, vec = np.linalg.eigh(ks.toarray())
-        lam, vec = lam[:k], vec[:, :k]
-    else:
-        scale = float(np.median(model.table.stiffness / model.table.mass))
-        sigma = -1e-2 * scale * (np.pi / n) ** 2
-        v0 = np.random.default_rng(0).standard_normal(n)  # reproducible Lanczos start
-        lam, vec = spla.eigsh(ks, k=k, sigma=sigma, which="LM", v0=v0)
-        order = np.argsort(lam)
-        lam, vec = lam[order], vec[:, order]
+        omega, phi = all_modes(model)
+        return omega[:k], phi[:, :k]
+    m = model.table.mass
+    ks = _symmetric_stiffness(model)
+    scale = float(np.median(model.table.stiffness / model.table.mass))
+    sigma = -1e-2 * scale * (np.pi / n) ** 2
+    v0 = np.random.default_rng(0).standard_normal(n)  # reproducible Lanczos start
+    lam, vec = spla.eigsh(ks, k=k, sigma=sigma, which="LM", v0=v0)
+    order = np.argsort(lam)
+    lam, vec = lam[order], vec[:, order]
     return np.sqrt(np.clip(lam, 0.0, None)), vec / np.sqrt(m)[:, None]
 
 

@@ -29,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import ChainModel
+from .modes import all_modes
 from .observe.system import _measurement_sigma, sensor_rows
-from .sensors import SensorLayout, equal_interval_points
+from .sensors import SensorLayout, equal_interval_layout
 
 __all__ = ["ObservabilityReport", "observability", "q_min", "OBSERVABILITY_TOL"]
 
@@ -66,15 +67,6 @@ class ObservabilityReport:
     points: tuple
 
 
-def _modes(model: ChainModel) -> tuple[np.ndarray, np.ndarray]:
-    """Undamped modes, mass-normalised: ``omega`` (n,) rad/s and ``phi`` (n, n). Dense ``eigh``
-    of the symmetric ``M^{-1/2} K M^{-1/2}`` (``O(n**3)``: a few seconds at n = 4000)."""
-    m = model.table.mass
-    ks = model.stiffness_matrix().toarray() / np.sqrt(np.outer(m, m))
-    lam, vec = np.linalg.eigh(ks)
-    return np.sqrt(np.clip(lam, 0.0, None)), vec / np.sqrt(m)[:, None]
-
-
 def observability(model: ChainModel, layout: SensorLayout, *,
                   tol: float = OBSERVABILITY_TOL, group_rtol: float = 1e-9) -> ObservabilityReport:
     """PBH observability of the estimation model (chain + resistance states) for a layout.
@@ -101,7 +93,7 @@ def observability(model: ChainModel, layout: SensorLayout, *,
     sig_t, sig_w = sigma[:-2], sigma[-2]
     spr = model.sprocket_rows()
     beta = float(np.max(t.damping / t.stiffness))
-    omega, phi = _modes(model)
+    omega, phi = all_modes(model)
     dphi = np.roll(phi, -1, axis=0) - phi  # (D phi)
     # flexible modes (omega > 0); the first is the rigid mode, handled below
     flex = np.argsort(omega)[1:]
@@ -164,13 +156,7 @@ def q_min(model: ChainModel, layout: SensorLayout, *, q_max: int | None = None,
 
     ``layout`` supplies the rate and noise levels; its points are replaced.
     """
-    n = model.n
-    q_max = q_max or n
-    origin = model.table.contact_origin
-    for q in range(1, q_max + 1):
-        pts = origin[equal_interval_points(n, q)]
-        lay = SensorLayout(points=tuple(int(p) for p in pts), rate=layout.rate,
-                           tension_noise=layout.tension_noise, speed_noise=layout.speed_noise)
-        if observability(model, lay, tol=tol).observable:
+    for q in range(1, (q_max or model.n) + 1):
+        if observability(model, equal_interval_layout(model, q, layout), tol=tol).observable:
             return q
     return None

@@ -31,7 +31,8 @@ import pandas as pd
 from .config import ConveyorConfig
 from .errors import DataError
 
-__all__ = ["SensorLayout", "SensorData", "equal_interval_points", "layout_from_config",
+__all__ = ["SensorLayout", "SensorData", "equal_interval_points", "equal_interval_layout",
+           "layout_from_config",
            "read_sensor_table", "write_sensor_table", "synthesize", "SPEED_COLUMNS",
            "TORQUE_COLUMNS"]
 
@@ -97,6 +98,22 @@ class SensorLayout:
         if bad:
             raise DataError(f"tension sensor at contact point {bad[0]} is outside the loop "
                             f"(0..{n - 1})")
+
+
+def equal_interval_layout(model, q: int, noise) -> SensorLayout:
+    """``q`` tension sensors at equal intervals of a (possibly lumped) model's contact
+    points, in full-model numbering, so that they sit at points the model keeps.
+
+    Parameters
+    ----------
+    model : ChainModel
+    q : int
+    noise : SensorSpec or SensorLayout
+        Supplies ``rate``, ``tension_noise`` and ``speed_noise``.
+    """
+    pts = model.table.contact_origin[equal_interval_points(model.n, q)]
+    return SensorLayout(points=tuple(int(p) for p in pts), rate=noise.rate,
+                        tension_noise=noise.tension_noise, speed_noise=noise.speed_noise)
 
 
 def layout_from_config(cfg: ConveyorConfig, *, q: int | None = None,

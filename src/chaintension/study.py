@@ -32,7 +32,7 @@ from .observability import q_min as find_q_min
 from .observe import ObserverNoise, design_observer
 from .plants import PLANTS
 from .resolution import to_full_resolution
-from .sensors import SensorLayout, equal_interval_points, synthesize
+from .sensors import equal_interval_layout, synthesize
 from .simulate import simulate
 
 __all__ = ["StudySettings", "StudyResult", "run_study", "METHODS", "TABLE_COLUMNS"]
@@ -115,13 +115,6 @@ class StudyResult:
     wall_s: float
 
 
-def _layout(reduced: ChainModel, q: int, cfg) -> SensorLayout:
-    pts = reduced.table.contact_origin[equal_interval_points(reduced.n, q)]
-    s = cfg.sensors
-    return SensorLayout(points=tuple(int(p) for p in pts), rate=s.rate,
-                        tension_noise=s.tension_noise, speed_noise=s.speed_noise)
-
-
 def run_study(full: ChainModel, settings: StudySettings | None = None, *,
               progress: Callable[[str], None] | None = None) -> StudyResult:
     """Run the study on a full-resolution model (see the module docstring).
@@ -151,16 +144,15 @@ def run_study(full: ChainModel, settings: StudySettings | None = None, *,
     truth = simulate(full, duration=settings.duration, plant=settings.truth,
                      solver=solver, sample_rate=cfg.sensors.rate).to_xarray()
     say(f"truth done in {time.perf_counter() - t_start:.1f} s")
-    rng_seed = settings.seed
     rows, estimates = [], {}
     span = settings.duration
     for i0 in settings.I0s:
         red = full.lumped(i0)
-        base = _layout(red, 1, cfg)
+        base = equal_interval_layout(red, 1, cfg.sensors)
         qmin = find_q_min(red, base, q_max=min(red.n, 64))
         q = max(settings.q, qmin or settings.q)
-        layout = _layout(red, q, cfg)
-        data = synthesize(truth, layout, rng=np.random.default_rng(rng_seed))
+        layout = equal_interval_layout(red, q, cfg.sensors)
+        data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed))
         for method in settings.methods:
             say(f"I0 = {i0}: {method} observer, N' = {red.n}, q = {q} ...")
             if method == "lumped":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from chaintension.bench import default_modes, sprocket_mask
+from chaintension.bench import sprocket_mask
 from chaintension.config import load_preset
 from chaintension.elements import ElementTable
 from chaintension.estimate import estimate
@@ -13,6 +13,7 @@ from chaintension.evaluate import rms_error
 from chaintension.model import ChainModel, build_model
 from chaintension.modes import lowest_modes, static_elongation
 from chaintension.observe import design_observer
+from chaintension.observe.modal import default_modes
 from chaintension.sensors import SensorLayout, equal_interval_points, synthesize
 from chaintension.simulate import simulate
 

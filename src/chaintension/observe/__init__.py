@@ -18,12 +18,14 @@ name           what
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ..model import ChainModel
 from ..sensors import SensorLayout
 from .gains import Gain, ObserverError, design_kalman, design_luenberger
+from .modal import modal_observer_system
 from .system import ObserverNoise, ObserverSystem, observer_system
 
 __all__ = ["OBSERVERS", "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
@@ -83,18 +85,12 @@ def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "k
     if method not in OBSERVERS:
         raise ObserverError(f"unknown observer {method!r}; expected one of: "
                             f"{', '.join(OBSERVERS)}")
-    import time
-
     t0 = time.perf_counter()
     if modes is None:
         system = observer_system(model, layout, noise=noise)
     else:
-        from .modal import modal_observer_system
-
         system = modal_observer_system(model, layout, modes=modes, noise=noise)
     m = OBSERVERS[method]
     gain = m.design(system)
-    from dataclasses import replace
-
     gain = replace(gain, design_s=time.perf_counter() - t0)
     return ObserverDesign(name=method, system=system, gain=gain, time_varying=m.time_varying)

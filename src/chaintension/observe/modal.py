@@ -41,7 +41,28 @@ from ..modes import check_count, lowest_modes, static_elongation
 from ..sensors import SensorLayout
 from .system import ObserverNoise, ObserverSystem, _measurement_sigma, assemble, sensor_rows
 
-__all__ = ["modal_observer_system"]
+__all__ = ["modal_observer_system", "default_modes"]
+
+
+def default_modes(model: ChainModel, rate: float, *, cap: int = 160,
+                  small: int = 600) -> int:
+    """How many modes the large-scale observer keeps.
+
+    Short loops (``n <= small``, where a dense filter is affordable anyway) keep 70 % of
+    their modes: measured on the paper's 146-element loop, 40 / 73 / 100 kept modes give
+    1.37 / 1.15 / 1.08 times the dense filter's RMS error. Long loops keep the modes below a
+    tenth of the sample rate (the wave content a 1 kHz sensor record can follow), at least
+    24 and at most ``cap``: about 60 for a 300 m face.
+    """
+    n = model.n
+    if n <= small:
+        return int(min(n - 1, np.ceil(0.7 * n)))
+    t = model.table
+    c = float(np.sqrt(np.median(t.stiffness / t.mass)))  # links per second
+    spacing_hz = c / n  # first-mode spacing ~ wave speed / loop length
+    count = int(0.1 * rate / spacing_hz)
+    return int(min(n - 1, max(24, min(cap, count))))
+
 
 
 def modal_observer_system(model: ChainModel, layout: SensorLayout, *, modes: int,
