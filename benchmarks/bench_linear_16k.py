@@ -1,47 +1,116 @@
 """Linear simulator at n = 16,000 elements: wall time per simulated second, repeated.
 
-Run on demand: ``python benchmarks/bench_linear_16k.py [--repeats 4] [--rate 1000]``.
-Prints, for the ``modal`` integrator on the face-300 chain lengthened to Ns = 7999
-(n = 16,000), the wall seconds per simulated second of each repeat and their median;
-the ``rk4`` integrator is timed once over a shorter window as the baseline of the same run.
+Run on demand: ``python benchmarks/bench_linear_16k.py [--repeats 3] [--rate 1000] [--json]``.
+
+The face-300 chain lengthened to Ns = 7999 (n = 16,000 elements; a 1.2 km face that
+exists only as a benchmark, pretension, rated torque and sprocket inertia scaled with the
+length so that its steady state has no slack), ``linear`` plant,
+``modal`` integrator, output at ``--rate``. Every repeat times, in this order:
+
+- ``blocks``: :func:`chaintension.stream.simulate_blocks`, every element's state and every
+  link's tension at every sample, reduced as it goes to the envelope (highest and lowest
+  tension of each link): the simulator itself, memory bounded by the block;
+- ``file``: :func:`chaintension.stream.simulate_to_file`, the same run written to a netCDF
+  file in a temporary folder (what ``chaintension simulate`` does): simulator plus
+  storage, 16,000 x 2 float64 per sample;
+- ``in_memory``: :func:`chaintension.simulate.simulate`, the whole run kept in memory
+  (states and outputs, 0.38 GB per simulated second at 1 kHz).
+
+Set-up (modes, discretisation) is included in every timing. The baseline of the same run
+is ``rk4`` on the same plant, timed once over ``--rk4-window`` simulated seconds, set-up
+included; the ratios are ``rk4 / method``.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import json
 import statistics
+import tempfile
 import time
+from pathlib import Path
+
+import numpy as np
 
 from chaintension import build_model, load_preset
+from chaintension.bench import lengthened
 from chaintension.simulate import simulate
+from chaintension.stream import simulate_blocks, simulate_to_file
+
+
+def _blocks(model, duration, rate):
+    hi = lo = None
+    for blk in simulate_blocks(model, duration=duration, plant="linear", solver="modal",
+                               sample_rate=rate):
+        t = blk.outputs.tension
+        bh, bl = t.max(axis=0), t.min(axis=0)
+        hi = bh if hi is None else np.maximum(hi, bh)
+        lo = bl if lo is None else np.minimum(lo, bl)
+    return hi, lo
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=4)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rate", type=float, default=1000.0, help="output samples per s")
     ap.add_argument("--duration", type=float, default=5.0, help="simulated s per repeat")
+    ap.add_argument("--rk4-window", type=float, default=0.05, help="simulated s for rk4")
+    ap.add_argument("--json", action="store_true", help="print the report as JSON")
     args = ap.parse_args(argv)
-    cfg = load_preset("face-300")
-    cfg = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor, centre_distance=7999 * 0.152))
-    model = build_model(cfg)
+    model = build_model(lengthened(load_preset("face-300"), 16000, scale_loads=True))
+    steady = model.steady_state().tension
     t0 = time.perf_counter()
-    simulate(model, duration=0.05, plant="linear", solver="rk4", sample_rate=args.rate)
-    rk4 = (time.perf_counter() - t0) / 0.05
-    costs = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        simulate(model, duration=args.duration, plant="linear", solver="modal",
-                 sample_rate=args.rate)
-        costs.append((time.perf_counter() - t0) / args.duration)
-    med = statistics.median(costs)
-    print(f"n = {model.n}, output {args.rate:g} Hz")
-    print("modal: wall s per simulated s, each repeat: "
-          + ", ".join(f"{c:.2f}" for c in costs) + f"; median {med:.2f} "
-          f"({1 / med:.2f}x real time)")
-    print(f"rk4 (0.05 s window, setup included): {rk4:.1f} s per simulated s; "
-          f"rk4 / modal = {rk4 / med:.1f}")
+    simulate(model, duration=args.rk4_window, plant="linear", solver="rk4",
+             sample_rate=args.rate)
+    rk4 = (time.perf_counter() - t0) / args.rk4_window
+    costs = {"blocks": [], "file": [], "in_memory": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            hi, lo = _blocks(model, args.duration, args.rate)
+            costs["blocks"].append((time.perf_counter() - t0) / args.duration)
+            t0 = time.perf_counter()
+            summary = simulate_to_file(model, Path(tmp) / "run.nc", duration=args.duration,
+                                       plant="linear", solver="modal",
+                                       sample_rate=args.rate)
+            costs["file"].append((time.perf_counter() - t0) / args.duration)
+            file_mb = summary.path.stat().st_size / 1e6
+            summary.path.unlink()
+            t0 = time.perf_counter()
+            res = simulate(model, duration=args.duration, plant="linear", solver="modal",
+                           sample_rate=args.rate)
+            costs["in_memory"].append((time.perf_counter() - t0) / args.duration)
+            assert np.array_equal(res.outputs.tension.max(axis=0), hi)
+            del res
+    report = {
+        "n_elements": model.n, "output_rate_hz": args.rate,
+        "duration_s": args.duration, "repeats": args.repeats,
+        "rk4_s_per_sim_s": rk4, "file_mb_per_repeat": file_mb,
+        "tension_range_kN": [float(lo.min() / 1e3), float(hi.max() / 1e3)],
+        "steady_tension_range_kN": [float(steady.min() / 1e3), float(steady.max() / 1e3)],
+        "methods": {
+            name: {"s_per_sim_s": c, "median": statistics.median(c), "worst": max(c),
+                   "worst_realtime_factor": 1 / max(c),
+                   "rk4_over_median": rk4 / statistics.median(c)}
+            for name, c in costs.items()},
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"n = {model.n}, output {args.rate:g} Hz, {args.duration:g} s simulated per repeat, "
+          f"tension {report['tension_range_kN'][0]:.1f} to "
+          f"{report['tension_range_kN'][1]:.1f} kN over the run (steady state: "
+          f"{report['steady_tension_range_kN'][0]:.1f} to "
+          f"{report['steady_tension_range_kN'][1]:.1f} kN)")
+    print(f"baseline rk4 ({args.rk4_window:g} s window, set-up included): "
+          f"{rk4:.1f} s per simulated s")
+    print(f"{'method':10s} {'wall s per simulated s, each repeat':40s} {'median':>7s} "
+          f"{'worst':>6s} {'worst x real time':>18s} {'rk4/median':>11s}")
+    for name, m in report["methods"].items():
+        each = ", ".join(f"{c:.2f}" for c in m["s_per_sim_s"])
+        print(f"{name:10s} {each:40s} {m['median']:7.3f} {m['worst']:6.3f} "
+              f"{m['worst_realtime_factor']:18.2f} {m['rk4_over_median']:11.1f}")
+    print(f"file: {file_mb:.0f} MB per repeat")
     return 0
 
 

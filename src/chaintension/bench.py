@@ -33,7 +33,7 @@ from .observe.modal import default_modes
 from .sensors import SensorData, SensorLayout, equal_interval_layout, synthesize
 from .simulate import simulate
 
-__all__ = ["run_bench", "scaling", "sprocket_mask"]
+__all__ = ["run_bench", "scaling", "sprocket_mask", "lengthened"]
 
 
 def sprocket_mask(model: ChainModel, distance: float) -> np.ndarray:
@@ -46,10 +46,26 @@ def sprocket_mask(model: ChainModel, distance: float) -> np.ndarray:
     return (head > distance) & (np.abs(pos - tail_pos) > distance + np.pi * t.tail_radius / 2)
 
 
-def _sized(cfg: ConveyorConfig, n: int) -> ConveyorConfig:
+def lengthened(cfg: ConveyorConfig, n: int, *, scale_loads: bool = False) -> ConveyorConfig:
+    """``cfg`` with its centre distance set for ``n = 2 Ns + 2`` elements.
+
+    With ``scale_loads``, pretension, rated torque and sprocket inertia grow with
+    ``Ns / cfg.links_per_strand`` as the resistance does, so the steady state of a longer
+    loop stays free of slack (the loop is then a plausible conveyor, not only a size).
+    """
     ns = (n - 2) // 2
-    return cfg.replace(conveyor=dataclasses.replace(cfg.conveyor,
-                                                    centre_distance=ns * cfg.chain.pitch))
+    out = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor,
+                                                   centre_distance=ns * cfg.chain.pitch))
+    if not scale_loads:
+        return out
+    s = ns / cfg.links_per_strand
+    return out.replace(
+        conveyor=dataclasses.replace(out.conveyor, pretension=s * cfg.conveyor.pretension),
+        drive=dataclasses.replace(out.drive, rated_torque=s * cfg.drive.rated_torque),
+        sprocket_head=dataclasses.replace(out.sprocket_head,
+                                          inertia=s * cfg.sprocket_head.inertia),
+        sprocket_tail=dataclasses.replace(out.sprocket_tail,
+                                          inertia=s * cfg.sprocket_tail.inertia))
 
 
 def _in_process(fn: Callable[[], dict], budget_s: float) -> dict:
@@ -133,7 +149,7 @@ def run_bench(cfg: ConveyorConfig, *, q: int = 16, duration: float | None = None
     out["window_s"] = list(window)
     base = []
     for n in baseline_sizes:
-        c = _sized(cfg, n)
+        c = lengthened(cfg, n)
         say(f"dense baseline at n = {c.n_elements} ...")
         m, tr, lay, d, aw = _truth_and_data(c, q, duration)
         dense = _in_process(_observer_run(m, d, lay, tr, None, window, aw), budget_s)
@@ -171,7 +187,7 @@ def scaling(cfg: ConveyorConfig, sizes=(500, 2000, 8000, 16000), *, samples: int
     rows = []
     modes = modes or default_modes(build_model(cfg), cfg.sensors.rate)
     for n in sizes:
-        c = _sized(cfg, n)
+        c = lengthened(cfg, n)
         m = build_model(c)
         lay = equal_interval_layout(m, q, c.sensors)
         say(f"scaling: n = {m.n}, {modes} modes ...")

@@ -130,18 +130,20 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 @command("simulate")
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .model import build_model
-    from .simulate import simulate
+    from .simulate import read_result
+    from .stream import simulate_to_file
 
     cfg = _config(args)
     model = build_model(cfg, I0=args.I0)
-    res = simulate(model, duration=args.duration, plant=args.plant, solver=args.solver,
-                   sample_rate=args.sample_rate, step=args.step, progress=not args.quiet)
-    path = res.write(args.out)
-    print(f"wrote {path}: {res.time.size} samples x {model.n} contact points, "
+    res = simulate_to_file(model, args.out, duration=args.duration, plant=args.plant,
+                           solver=args.solver, sample_rate=args.sample_rate, step=args.step,
+                           progress=not args.quiet)
+    print(f"wrote {res.path}: {res.samples} samples x {res.n_contact_points} contact points, "
           f"{args.plant}/{res.solver}, {res.wall_time:.2f} s wall "
-          f"({res.wall_time / args.duration:.3g} s per simulated s)")
+          f"({res.wall_time / args.duration:.3g} s per simulated s, writing included); "
+          f"tension {res.tension_min.min() / 1e3:.1f} to {res.tension_max.max() / 1e3:.1f} kN")
     if args.plot:
-        _save_figure("simulation", args.plot, res.to_xarray(), None)
+        _save_figure("simulation", args.plot, read_result(res.path), None)
     return 0
 
 
@@ -397,7 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--I0", type=_positive_int, default=1, help="lump I0 links per element")
     p.add_argument("--json", action="store_true", help='print {"frequencies": [...]}')
 
-    p = sub.add_parser("simulate", help="simulate a conveyor and write netCDF")
+    p = sub.add_parser("simulate", help="simulate a conveyor and write netCDF (block by "
+                                        "block: memory bounded for any duration)")
     _add_source(p)
     p.add_argument("--duration", type=_positive_float, required=True, help="seconds")
     p.add_argument("--out", required=True, help="output netCDF file")

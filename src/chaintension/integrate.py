@@ -28,7 +28,8 @@ References
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import weakref
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import scipy.linalg as sla
@@ -38,11 +39,11 @@ from scipy.integrate import solve_ivp
 from tqdm.auto import tqdm
 
 from .errors import SimulationError
-from .integrate_modal import linear_form_on_grid, modal_integrate
+from .integrate_modal import linear_form_on_grid, modal_blocks, modal_integrate
 from .plants.base import Plant
 
-__all__ = ["INTEGRATORS", "integrate", "rk4_stable_step", "DENSE_EXACT_LIMIT",
-           "rk4_stability_radius"]
+__all__ = ["INTEGRATORS", "BLOCK_INTEGRATORS", "integrate", "integrate_blocks",
+           "rk4_stable_step", "DENSE_EXACT_LIMIT", "rk4_stability_radius"]
 
 #: Largest augmented system size for which ``exact`` builds a dense matrix exponential.
 DENSE_EXACT_LIMIT = 1600
@@ -73,8 +74,29 @@ def rk4_stability_radius(angle: np.ndarray) -> np.ndarray:
     return r[np.maximum(first - 1, 0)]
 
 
+#: Stability bounds already computed, per plant (a plant's parameters are fixed once built;
+#: block-wise integration asks for the bound once per block).
+_BOUNDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def rk4_stable_step(plant: Plant) -> float:
-    """Largest RK4 step (s) that keeps every eigenvalue of the plant's bound stable."""
+    """Largest RK4 step (s) that keeps every eigenvalue of the plant's bound stable.
+
+    Computed once per plant object and remembered.
+    """
+    try:
+        return _BOUNDS[plant]
+    except (KeyError, TypeError):
+        pass
+    bound = _rk4_stable_step(plant)
+    try:
+        _BOUNDS[plant] = bound
+    except TypeError:  # a plant that cannot be weakly referenced: not remembered
+        pass
+    return bound
+
+
+def _rk4_stable_step(plant: Plant) -> float:
     lam = plant.spectrum_bound()
     lam = lam[np.abs(lam) > 0]
     if lam.size == 0:
@@ -235,6 +257,11 @@ def integrate(plant: Plant, times: np.ndarray, *, solver: str = "rk4",
         On an unknown solver, bad times, a too-large RK4 step, ``exact`` on a nonlinear
         plant, or a failed solve.
     """
+    times, z0 = _check_call(plant, times, solver, z0)
+    return INTEGRATORS[solver](plant, times, z0=z0, step=step, rtol=rtol, progress=progress)
+
+
+def _check_call(plant: Plant, times, solver: str, z0) -> tuple[np.ndarray, np.ndarray]:
     if solver not in INTEGRATORS:
         raise SimulationError(f"unknown solver {solver!r}; expected one of: "
                               f"{', '.join(INTEGRATORS)}")
@@ -242,4 +269,72 @@ def integrate(plant: Plant, times: np.ndarray, *, solver: str = "rk4",
     z0 = plant.initial_state() if z0 is None else np.asarray(z0, dtype=float).copy()
     if z0.shape != (plant.n_states,):
         raise SimulationError(f"z0 has shape {z0.shape}, expected ({plant.n_states},)")
-    return INTEGRATORS[solver](plant, times, z0=z0, step=step, rtol=rtol, progress=progress)
+    return times, z0
+
+
+def _restarted_blocks(plant: Plant, times: np.ndarray, *, solver: str, z0: np.ndarray,
+                      step: float | None, rtol: float, progress: bool,
+                      block: int) -> Iterator[tuple[int, np.ndarray]]:
+    """Any integrator, block by block: each block starts from the last state of the one
+    before. Exact for ``rk4`` and ``exact`` (their steps never cross a sample time); the
+    implicit solvers restart their step-size control at each block. The first block is
+    integrated at once, so that a refused step or a nonlinear plant fails here."""
+    run = INTEGRATORS[solver]
+    first = run(plant, times[:max(2, block)], z0=z0, step=step, rtol=rtol, progress=False)
+
+    def blocks():
+        with _progress(float(times[-1] - times[0]), progress,
+                       f"{plant.name}/{solver}") as bar:
+            for a0 in range(0, first.shape[0], block):
+                yield a0, first[a0:a0 + block]
+            bar.update(float(times[first.shape[0] - 1] - times[0]))
+            last = first[-1]
+            for a0 in range(first.shape[0], times.size, block):
+                a1 = min(times.size, a0 + block)
+                states = run(plant, times[a0 - 1:a1], z0=last, step=step, rtol=rtol,
+                             progress=False)[1:]
+                last = states[-1]
+                bar.update(float(times[a1 - 1] - times[a0 - 1]))
+                yield a0, states
+
+    return blocks()
+
+
+#: Integrators with a block-wise form of their own (memory bounded by the block, set-up
+#: done once); the others run block by block through :func:`_restarted_blocks`.
+BLOCK_INTEGRATORS: dict[str, Callable[..., Iterator[tuple[int, np.ndarray]]]] = {
+    "modal": modal_blocks,
+}
+
+
+def integrate_blocks(plant: Plant, times: np.ndarray, *, solver: str = "rk4",
+                     z0: np.ndarray | None = None, step: float | None = None,
+                     rtol: float = 1e-6, progress: bool = False,
+                     block: int = 1000) -> Iterator[tuple[int, np.ndarray]]:
+    """Integrate a plant and yield its states a block of samples at a time.
+
+    Same arguments as :func:`integrate`, plus ``block`` (samples per block, >= 1). Memory
+    stays ``O(block n)`` whatever the number of samples.
+
+    Yields
+    ------
+    start : int
+        Index in ``times`` of the block's first sample.
+    states : ndarray, shape (b, 2n)
+        The states of samples ``start .. start + b - 1``; consecutive blocks cover
+        ``times`` exactly once, in order. The array may be reused for the next block:
+        copy it to keep it.
+
+    Raises
+    ------
+    SimulationError
+        As :func:`integrate`, and for ``block < 1``; raised before the first block.
+    """
+    times, z0 = _check_call(plant, times, solver, z0)
+    if not (isinstance(block, (int, np.integer)) and block >= 1):
+        raise SimulationError(f"block = {block!r}: expected a number of samples >= 1")
+    kwargs = {"z0": z0, "step": step, "rtol": rtol, "progress": progress,
+              "block": int(block)}
+    if solver in BLOCK_INTEGRATORS:
+        return BLOCK_INTEGRATORS[solver](plant, times, **kwargs)
+    return _restarted_blocks(plant, times, solver=solver, **kwargs)

@@ -23,6 +23,8 @@ and the tests measure the error against ``exact``.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
@@ -32,7 +34,7 @@ from .errors import SimulationError
 from .model import ChainModel
 from .modes import lowest_modes, static_elongation
 
-__all__ = ["modal_integrate", "modal_mode_count", "linear_form_on_grid"]
+__all__ = ["modal_integrate", "modal_blocks", "modal_mode_count", "linear_form_on_grid"]
 
 
 def linear_form_on_grid(plant, times: np.ndarray, solver: str):
@@ -63,13 +65,24 @@ def modal_mode_count(model: ChainModel, sample_rate: float, *, cap: int = 48) ->
     return int(min(model.n - 1, max(32, min(cap, count))))
 
 
-def modal_integrate(plant, times: np.ndarray, *, z0: np.ndarray, step: float | None,
-                    rtol: float, progress: bool, modes: int | None = None) -> np.ndarray:
-    """Integrate a linear plant in its lowest modes (see the module docstring).
+def modal_blocks(plant, times: np.ndarray, *, z0: np.ndarray, step: float | None,
+                 rtol: float, progress: bool, block: int, modes: int | None = None,
+                 out: np.ndarray | None = None) -> Iterator[tuple[int, np.ndarray]]:
+    """Integrate a linear plant in its lowest modes, ``block`` samples at a time.
 
-    Returns the states ``[s; v]`` at ``times``, shape ``(T, 2 n)``.
+    Yields ``(start, states)`` with ``states`` the ``[s; v]`` of samples
+    ``start .. start + len(states) - 1``, shape ``(<= block, 2 n)``. The array is a view
+    into one buffer reused for every block: valid until the next block is asked for (copy
+    it to keep it). The set-up (modes, discretisation, static correction) is done before
+    the first block is asked for, so bad arguments fail at the call. Memory is
+    ``O(block n + r**2)`` whatever the duration: only the ``2 r + 1`` reduced states are
+    stepped, and each block of elements is rebuilt from them by one matrix product.
+    With ``out`` (shape ``(T, 2 n)``) the blocks are written into it instead, and the
+    yielded arrays are its rows.
     """
     form, h = linear_form_on_grid(plant, times, "modal")
+    if block < 1:
+        raise SimulationError(f"block = {block!r}: expected a number of samples >= 1")
     model: ChainModel = plant.model
     t = model.table
     n = t.n
@@ -92,8 +105,6 @@ def modal_integrate(plant, times: np.ndarray, *, z0: np.ndarray, step: float | N
     a[np.ix_(iv, iv)] = -cr
     b = np.zeros((big, m_in))
     b[iv] = phi.T @ f_in
-    u = form.inputs(times)
-    du = np.diff(u, axis=0) / h
     gen = np.zeros((big + 2 * m_in, big + 2 * m_in))
     gen[:big, :big] = a
     gen[:big, big:big + m_in] = b
@@ -109,15 +120,6 @@ def modal_integrate(plant, times: np.ndarray, *, z0: np.ndarray, step: float | N
     if np.any(s0):
         eta = np.linalg.lstsq(ksd, s0, rcond=None)[0]
         xi[ie] = eta * w
-    red = np.empty((times.size, big))
-    red[0] = xi
-    with tqdm(total=times.size - 1, disable=not progress, delay=2.0, mininterval=1.0,
-              desc=f"{plant.name}/modal", unit="sample") as bar:
-        for k in range(times.size - 1):
-            xi = ph @ xi + g0 @ u[k] + g1 @ du[k]
-            red[k + 1] = xi
-            if k % 1000 == 0:
-                bar.update(min(1000, times.size - 1 - k))
 
     # rebuild every element: kept modes + static response of the truncated ones
     rows = model.sprocket_rows()
@@ -129,17 +131,47 @@ def modal_integrate(plant, times: np.ndarray, *, z0: np.ndarray, step: float | N
     kept = (ksd / w**2) @ (phi[:, 1:].T @ loads)
     corr = full_static - kept  # (n, m + 2)
     # every element's [s, v] is linear in [reduced state, inputs]: one weight matrix, one
-    # matrix product per block of samples written straight into the output
+    # matrix product per block of samples written straight into the buffer
     fb = -(phi[rows].T * np.clip(d_spr, 0.0, None)) @ corr[:, m_in:].T  # droop feedback
     weight = np.zeros((big + m_in, 2 * n))
     weight[ie, :n] = (ksd / w).T
     weight[iv, :n] = fb
     weight[iv, n:] = phi.T
     weight[big:, :n] = corr[:, :m_in].T
-    x = np.hstack([red, u])
-    out = np.empty((times.size, 2 * n))
-    chunk = max(1, int(8e6 // (2 * n)))
-    for a0 in range(0, times.size, chunk):
-        a1 = min(times.size, a0 + chunk)
-        np.matmul(x[a0:a1], weight, out=out[a0:a1])
+
+    block = min(block, times.size)
+
+    def blocks(xi=xi):
+        x = np.empty((block, big + m_in))
+        buf = np.empty((block, 2 * n)) if out is None else None
+        with tqdm(total=times.size, disable=not progress, delay=2.0, mininterval=1.0,
+                  desc=f"{plant.name}/modal", unit="sample") as bar:
+            for a0 in range(0, times.size, block):
+                a1 = min(times.size, a0 + block)
+                u = form.inputs(times[a0:min(times.size, a1 + 1)])  # one beyond: the slope
+                for j in range(a1 - a0):
+                    x[j, :big] = xi
+                    if a0 + j + 1 < times.size:
+                        xi = ph @ xi + g0 @ u[j] + g1 @ ((u[j + 1] - u[j]) / h)
+                x[:a1 - a0, big:] = u[:a1 - a0]
+                dest = buf[:a1 - a0] if out is None else out[a0:a1]
+                np.matmul(x[:a1 - a0], weight, out=dest)
+                bar.update(a1 - a0)
+                yield a0, dest
+
+    return blocks()
+
+
+def modal_integrate(plant, times: np.ndarray, *, z0: np.ndarray, step: float | None,
+                    rtol: float, progress: bool, modes: int | None = None) -> np.ndarray:
+    """Integrate a linear plant in its lowest modes (see the module docstring).
+
+    Returns the states ``[s; v]`` at ``times``, shape ``(T, 2 n)``: :func:`modal_blocks`
+    gathered into one array.
+    """
+    n2 = plant.model.n * 2
+    out = np.empty((times.size, n2))
+    for _ in modal_blocks(plant, times, z0=z0, step=step, rtol=rtol, progress=progress,
+                          block=max(1, int(8e6 // n2)), modes=modes, out=out):
+        pass
     return out

@@ -7,6 +7,8 @@ The netCDF layout is the project's result format (simulations and, later, estima
   with ``drive = ["head", "tail"]``;
 - coordinates ``time`` (s), ``contact_point`` (0..n-1) with ``position`` (m along the loop)
   and ``strand`` on it, ``element`` (0..n-1) with ``element_position`` and ``element_kind``;
+- ``tension_max(contact_point)``, ``tension_min(contact_point)`` N: the envelope over
+  the run;
 - attributes ``config`` (the whole configuration as TOML, so a file is self-describing),
   ``plant``, ``solver``, ``I0``, ``wall_time_s`` and the package version.
 """
@@ -27,7 +29,7 @@ from .integrate import integrate
 from .model import ChainModel
 from .plants import PlantOutputs, TorqueSchedule, make_plant
 
-__all__ = ["SimulationResult", "simulate", "read_result", "sample_times"]
+__all__ = ["SimulationResult", "simulate", "read_result", "sample_times", "result_dataset"]
 
 
 def sample_times(duration: float, sample_rate: float) -> np.ndarray:
@@ -74,47 +76,9 @@ class SimulationResult:
 
     def to_xarray(self) -> xr.Dataset:
         """The result as an :class:`xarray.Dataset` in the layout of the module docstring."""
-        from . import __version__
-
-        t = self.model.table
-        o = self.outputs
-        n = t.n
-        coords = {
-            "time": ("time", self.time, {"units": "s"}),
-            "contact_point": ("contact_point", np.arange(n)),
-            "position": ("contact_point", t.contact_position,
-                         {"units": "m", "long_name": "distance along the loop from the head"}),
-            "strand": ("contact_point", t.contact_strand.astype(str)),
-            "element": ("element", np.arange(n)),
-            "element_position": ("element", t.element_position, {"units": "m"}),
-            "element_kind": ("element", t.kind.astype(str)),
-            "drive": ("drive", list(DRIVES)),
-        }
-        if t.I0 != 1:
-            coords["contact_origin"] = ("contact_point", t.contact_origin)
-        data = {
-            "tension": (("time", "contact_point"), o.tension,
-                        {"units": "N", "long_name": "link tension"}),
-            "velocity": (("time", "element"), o.velocity, {"units": "m/s"}),
-            "speed": (("time", "drive"), o.speed, {"units": "rad/s",
-                                                   "long_name": "sprocket speed"}),
-            "torque": (("time", "drive"), o.torque, {"units": "N m",
-                                                     "long_name": "drive torque per strand"}),
-        }
-        attrs = {
-            "title": "chaintension simulation",
-            "plant": self.plant,
-            "solver": self.solver,
-            "I0": int(t.I0),
-            "pretension_N": float(t.pretension),
-            "wall_time_s": float(self.wall_time),
-            "chaintension_version": __version__,
-        }
-        if self.model.config is not None:
-            attrs["config"] = config_to_toml(self.model.config)
-        for name, (values, units) in self.extras.items():
-            data[name] = (("time", "joint"), values, {"units": units})
-        return xr.Dataset(data, coords=coords, attrs=attrs)
+        return result_dataset(self.model, self.time, self.outputs, self.extras,
+                              plant=self.plant, solver=self.solver,
+                              wall_time=self.wall_time)
 
     def write(self, path: str | Path) -> Path:
         """Write the result as netCDF-4 and return the path."""
@@ -123,6 +87,65 @@ class SimulationResult:
             path.parent.mkdir(parents=True, exist_ok=True)
         self.to_xarray().to_netcdf(path, engine="netcdf4")
         return path
+
+
+def result_dataset(model: ChainModel, time: np.ndarray, outputs: PlantOutputs,
+                   extras: dict, *, plant: str, solver: str,
+                   wall_time: float) -> xr.Dataset:
+    """Sampled outputs as an :class:`xarray.Dataset` in the layout of the module docstring.
+
+    Also the skeleton of a streamed file (:mod:`chaintension.stream`), built from
+    zero-length blocks. ``tension_max`` and ``tension_min`` (contact_point), N, are the
+    envelope over the samples given (NaN when there are none).
+    """
+    from . import __version__
+
+    t = model.table
+    o = outputs
+    n = t.n
+    coords = {
+        "time": ("time", time, {"units": "s"}),
+        "contact_point": ("contact_point", np.arange(n)),
+        "position": ("contact_point", t.contact_position,
+                     {"units": "m", "long_name": "distance along the loop from the head"}),
+        "strand": ("contact_point", t.contact_strand.astype(str)),
+        "element": ("element", np.arange(n)),
+        "element_position": ("element", t.element_position, {"units": "m"}),
+        "element_kind": ("element", t.kind.astype(str)),
+        "drive": ("drive", list(DRIVES)),
+    }
+    if t.I0 != 1:
+        coords["contact_origin"] = ("contact_point", t.contact_origin)
+    empty = o.tension.shape[0] == 0
+    data = {
+        "tension": (("time", "contact_point"), o.tension,
+                    {"units": "N", "long_name": "link tension"}),
+        "velocity": (("time", "element"), o.velocity, {"units": "m/s"}),
+        "speed": (("time", "drive"), o.speed, {"units": "rad/s",
+                                               "long_name": "sprocket speed"}),
+        "torque": (("time", "drive"), o.torque, {"units": "N m",
+                                                 "long_name": "drive torque per strand"}),
+        "tension_max": ("contact_point",
+                        np.full(n, np.nan) if empty else o.tension.max(axis=0),
+                        {"units": "N", "long_name": "highest link tension of the run"}),
+        "tension_min": ("contact_point",
+                        np.full(n, np.nan) if empty else o.tension.min(axis=0),
+                        {"units": "N", "long_name": "lowest link tension of the run"}),
+    }
+    attrs = {
+        "title": "chaintension simulation",
+        "plant": plant,
+        "solver": solver,
+        "I0": int(t.I0),
+        "pretension_N": float(t.pretension),
+        "wall_time_s": float(wall_time),
+        "chaintension_version": __version__,
+    }
+    if model.config is not None:
+        attrs["config"] = config_to_toml(model.config)
+    for name, (values, units) in extras.items():
+        data[name] = (("time", "joint"), values, {"units": units})
+    return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
 def read_result(path: str | Path) -> xr.Dataset:
