@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import statistics
 import tempfile
 import time
@@ -55,6 +56,11 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=1000.0, help="output samples per s")
     ap.add_argument("--duration", type=float, default=5.0, help="simulated s per repeat")
     ap.add_argument("--rk4-window", type=float, default=0.05, help="simulated s for rk4")
+    ap.add_argument("--methods", default="blocks,file,in_memory",
+                    help="comma-separated subset of blocks,file,in_memory (in_memory needs "
+                         "0.38 GB per simulated s)")
+    ap.add_argument("--precision", choices=["double", "single"], default="double",
+                    help="storage of the file method's time series")
     ap.add_argument("--json", action="store_true", help="print the report as JSON")
     args = ap.parse_args(argv)
     model = build_model(lengthened(load_preset("face-300"), 16000, scale_loads=True))
@@ -63,29 +69,46 @@ def main(argv=None) -> int:
     simulate(model, duration=args.rk4_window, plant="linear", solver="rk4",
              sample_rate=args.rate)
     rk4 = (time.perf_counter() - t0) / args.rk4_window
-    costs = {"blocks": [], "file": [], "in_memory": []}
+    methods = args.methods.split(",")
+    unknown = set(methods) - {"blocks", "file", "in_memory"}
+    if unknown or not methods:
+        ap.error(f"--methods: unknown {sorted(unknown)}")
+    costs = {m: [] for m in methods}
+    file_mb = rss_streamed = None
+    hi = lo = None
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            hi, lo = _blocks(model, args.duration, args.rate)
-            costs["blocks"].append((time.perf_counter() - t0) / args.duration)
-            t0 = time.perf_counter()
-            summary = simulate_to_file(model, Path(tmp) / "run.nc", duration=args.duration,
-                                       plant="linear", solver="modal",
-                                       sample_rate=args.rate)
-            costs["file"].append((time.perf_counter() - t0) / args.duration)
-            file_mb = summary.path.stat().st_size / 1e6
-            summary.path.unlink()
-            t0 = time.perf_counter()
-            res = simulate(model, duration=args.duration, plant="linear", solver="modal",
-                           sample_rate=args.rate)
-            costs["in_memory"].append((time.perf_counter() - t0) / args.duration)
-            assert np.array_equal(res.outputs.tension.max(axis=0), hi)
-            del res
+            if "blocks" in costs:
+                t0 = time.perf_counter()
+                hi, lo = _blocks(model, args.duration, args.rate)
+                costs["blocks"].append((time.perf_counter() - t0) / args.duration)
+            if "file" in costs:
+                t0 = time.perf_counter()
+                summary = simulate_to_file(model, Path(tmp) / "run.nc",
+                                           duration=args.duration, plant="linear",
+                                           solver="modal", sample_rate=args.rate,
+                                           precision=args.precision)
+                costs["file"].append((time.perf_counter() - t0) / args.duration)
+                file_mb = summary.path.stat().st_size / 1e6
+                summary.path.unlink()
+                hi, lo = summary.tension_max, summary.tension_min
+            if rss_streamed is None:
+                rss_streamed = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            if "in_memory" in costs:
+                t0 = time.perf_counter()
+                res = simulate(model, duration=args.duration, plant="linear",
+                               solver="modal", sample_rate=args.rate)
+                costs["in_memory"].append((time.perf_counter() - t0) / args.duration)
+                if hi is not None:  # the three ways give the same run
+                    assert np.array_equal(res.outputs.tension.max(axis=0), hi)
+                hi, lo = res.outputs.tension.max(axis=0), res.outputs.tension.min(axis=0)
+                del res
     report = {
         "n_elements": model.n, "output_rate_hz": args.rate,
         "duration_s": args.duration, "repeats": args.repeats,
         "rk4_s_per_sim_s": rk4, "file_mb_per_repeat": file_mb,
+        "file_precision": args.precision,
+        "peak_rss_mib_before_in_memory": rss_streamed,
         "tension_range_kN": [float(lo.min() / 1e3), float(hi.max() / 1e3)],
         "steady_tension_range_kN": [float(steady.min() / 1e3), float(steady.max() / 1e3)],
         "methods": {
@@ -110,7 +133,9 @@ def main(argv=None) -> int:
         each = ", ".join(f"{c:.2f}" for c in m["s_per_sim_s"])
         print(f"{name:10s} {each:40s} {m['median']:7.3f} {m['worst']:6.3f} "
               f"{m['worst_realtime_factor']:18.2f} {m['rk4_over_median']:11.1f}")
-    print(f"file: {file_mb:.0f} MB per repeat")
+    if file_mb is not None:
+        print(f"file: {file_mb:.0f} MB per repeat ({args.precision} precision)")
+    print(f"peak RSS of the process before any in_memory run: {rss_streamed:.0f} MiB")
     return 0
 
 

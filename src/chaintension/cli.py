@@ -18,6 +18,7 @@ from .errors import ChaintensionError
 from .integrate import INTEGRATORS
 from .observe import OBSERVERS
 from .plants import PLANTS
+from .stream import PRECISIONS
 
 __all__ = ["main", "build_parser"]
 
@@ -137,7 +138,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     model = build_model(cfg, I0=args.I0)
     res = simulate_to_file(model, args.out, duration=args.duration, plant=args.plant,
                            solver=args.solver, sample_rate=args.sample_rate, step=args.step,
-                           progress=not args.quiet)
+                           progress=not args.quiet, precision=args.precision)
     print(f"wrote {res.path}: {res.samples} samples x {res.n_contact_points} contact points, "
           f"{args.plant}/{res.solver}, {res.wall_time:.2f} s wall "
           f"({res.wall_time / args.duration:.3g} s per simulated s, writing included); "
@@ -410,6 +411,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=_positive_float, default=None, help="integrator step, s")
     p.add_argument("--I0", type=_positive_int, default=1, help="lump I0 links per element")
     p.add_argument("--plot", default=None, help="also write a figure (PNG)")
+    p.add_argument("--precision", choices=list(PRECISIONS), default="double",
+                   help="storage of the time series (single: float32, half the file)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("plot", help="figure of a result file")

@@ -176,6 +176,11 @@ def simulate(model: ChainModel, *, duration: float, plant: str = "lumped",
              progress: bool = False) -> SimulationResult:
     """Simulate a plant built on ``model`` from rest (or ``z0``) for ``duration`` seconds.
 
+    Keeps every sample in memory: ``3 n`` numbers each (states and tensions), 0.38 GB per
+    simulated second for 16,000 elements at 1 kHz. For long runs of long loops use
+    :func:`chaintension.stream.simulate_blocks` or
+    :func:`~chaintension.stream.simulate_to_file`, whose memory is one block's.
+
     Parameters
     ----------
     model : ChainModel

@@ -35,8 +35,12 @@ from .model import ChainModel
 from .plants import PlantOutputs, TorqueSchedule, make_plant
 from .simulate import result_dataset, sample_times
 
-__all__ = ["SimulationBlock", "simulate_blocks", "block_samples", "ResultWriter",
+__all__ = ["PRECISIONS", "SimulationBlock", "simulate_blocks", "block_samples", "ResultWriter",
            "StreamSummary", "simulate_to_file"]
+
+#: Storage of the time series in a streamed file: ``single`` halves the file (float32:
+#: 24-bit mantissa, 0.13 N at 2 MN) where storage, not the simulation, sets the pace.
+PRECISIONS = {"double": "float64", "single": "float32"}
 
 #: Bytes of states per block aimed at by :func:`block_samples`.
 BLOCK_BYTES = 8_000_000
@@ -129,7 +133,12 @@ class ResultWriter:
     Use as a context manager, or call :meth:`close`.
     """
 
-    def __init__(self, path: str | Path, model: ChainModel, *, plant: str, solver: str):
+    def __init__(self, path: str | Path, model: ChainModel, *, plant: str, solver: str,
+                 precision: str = "double"):
+        if precision not in PRECISIONS:
+            raise DataError(f"precision = {precision!r}: expected one of "
+                            f"{', '.join(PRECISIONS)}")
+        self.precision = precision
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
         self.model = model
@@ -168,7 +177,8 @@ class ResultWriter:
         encoding = {"time": {"chunksizes": (max(rows, 512),)}}
         for name, var in skeleton.data_vars.items():
             if var.dims and var.dims[0] == "time":
-                encoding[name] = {"chunksizes": (rows, *(min(s, 2048) for s in var.shape[1:]))}
+                encoding[name] = {"chunksizes": (rows, *(min(s, 2048) for s in var.shape[1:])),
+                                  "dtype": PRECISIONS[self.precision]}
         skeleton.to_netcdf(self.partial, engine="netcdf4", unlimited_dims=["time"],
                            encoding=encoding)
         self._nc = netCDF4.Dataset(self.partial, "a")
@@ -258,11 +268,12 @@ def simulate_to_file(model: ChainModel, path: str | Path, *, duration: float,
                      sample_rate: float = 1000.0, step: float | None = None,
                      torque: TorqueSchedule | None = None, z0: np.ndarray | None = None,
                      rtol: float = 1e-6, progress: bool = False,
-                     block: int | None = None) -> StreamSummary:
+                     block: int | None = None, precision: str = "double") -> StreamSummary:
     """Simulate block by block straight into a netCDF result file.
 
-    Arguments as :func:`simulate_blocks`. Memory stays about that of one block whatever
-    the duration; the file holds every sample.
+    Arguments as :func:`simulate_blocks`, and ``precision`` (a key of
+    :data:`PRECISIONS`) for the stored time series. Memory stays about that of one block
+    whatever the duration; the file holds every sample.
 
     Returns
     -------
@@ -273,13 +284,17 @@ def simulate_to_file(model: ChainModel, path: str | Path, *, duration: float,
     SimulationError
         On bad arguments (no file is written) or a failed solve (the samples so far are
         left in ``<path>.partial``).
+    DataError
+        On an unknown ``precision``.
     """
     solver = solver or "rk4"
+    if precision not in PRECISIONS:
+        raise DataError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
     t0 = _time.perf_counter()
     blocks = simulate_blocks(model, duration=duration, plant=plant, solver=solver,
                              sample_rate=sample_rate, step=step, torque=torque, z0=z0,
                              rtol=rtol, progress=progress, block=block)
-    writer = ResultWriter(path, model, plant=plant, solver=solver)
+    writer = ResultWriter(path, model, plant=plant, solver=solver, precision=precision)
     try:
         for blk in blocks:
             writer.append(blk)

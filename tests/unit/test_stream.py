@@ -164,3 +164,40 @@ def test_writer_without_samples_is_an_error(paper, tmp_path):
     writer = ResultWriter(tmp_path / "none.nc", paper, plant="linear", solver="rk4")
     with pytest.raises(DataError, match="no samples"):
         writer.close()
+
+
+def test_single_precision_file_rounds_to_float32(paper, tmp_path):
+    whole = simulate(paper, duration=0.1, plant="linear", solver="rk4")
+    out = simulate_to_file(paper, tmp_path / "s.nc", duration=0.1, plant="linear",
+                           solver="rk4", precision="single")
+    ds = read_result(out.path)
+    assert ds["tension"].dtype == np.float32
+    assert ds["time"].dtype == np.float64  # coordinates keep full precision
+    np.testing.assert_array_equal(ds["tension"].values,
+                                  whole.outputs.tension.astype(np.float32))
+    np.testing.assert_array_equal(ds["tension_max"].values, whole.outputs.tension.max(0))
+
+
+def test_unknown_precision_is_refused_before_simulating(paper, tmp_path):
+    with pytest.raises(DataError, match="precision = 'half'"):
+        simulate_to_file(paper, tmp_path / "h.nc", duration=0.1, precision="half")
+    with pytest.raises(DataError, match="precision"):
+        ResultWriter(tmp_path / "h.nc", paper, plant="linear", solver="rk4",
+                     precision="quad")
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_simulate_streams_and_reports_the_envelope(tmp_path, capsys):
+    from chaintension.cli import main
+
+    out = tmp_path / "run.nc"
+    rc = main(["simulate", "--preset", "paper", "--duration", "0.05", "--plant", "linear",
+               "--out", str(out), "--precision", "single", "--quiet"])
+    stdout, _ = capsys.readouterr()
+    assert rc == 0
+    assert "51 samples x 146 contact points" in stdout and "kN" in stdout
+    assert read_result(out)["tension"].dtype == np.float32
+    rc = main(["simulate", "--preset", "paper", "--duration", "0.05", "--out", str(out),
+               "--precision", "half"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "precision" in err
