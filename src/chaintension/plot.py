@@ -56,6 +56,7 @@ def plot_tension_surface(ds: xr.Dataset, ax=None, *, var: str = "tension",
     ax.set_xlabel("time (s)")
     ax.set_ylabel("position along loop (m)")
     ax.set_zlabel("tension (kN)")
+    ax.set_box_aspect(None, zoom=0.88)  # room for the z label beside the next column
     ax.set_title(title or f"{var} over time and loop position")
     return ax
 
