@@ -4,10 +4,29 @@ Batch estimation is the streaming estimator applied row by row, so both give the
 numbers; :func:`estimate` adds the choice of filter for the data (``kalman`` becomes
 ``kalman-tv`` when samples are missing) and packages the result.
 
-Sensor faults are flagged from the residuals and the raw readings (:class:`FaultSettings`):
-a channel whose readings repeat exactly for ``flat_samples`` samples although its noise is
-not zero (stuck or saturated), or whose mean squared normalised residual over
-``window_s`` exceeds ``threshold`` after ``warmup_s``, is flagged and no longer used.
+Sensor faults are flagged from the residuals and the raw readings (:class:`FaultSettings`),
+and a flagged channel is no longer used:
+
+- **stuck or saturated:** the readings repeat exactly for ``flat_samples`` samples although
+  the channel's noise is not zero;
+- **residual change:** the channel's normalised squared residual, averaged over
+  ``window_s`` (an exponential moving average), exceeds ``threshold`` times the channel's
+  own mean over the baseline period ``[warmup_s, warmup_s + baseline_s)`` from the first
+  sample. One channel is flagged at a time, the one furthest above its baseline; the other
+  channels' averages restart from their baselines, and no channel is flagged by this test
+  for ``window_s`` after (a faulty channel pulls its neighbours' estimates, and with them
+  their residuals, until it is dropped).
+
+The residual test compares each channel with itself, not with the filter's predicted
+innovation variance: a truth plant that differs from the observer's model (the
+multibody prototype's chordal ripple, strongest next to the sprockets) raises some
+channels' residuals far above the prediction, steadily, and an absolute test then drops
+healthy sensors; the filter's conservative process noise, on the other hand, makes the
+predicted variance too large for an absolute test to see a bias of a few per cent. Measured
+on the paper preset (8 sensors, 1 % noise): healthy channels stay below 1.6 times their
+baseline against both the lumped and the prototype truth (I0 = 1 to 8); a 2 kN bias
+(4 % of the tension) reaches 15 to 24 times. A channel already faulty during its baseline
+period is caught only by the stuck and saturated test.
 """
 
 from __future__ import annotations
@@ -38,10 +57,32 @@ class FaultSettings:
     """Thresholds of the sensor fault monitor (see the module docstring)."""
 
     window_s: float = 0.25
-    threshold: float = 25.0
+    threshold: float = 8.0
     flat_samples: int = 25
     warmup_s: float = 0.5
+    baseline_s: float = 1.0
     enabled: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("window_s", "threshold", "warmup_s", "baseline_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise DataError(f"FaultSettings.{name} = {value!r}: expected a number > 0")
+        if not (isinstance(self.flat_samples, (int, np.integer)) and self.flat_samples >= 2):
+            raise DataError(f"FaultSettings.flat_samples = {self.flat_samples!r}: expected "
+                            "an integer >= 2")
+
+    def baseline_mask(self, elapsed: np.ndarray) -> np.ndarray:
+        """Samples (by time since the first, s) in the baseline period."""
+        return (elapsed >= self.warmup_s) & (elapsed < self.warmup_s + self.baseline_s)
+
+    def testing(self, elapsed: np.ndarray) -> np.ndarray:
+        """Samples (by time since the first, s) at which the residual test runs."""
+        return elapsed >= self.warmup_s + self.baseline_s
+
+
+#: Floor of a channel's baseline normalised residual power (a noiseless channel).
+_BASELINE_FLOOR = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,6 +171,9 @@ class Estimator:
         self._u_prev = np.zeros(2)
         p = sysm.n_outputs
         self._ewma = np.zeros(p)
+        self._base_sum = np.zeros(p)
+        self._base_count = np.zeros(p, dtype=int)
+        self._holdoff = -np.inf
         self._run = np.zeros(p, dtype=int)
         self._last = np.full(p, np.nan)
         self.flagged = np.zeros(p, dtype=bool)
@@ -226,9 +270,22 @@ class Estimator:
         # a missing sample is no evidence that the reading changed: it keeps the run
         self._run = np.where(same, self._run + 1, np.where(available, 0, self._run))
         self._last = np.where(available, y, self._last)
-        stuck = self._noisy & (self._run >= f.flat_samples)
-        drift = (t - self._t0 >= f.warmup_s) & (self._ewma > f.threshold)
-        new = (stuck | drift) & ~self.flagged
+        stuck = self._noisy & (self._run >= f.flat_samples) & ~self.flagged
+        elapsed = t - self._t0
+        if f.baseline_mask(np.array(elapsed)):
+            self._base_sum += e2
+            self._base_count += available
+        new = stuck
+        if f.testing(np.array(elapsed)) and t >= self._holdoff:
+            base = np.maximum(self._base_sum / np.maximum(self._base_count, 1), _BASELINE_FLOOR)
+            ratio = np.where(available & ~self.flagged & (self._base_count > 0),
+                             self._ewma / base, 0.0)
+            j = int(np.argmax(ratio))
+            if ratio[j] > f.threshold:
+                new = new.copy()
+                new[j] = True
+                self._holdoff = t + f.window_s
+                self._ewma = np.where(new, self._ewma, base)
         if new.any():
             self.flagged |= new
             self.fault_time[new] = t
@@ -411,8 +468,13 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
     if faults.enabled:
         var = np.einsum("ij,jk,ik->i", s.H, g.P_prior, s.H) + 1.0
         alpha = min(1.0, s.dt / faults.window_s)
-        ewma = lfilter([alpha], [1.0, alpha - 1.0], nu**2 / var, axis=0)
-        late = (data.time - data.time[0]) >= faults.warmup_s
+        e2 = nu**2 / var
+        ewma = lfilter([alpha], [1.0, alpha - 1.0], e2, axis=0)
+        elapsed = data.time - data.time[0]
+        in_base = faults.baseline_mask(elapsed)
+        base = np.maximum(e2[in_base].mean(axis=0) if in_base.any() else np.inf,
+                          _BASELINE_FLOOR)
+        late = faults.testing(elapsed)
         raw = data.measurements
         same = np.vstack([np.zeros((1, raw.shape[1]), bool), raw[1:] == raw[:-1]])
         # run length of equal consecutive readings
@@ -420,7 +482,7 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
         run = np.arange(n_t)[:, None] - np.maximum.accumulate(idx, axis=0)
         noisy = np.concatenate([np.full(s.n_outputs - 2, s.layout.tension_noise),
                                 np.full(2, s.layout.speed_noise)]) > 0
-        if ((ewma > faults.threshold) & late[:, None]).any() or (
+        if ((ewma > faults.threshold * base) & late[:, None]).any() or (
                 (run >= faults.flat_samples) & noisy).any():
             return None
 

@@ -433,6 +433,66 @@ def test_fault_monitor_can_be_disabled(data, kalman):
     assert res.measured.all()
 
 
+
+@pytest.mark.parametrize(("bias", "observer"), [(3e3, "kalman"), (1e4, "kalman"),
+                                                (3e3, "kalman_tv")])
+def test_bias_fault_is_flagged_and_isolated(request, data, truth, mean_tension, bias,
+                                            observer):
+    """A sensor that jumps by 6 % (3 kN) or 20 % of the tension at 1.6 s, past the
+    baseline period, is flagged within 0.2 s; its neighbours, whose residuals it pulls up
+    too, are not."""
+    j = 2
+    bad = copy_data(data)
+    k0 = int(np.searchsorted(bad.time, 1.6))
+    bad.tension[k0:, j] += bias
+    if observer == "kalman_tv":
+        bad.tension[np.random.default_rng(5).random(bad.tension.shape) < 0.1] = np.nan
+    res = estimate(request.getfixturevalue(observer), bad)
+    expected = np.zeros(res.sensor_fault.size, dtype=bool)
+    expected[j] = True
+    np.testing.assert_array_equal(res.sensor_fault, expected)
+    assert bad.time[k0] < res.fault_time[j] < bad.time[k0] + 0.2
+    assert rms(res, truth, res.fault_time[j] + 0.1) < TOLERANCE_FRACTION * mean_tension
+
+
+def test_small_healthy_change_is_no_fault(data, kalman):
+    """A 0.5 kN (1 %, the noise level) step is within what the monitor lets pass."""
+    bad = copy_data(data)
+    bad.tension[int(np.searchsorted(bad.time, 1.6)):, 2] += 500.0
+    assert not estimate(kalman, bad).sensor_fault.any()
+
+
+@pytest.fixture(scope="module")
+def prototype_truth(cfg):
+    return simulate(build_model(cfg), duration=2.5, plant="prototype").to_xarray()
+
+
+@pytest.mark.parametrize("i0", [4, 8])
+@pytest.mark.parametrize("method", ["lumped", "modal"])
+def test_prototype_truth_raises_no_false_alarm(cfg, prototype_truth, i0, method):
+    """The prototype's chordal ripple, which no observer model has, raises the residuals
+    next to the sprockets far above the filter's prediction; an absolute residual test
+    dropped those healthy sensors at I0 >= 4. Each channel is judged against itself."""
+    from chaintension.sensors import equal_interval_layout
+
+    full = build_model(cfg)
+    red = full.lumped(i0)
+    layout = equal_interval_layout(red, 8, cfg.sensors)
+    design = (design_observer(red, layout) if method == "lumped"
+              else design_observer(full, layout, modes=red.n - 1))
+    res = estimate(design, synthesize(prototype_truth, layout,
+                                      rng=np.random.default_rng(0)))
+    assert not res.sensor_fault.any(), res.fault_time
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("window_s", 0.0), ("threshold", -1.0), ("warmup_s", float("nan")),
+    ("baseline_s", "1"), ("flat_samples", 1), ("flat_samples", 2.5)])
+def test_fault_settings_are_validated(field, value):
+    with pytest.raises(DataError, match=f"FaultSettings.{field}"):
+        FaultSettings(**{field: value})
+
+
 # --------------------------------------------------------------------------- 7: CLI
 def test_cli_sensors_then_estimate(tmp_path, capsys, run):
     nc = run.write(tmp_path / "run.nc")
