@@ -1,8 +1,11 @@
 """Run an observer over sensor data: streaming (:class:`Estimator`) and batch (:func:`estimate`).
 
 Batch estimation is the streaming estimator applied row by row, so both give the same
-numbers; :func:`estimate` adds the choice of filter for the data (``kalman`` becomes
-``kalman-tv`` when samples are missing) and packages the result.
+numbers (complete records take a vectorised path with the same result);
+:func:`estimate_from_data` adds the choice of filter for the data (``kalman`` becomes
+``kalman-tv`` when whole rows are absent; missing cells keep the steady filter with one
+design per set of available sensors, :mod:`chaintension.observe.availability`) and
+packages the result.
 
 Sensor faults are flagged from the residuals and the raw readings (:class:`FaultSettings`),
 and a flagged channel is no longer used:
@@ -42,6 +45,7 @@ from .config import config_to_toml
 from .drives import DRIVES
 from .errors import DataError
 from .observe import ObserverDesign, design_observer
+from .observe.availability import REDESIGN_AFTER_S, SteadyRegimes
 from .observe.filter import FilterState, initial_state, predict, update
 from .sensors import SensorData
 
@@ -103,6 +107,8 @@ class EstimateSample:
     pretension : float, N
     resistance : ndarray, (2,)
         Estimated resistance multipliers of the return and carrying strands.
+    state : ndarray, (N,)
+        Posterior scaled state of the observer.
     """
 
     time: float
@@ -113,6 +119,7 @@ class EstimateSample:
     speed: np.ndarray
     pretension: float
     resistance: np.ndarray
+    state: np.ndarray | None = None
 
 
 class _TensionStd:
@@ -159,7 +166,8 @@ class Estimator:
     ...     sample = est.step(t, y, u)
     """
 
-    def __init__(self, design: ObserverDesign, *, faults: FaultSettings | None = None) -> None:
+    def __init__(self, design: ObserverDesign, *, faults: FaultSettings | None = None,
+                 redesign_after_s: float = REDESIGN_AFTER_S) -> None:
         self.design = design
         self.faults = faults or FaultSettings()
         sysm = design.system
@@ -182,10 +190,17 @@ class Estimator:
                                 np.full(2, sysm.layout.speed_noise)])
         self._noisy = noise > 0
         self._std = _TensionStd(sysm.tension_rows)
+        self._rows = _tension_rows(sysm)
         self._steady_std = None if design.time_varying else self._std(design.gain.P_post)
+        # steady Kalman: one design per set of long-available sensors (observe.availability)
+        self.regimes = (SteadyRegimes(sysm, design.gain, self._std)
+                        if not design.time_varying and design.gain.method == "kalman" else None)
+        self._redesign_after = float(redesign_after_s)
+        self._missing_since = np.full(p, np.nan)
         self._t_offset = sysm.model.table.pretension
 
-    def step(self, t: float, y: np.ndarray, u: np.ndarray) -> EstimateSample:
+    def step(self, t: float, y: np.ndarray, u: np.ndarray, *,
+             tensions: bool = True) -> EstimateSample:
         """Take one sample and return the estimate at its time.
 
         Parameters
@@ -198,6 +213,9 @@ class Estimator:
             speeds (rad/s); NaN where missing.
         u : ndarray, (2,)
             Drive torques per strand, N m; NaN holds the previous value.
+        tensions : bool
+            Reconstruct the tension at every contact point (``False``: ``tension`` is
+            ``None``, for callers that reconstruct many samples at once from ``state``).
 
         Raises
         ------
@@ -242,20 +260,32 @@ class Estimator:
         mask = available & ~self.flagged
         y_s = np.where(available, y, 0.0) / sysm.y_sigma
         pred = sysm.H @ self._state.x + sysm.y_offset + sysm.Du @ u
-        upd = update(sysm, self.design.gain, self._state, y_s, mask, u=u, cache=self._cache)
+        self._missing_since = np.where(available, np.nan,
+                                       np.where(np.isnan(self._missing_since), t,
+                                                self._missing_since))
+        regime = None
+        if self.regimes is not None:
+            gone = self.flagged | (~available & (t - self._missing_since >= self._redesign_after))
+            regime = self.regimes.regime(~gone)
+            upd = update(sysm, regime.gain, self._state, y_s, mask, u=u, cache=regime.cache)
+        else:
+            upd = update(sysm, self.design.gain, self._state, y_s, mask, u=u, cache=self._cache)
         self._upd = upd
         self._monitor(t, y, y_s - pred, available, upd.innovation_var)
 
         x = upd.x
-        tension = self._t_offset + sysm.tension_rows @ x + sysm.tension_u @ u
-        std = self._steady_std if upd.P is None else self._std(upd.P)
+        tension = (self._t_offset + self._rows @ x + sysm.tension_u @ u) if tensions else None
+        if regime is not None:
+            std = self.regimes.std(regime, mask & regime.keep)
+        else:
+            std = self._steady_std if upd.P is None else self._std(upd.P)
         residual = np.where(available, (y_s - pred) * sysm.y_sigma, 0.0)
         speed = (sysm.H[-2:] @ x + sysm.Du[-2:] @ u) * sysm.y_sigma[-2:]
         self._t_prev = t
         return EstimateSample(time=float(t), tension=tension, tension_std=std,
                               residual=residual, measured=mask, speed=speed,
                               pretension=float(sysm.pretension(x)),
-                              resistance=sysm.resistance(x))
+                              resistance=sysm.resistance(x), state=x)
 
     def _monitor(self, t: float, y: np.ndarray, nu: np.ndarray, available: np.ndarray,
                  var: np.ndarray) -> None:
@@ -488,15 +518,7 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
 
     rows = s.tension_rows
     n_obs = rows.shape[0]
-    dense = rows.nnz > 0.1 * rows.shape[0] * rows.shape[1]
-    rows_t = rows.toarray().T if dense else None  # modal rows are dense: use BLAS
-    tension = np.empty((n_t, n_obs))
-    chunk = max(1, int(2e7 // max(n_obs, 1)))
-    for a in range(0, n_t, chunk):
-        b = min(n_t, a + chunk)
-        part = post[a:b] @ rows_t if dense else (rows @ post[a:b].T).T
-        tension[a:b] = part + u[a:b] @ s.tension_u.T
-    tension += s.model.table.pretension
+    tension = _bulk_tension(s, post, u)
     std = np.broadcast_to(_TensionStd(rows)(g.P_post), (n_t, n_obs))
     residual = nu * s.y_sigma
     speed = (post @ s.H[-2:].T + u @ s.Du[-2:].T) * s.y_sigma[-2:]
@@ -512,29 +534,56 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
     return finish
 
 
+def _tension_rows(s):
+    """The tension rows, dense where they are (modal rows: BLAS instead of sparse)."""
+    rows = s.tension_rows
+    return rows.toarray() if rows.nnz > 0.1 * rows.shape[0] * rows.shape[1] else rows
+
+
+def _bulk_tension(s, post: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Tension at every contact point for many posteriors, ``(T, n_obs)`` N, chunked."""
+    rows = _tension_rows(s)
+    n_t, n_obs = post.shape[0], rows.shape[0]
+    rows_t = rows.T if isinstance(rows, np.ndarray) else None
+    tension = np.empty((n_t, n_obs))
+    chunk = max(1, int(2e7 // max(n_obs, 1)))
+    for a in range(0, n_t, chunk):
+        b = min(n_t, a + chunk)
+        part = post[a:b] @ rows_t if rows_t is not None else (rows @ post[a:b].T).T
+        tension[a:b] = part + u[a:b] @ s.tension_u.T
+    tension += s.model.table.pretension
+    return tension
+
+
 def _streaming_batch(design: ObserverDesign, data: SensorData, faults: FaultSettings,
                      progress: bool) -> EstimateResult:
+    """:class:`Estimator` over the record, sample by sample; the tensions of all samples
+    are then rebuilt from the posteriors at once (one matrix product instead of one per
+    sample), the same numbers as :meth:`Estimator.step` gives."""
     est = Estimator(design, faults=faults)
     y_all = data.measurements
     n_t = data.time.size
     n_obs = design.system.model.n
     p = design.system.n_outputs
-    out_t = np.empty((n_t, n_obs))
+    post = np.empty((n_t, design.system.n_states))
     out_s = np.empty((n_t, n_obs))
     res = np.empty((n_t, p))
     meas = np.empty((n_t, p), dtype=bool)
     speed = np.empty((n_t, 2))
     pre = np.empty(n_t)
     resist = np.empty((n_t, 2))
+    u_used = np.empty((n_t, 2))
     t0 = _time.perf_counter()
     with tqdm(total=n_t, disable=not progress, delay=2.0, mininterval=1.0,
               desc=f"estimate/{design.name}", unit="sample") as bar:
         for k in range(n_t):
-            s = est.step(data.time[k], y_all[k], data.torque[k])
-            out_t[k], out_s[k], res[k], meas[k] = s.tension, s.tension_std, s.residual, s.measured
+            s = est.step(data.time[k], y_all[k], data.torque[k], tensions=False)
+            post[k], out_s[k], res[k], meas[k] = s.state, s.tension_std, s.residual, s.measured
             speed[k], pre[k], resist[k] = s.speed, s.pretension, s.resistance
+            u_used[k] = est._u_prev
             if k % 500 == 0:
                 bar.update(min(500, n_t - k))
+    out_t = _bulk_tension(design.system, post, u_used)
     run_s = _time.perf_counter() - t0
     return EstimateResult(design=design, time=data.time.copy(), tension=out_t,
                           tension_std=out_s, residual=res, measured=meas, speed=speed,
@@ -547,8 +596,11 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
                        progress: bool = False, modes: int | str | None = "auto") -> EstimateResult:
     """Design an observer for the data's sensors and run it.
 
-    ``kalman`` is replaced by ``kalman-tv`` when the data have missing samples (NaN cells
-    or absent rows).
+    ``kalman`` is replaced by ``kalman-tv`` when whole rows are absent (a gap in the time
+    stamps: the steady filter would predict across it with the steady covariance). Missing
+    cells (NaN) keep the steady filter, with one design per set of available sensors
+    (:mod:`chaintension.observe.availability`), which agrees with ``kalman-tv`` to a few
+    per cent at a fraction of its cost.
 
     Parameters
     ----------
@@ -568,7 +620,7 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
                           tension_noise=layout_noise.tension_noise,
                           speed_noise=layout_noise.speed_noise)
     absent_rows = bool(np.any(np.round(np.diff(data.time) / data.dt) > 1))
-    if method == "kalman" and (data.n_missing or absent_rows):
+    if method == "kalman" and absent_rows:
         method = "kalman-tv"
     if modes == "auto":
         # the dense nodal observer up to AUTO_MODAL_STATES states, the modal one beyond

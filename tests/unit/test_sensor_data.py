@@ -175,7 +175,7 @@ def test_empty_cells_are_missing_samples(tmp_path, cfg, model, data, truth, comp
     assert not np.isnan(back.torque).any()
 
     res = estimate_from_data(model, back, layout_noise=cfg.sensors)
-    assert res.design.name == "kalman-tv"
+    assert res.design.name == "kalman"  # missing cells keep the steady filter
     assert_finite(res)
     np.testing.assert_array_equal(res.measured, ~gone)
     assert (res.residual[gone] == 0).all()
@@ -184,8 +184,8 @@ def test_empty_cells_are_missing_samples(tmp_path, cfg, model, data, truth, comp
 
 
 # --------------------------------------------------------------------------- 2: 20 % dropped
-def test_random_dropouts_pick_kalman_tv_and_stay_accurate(cfg, model, data, truth,
-                                                          mean_tension):
+def test_random_dropouts_keep_the_steady_filter_and_agree_with_kalman_tv(
+        cfg, model, data, truth, mean_tension, kalman_tv):
     rng = np.random.default_rng(5)
     holey = copy_data(data)
     holey.tension[rng.random(holey.tension.shape) < 0.2] = np.nan
@@ -194,12 +194,64 @@ def test_random_dropouts_pick_kalman_tv_and_stay_accurate(cfg, model, data, trut
     assert 0.18 < frac < 0.22
 
     res = estimate_from_data(model, holey, layout_noise=cfg.sensors)
-    assert res.design.name == "kalman-tv"
-    assert res.design.time_varying
+    assert res.design.name == "kalman" and not res.design.time_varying
     assert_finite(res)
     assert not res.sensor_fault.any()
     np.testing.assert_array_equal(res.measured, ~np.isnan(holey.measurements))
     assert rms(res, truth, 1.0, 2.0) < TOLERANCE_FRACTION * mean_tension
+    exact = estimate(kalman_tv, holey)
+    assert rms(res, truth, 1.0, 2.0) < 1.03 * rms(exact, truth, 1.0, 2.0)
+    # the frozen prior misses the covariance growth over runs of lost samples: 1 sigma is
+    # low by a median 4 %, 16 % at the 5th percentile (measured), never high; the
+    # coverage of the band is the same
+    late = res.time >= 1.0
+    ratio = res.tension_std[late] / exact.tension_std[late]
+    assert np.median(ratio) > 0.93 and np.percentile(ratio, 5) > 0.8 and ratio.max() < 1.01
+    err = np.abs(res.tension[late] - truth[late])
+    err_tv = np.abs(exact.tension[late] - truth[late])
+    assert abs(np.mean(err <= res.tension_std[late])
+               - np.mean(err_tv <= exact.tension_std[late])) < 0.005
+
+
+def test_one_missing_sample_gives_the_exact_update(data, kalman, kalman_tv):
+    """From the steady prior (where kalman-tv sits on a complete record), the update with
+    one channel missing is the time-varying filter's, 1 sigma included."""
+    holey = copy_data(data)
+    k0 = 1200
+    holey.tension[k0, 3] = np.nan
+    steady, exact = estimate(kalman, holey), estimate(kalman_tv, holey)
+    for k in (k0 - 1, k0):
+        np.testing.assert_allclose(steady.tension_std[k], exact.tension_std[k], rtol=1e-6)
+        np.testing.assert_allclose(steady.tension[k], exact.tension[k], rtol=0, atol=1e-3)
+    assert steady.tension_std[k0].max() > steady.tension_std[k0 - 1].max()
+
+
+def test_a_dead_sensor_switches_to_the_design_without_it(model, layout, data, kalman,
+                                                        kalman_tv, truth, mean_tension):
+    """A channel silent from 0.5 s: 0.1 s later the filter uses the steady design of the
+    other sensors, whose 1 sigma is where the time-varying filter converges to."""
+    holey = copy_data(data)
+    j = 3
+    holey.tension[500:, j] = np.nan
+    est = Estimator(kalman)
+    for k in range(holey.time.size):
+        est.step(holey.time[k], holey.measurements[k], holey.torque[k])
+    assert est.regimes.redesigns == 1
+    steady, exact = estimate(kalman, holey), estimate(kalman_tv, holey)
+    np.testing.assert_allclose(steady.tension_std[-1], exact.tension_std[-1], rtol=0.01)
+    near = np.argmin(np.abs(model.table.contact_origin - layout.points[j]))
+    assert steady.tension_std[-1, near] > 1.05 * steady.tension_std[400, near]
+    assert rms(steady, truth, 1.0, 2.0) < TOLERANCE_FRACTION * mean_tension
+
+
+def test_no_tension_sensor_left_falls_back_and_stays_finite(data, kalman):
+    """Without any tension sensor the model is not detectable: no design without them
+    exists, and the filter keeps the complete design's subset update."""
+    holey = copy_data(data)
+    holey.tension[800:, :] = np.nan
+    res = estimate(kalman, holey)
+    assert_finite(res)
+    assert not res.measured[900:, :-2].any()
 
 
 def test_absent_rows_are_missing_samples_too(cfg, model, data, truth, mean_tension):
@@ -394,6 +446,11 @@ def test_stuck_sensor_is_flagged(data, kalman, truth, mean_tension):
     res = estimate(kalman, bad)
     assert res.measured[:k0, j].all()
     _assert_flagged_only(res, j, bad.time[k0], truth, mean_tension)
+    # from the flag on, the filter runs the steady design without the flagged sensor
+    est = Estimator(kalman)
+    for k in range(bad.time.size):
+        est.step(bad.time[k], bad.measurements[k], bad.torque[k])
+    assert est.flagged[j] and est.regimes.redesigns == 1
 
 
 def test_stuck_sensor_is_flagged_through_dropouts(data, kalman_tv, truth, mean_tension):

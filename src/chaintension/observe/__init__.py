@@ -8,9 +8,10 @@
 name           what
 =============  ===========================================================================
 ``kalman``     steady-state discrete Kalman filter (Riccati) in scaled coordinates; the
-               default
-``kalman-tv``  time-varying Kalman filter (covariance propagated every step); chosen
-               automatically when samples are missing
+               default. Missing samples: the subset update from the steady prior, and a
+               design without a sensor missing for long (:mod:`.availability`)
+``kalman-tv``  time-varying Kalman filter (covariance propagated every step, ``O(N**3)``);
+               chosen automatically when whole rows of a record are absent
 ``luenberger`` the paper's observer: gain by pole placement, for small (lumped) models;
                refuses, with the reason, when placement is ill-conditioned
 =============  ===========================================================================

@@ -82,8 +82,15 @@ def _posterior(system: ObserverSystem, k: np.ndarray, p_prior: np.ndarray) -> np
     return (p + p.T) / 2
 
 
-def design_kalman(system: ObserverSystem) -> Gain:
+def design_kalman(system: ObserverSystem, outputs: np.ndarray | None = None) -> Gain:
     """Steady-state discrete Kalman gain from the Riccati equation (scaled coordinates).
+
+    Parameters
+    ----------
+    system : ObserverSystem
+    outputs : ndarray of bool, (p,), optional
+        Design for these outputs only (the others absent: a dead or dropped sensor); the
+        gain's columns for the others are zero. Default: all.
 
     Raises
     ------
@@ -92,22 +99,27 @@ def design_kalman(system: ObserverSystem) -> Gain:
         model detectable).
     """
     t0 = time.perf_counter()
-    phi, h, qd = system.Phi, system.H, system.Qd
-    r = np.eye(system.n_outputs)
+    keep = np.ones(system.n_outputs, bool) if outputs is None else np.asarray(outputs, bool)
+    phi, h, qd = system.Phi, system.H[keep], system.Qd
+    r = np.eye(h.shape[0])
+    which = "" if keep.all() else (" without " + ", ".join(
+        n for n, k in zip(system.names, keep, strict=True) if not k))
     try:
         p = sla.solve_discrete_are(phi.T, h.T, qd, r)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ObserverError(
-            f"kalman: the Riccati equation has no stabilising solution ({exc}); the sensor "
-            "layout does not make the model detectable: add tension sensors "
+            f"kalman{which}: the Riccati equation has no stabilising solution ({exc}); the "
+            "sensor layout does not make the model detectable: add tension sensors "
             "(see `chaintension observability`)") from None
     p = (p + p.T) / 2
     s = h @ p @ h.T + r
-    k = sla.solve(s, h @ p, assume_a="pos").T
-    poles = np.linalg.eigvals(phi - phi @ k @ h)
+    k = np.zeros((system.n_states, system.n_outputs))
+    k[:, keep] = sla.solve(s, h @ p, assume_a="pos").T
+    poles = np.linalg.eigvals(phi - phi @ k @ system.H)
     if np.max(np.abs(poles)) >= 1:
-        raise ObserverError(f"kalman: the steady-state filter is not stable (spectral radius "
-                            f"{np.max(np.abs(poles)):.6f}); the layout is not detectable")
+        raise ObserverError(f"kalman{which}: the steady-state filter is not stable (spectral "
+                            f"radius {np.max(np.abs(poles)):.6f}); the layout is not "
+                            "detectable")
     return Gain(method="kalman", K=k, P_prior=p, P_post=_posterior(system, k, p), poles=poles,
                 design_s=time.perf_counter() - t0)
 

@@ -1,0 +1,119 @@
+"""Steady-state Kalman filtering with sensors that drop out: one design per available set.
+
+The exact filter for missing samples propagates its covariance every step (``kalman-tv``,
+``O(N**3)`` per sample, slower than real time at full order). Real sensor records have two
+kinds of gaps, and each has a cheap treatment that stays close to it:
+
+- **short gaps** (a sample or a few lost): the covariance has no time to move far from the
+  steady one, so the update uses the gain of the available subset computed from the
+  steady prior ``P``, ``K_S = P H_S^T (H_S P H_S^T + I)^{-1}``, and reports that update's
+  exact posterior 1-sigma,
+  ``var_i = (R P R^T)_ii - (G_S S^{-1} G_S^T)_ii`` with ``G = R P H^T`` and
+  ``S = H_S P H_S^T + I`` (``R`` the tension rows): ``O(n p**2)`` once per pattern of
+  missing channels, cached;
+- **long outages** (a dead sensor, a flagged fault): a channel missing for longer than
+  ``redesign_after_s`` leaves the steady design, and the filter switches to the steady
+  Kalman design of the remaining sensors (the Riccati equation again, once per set of
+  remaining sensors, cached; the design time of the observer). It switches back when the
+  channel returns.
+
+What this leaves out is the covariance's transient at each switch (the exact filter's
+uncertainty grows over the filter's settling time after a sensor dies, and shrinks when it
+returns); the tests measure the difference against ``kalman-tv``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .gains import Gain, ObserverError, design_kalman
+from .system import ObserverSystem
+
+__all__ = ["Regime", "SteadyRegimes", "REDESIGN_AFTER_S"]
+
+#: A channel missing for at least this long (s) makes the filter use the design without it.
+REDESIGN_AFTER_S = 0.1
+
+
+@dataclass(eq=False)
+class Regime:
+    """The steady design for one set of available outputs.
+
+    Attributes
+    ----------
+    keep : ndarray of bool, (p,)
+    gain : Gain
+    cache : dict
+        Memo for :func:`chaintension.observe.filter.update` (subset gains by mask).
+    """
+
+    keep: np.ndarray
+    gain: Gain
+    cache: dict = field(default_factory=dict)
+    _prior_var: np.ndarray | None = None
+    _g: np.ndarray | None = None
+    _post_std: np.ndarray | None = None
+    _std: dict = field(default_factory=dict)
+
+
+class SteadyRegimes:
+    """Steady designs of one observer by set of available outputs, made on first use.
+
+    Parameters
+    ----------
+    system : ObserverSystem
+    gain : Gain
+        The design with every output (the regime of a complete record).
+    tension_std : callable
+        ``P -> (n_obs,)`` 1-sigma of the tension at every contact point from a covariance.
+    """
+
+    def __init__(self, system: ObserverSystem, gain: Gain, tension_std) -> None:
+        self.system = system
+        self._tension_std = tension_std
+        self.full = Regime(keep=np.ones(system.n_outputs, bool), gain=gain)
+        self._regimes: dict[bytes, Regime | None] = {self.full.keep.tobytes(): self.full}
+        self.redesigns = 0
+        self.design_s = 0.0
+
+    def regime(self, keep: np.ndarray) -> Regime:
+        """The steady design for the outputs ``keep``; the complete design when the
+        remaining sensors cannot make the model detectable (then the frozen-covariance
+        subset update of the complete design is what is left)."""
+        key = np.asarray(keep, bool).tobytes()
+        if key not in self._regimes:
+            try:
+                gain = design_kalman(self.system, outputs=keep)
+            except ObserverError:
+                self._regimes[key] = None
+            else:
+                self._regimes[key] = Regime(keep=np.array(keep, bool), gain=gain)
+                self.redesigns += 1
+                self.design_s += gain.design_s
+        return self._regimes[key] or self.full
+
+    def std(self, regime: Regime, mask: np.ndarray) -> np.ndarray:
+        """Posterior 1-sigma of the tension after an update with the outputs ``mask``
+        (a subset of ``regime.keep``) from the regime's steady prior, (n_obs,), scaled
+        like the tension rows."""
+        if regime._post_std is None:
+            regime._post_std = self._tension_std(regime.gain.P_post)
+        if np.array_equal(mask, regime.keep):
+            return regime._post_std
+        key = mask.tobytes()
+        if key not in regime._std:
+            sysm = self.system
+            p_prior = regime.gain.P_prior
+            if regime._g is None:
+                regime._prior_var = self._tension_std(p_prior) ** 2
+                regime._g = np.asarray(sysm.tension_rows @ (p_prior @ sysm.H.T))
+            var = regime._prior_var
+            if mask.any():
+                h = sysm.H[mask]
+                s = h @ p_prior @ h.T + np.eye(h.shape[0])
+                g = regime._g[:, mask]
+                var = var - np.einsum("ij,ij->i", np.linalg.solve(s, g.T).T, g)
+            regime._std[key] = np.sqrt(np.maximum(var, 0.0))
+        return regime._std[key]
