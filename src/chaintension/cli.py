@@ -225,12 +225,24 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
+    noise = None
+    if args.force_noise is not None:
+        from .observe import ObserverNoise
+
+        noise = ObserverNoise(force=args.force_noise)
     res = estimate_from_data(model, data, layout_noise=cfg.sensors, method=args.observer,
-                             progress=not args.quiet,
-                             modes="auto" if args.modes is None else (args.modes or None))
+                             progress=not args.quiet, noise=noise,
+                             modes="auto" if args.modes is None else (args.modes or None),
+                             tune_noise=args.tune_noise,
+                             say=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
     if res.design.name != args.observer:
-        print(f"samples are missing ({data.n_missing} empty cells): used the time-varying "
+        print(f"rows are absent from the record (gaps in time): used the time-varying "
               f"Kalman filter ({res.design.name})", file=sys.stderr)
+    if res.tuning is not None:
+        tn = res.tuning
+        edge = f" (the grid's {tn.bounded} end: NIS does not cross 1)" if tn.bounded else ""
+        print(f"tuned process noise: force {tn.noise.force:.3g} N/sqrt(Hz) per element{edge}, "
+              f"mean NIS {tn.nis_tuned:.3g}")
     ds = res.to_xarray()
     if model.table.I0 != 1:  # every link, interpolated on the full model's steady slope
         from .model import build_model
@@ -444,6 +456,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="sensor table (.csv or .parquet)")
     p.add_argument("--out", required=True, help="output netCDF")
     p.add_argument("--observer", choices=list(OBSERVERS), default="kalman")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--force-noise", type=_positive_float, default=None, metavar="F",
+                   help="process force noise, N/sqrt(Hz) per element (default 20)")
+    g.add_argument("--tune-noise", action="store_true",
+                   help="fit the force noise to the record first (innovations consistent: "
+                        "mean NIS 1); about 10 observer designs")
     p.add_argument("--I0", type=_positive_int, default=1,
                    help="observer model lumps I0 links per element")
     p.add_argument("--modes", type=int, default=None,

@@ -34,6 +34,7 @@ period is caught only by the stuck and saturated test.
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from dataclasses import dataclass
 
@@ -338,6 +339,9 @@ class EstimateResult:
     sensor_fault : ndarray of bool, (p,)
     fault_time : ndarray, (p,), s (-1 where no fault)
     run_s : float
+    tuning : NoiseTuning or None
+        How the process noise was fitted to the record, when it was
+        (:func:`estimate_from_data` with ``tune_noise``).
         Wall time of the estimation loop, s.
     """
 
@@ -353,6 +357,7 @@ class EstimateResult:
     sensor_fault: np.ndarray
     fault_time: np.ndarray
     run_s: float
+    tuning: object = None
 
     @property
     def realtime_factor(self) -> float:
@@ -407,6 +412,9 @@ class EstimateResult:
             "design_s": float(self.design.design_s),
             "run_s": float(self.run_s),
             "realtime_factor": float(self.realtime_factor),
+            "process_noise_force": float(sysm.noise.force),
+            "process_noise_pretension": float(sysm.noise.pretension),
+            "process_noise_resistance": float(sysm.noise.resistance),
             "chaintension_version": __version__,
         }
         if sysm.model.config is not None:
@@ -593,7 +601,8 @@ def _streaming_batch(design: ObserverDesign, data: SensorData, faults: FaultSett
 
 def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "kalman",
                        noise=None, faults: FaultSettings | None = None,
-                       progress: bool = False, modes: int | str | None = "auto") -> EstimateResult:
+                       progress: bool = False, modes: int | str | None = "auto",
+                       tune_noise: bool = False, say=None) -> EstimateResult:
     """Design an observer for the data's sensors and run it.
 
     ``kalman`` is replaced by ``kalman-tv`` when whole rows are absent (a gap in the time
@@ -613,6 +622,12 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
         Kept modes of a modal (large-scale) observer; ``None``: the nodal model as given;
         ``"auto"``: nodal up to :data:`AUTO_MODAL_STATES` states, modal beyond
         (:func:`chaintension.bench.default_modes`).
+    tune_noise : bool
+        First fit the force-noise intensity to the record
+        (:func:`chaintension.observe.tuning.tune_force_noise`); the result's ``tuning``
+        says how.
+    say : callable, optional
+        Called with a line of text at each tuning step.
     """
     from .sensors import SensorLayout
 
@@ -628,5 +643,12 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
 
         modes = None if 2 * model.n + 2 <= AUTO_MODAL_STATES else default_modes(
             model, layout.rate)
+    tuning = None
+    if tune_noise:
+        from .observe.tuning import tune_force_noise
+
+        tuning = tune_force_noise(model, layout, data, noise=noise, modes=modes, progress=say)
+        noise = tuning.noise
     design = design_observer(model, layout, method=method, noise=noise, modes=modes)
-    return estimate(design, data, faults=faults, progress=progress)
+    res = estimate(design, data, faults=faults, progress=progress)
+    return res if tuning is None else dataclasses.replace(res, tuning=tuning)
