@@ -223,6 +223,8 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     from .estimate import estimate_from_data
     from .sensors import read_sensor_table
 
+    if args.tuning_plot and not args.tune_noise:
+        raise ChaintensionError("--tuning-plot needs --tune-noise")
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
     noise = None
@@ -243,6 +245,8 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
         edge = f" (the grid's {tn.bounded} end: NIS does not cross 1)" if tn.bounded else ""
         print(f"tuned process noise: force {tn.noise.force:.3g} N/sqrt(Hz) per element{edge}, "
               f"mean NIS {tn.nis_tuned:.3g}")
+        if args.tuning_plot:
+            _save_figure("tuning", args.tuning_plot, tn)
     ds = res.to_xarray()
     if model.table.I0 != 1:  # every link, interpolated on the full model's steady slope
         from .model import build_model
@@ -462,6 +466,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--tune-noise", action="store_true",
                    help="fit the force noise to the record first (innovations consistent: "
                         "mean NIS 1); about 10 observer designs")
+    p.add_argument("--tuning-plot", default=None, metavar="PNG",
+                   help="with --tune-noise: the NIS against the force noise (PNG)")
     p.add_argument("--I0", type=_positive_int, default=1,
                    help="observer model lumps I0 links per element")
     p.add_argument("--modes", type=int, default=None,

@@ -189,6 +189,24 @@ def estimate_figure(ds: xr.Dataset, truth: xr.Dataset | None = None,
     return fig
 
 
+def tuning_figure(tuning):
+    """Mean NIS against the force noise scanned by
+    :func:`chaintension.observe.tuning.tune_force_noise`, with the tuned value."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
+    ax.loglog(tuning.forces, tuning.nis, "o-", lw=1, label="mean NIS of the tension channels")
+    ax.axhline(1.0, color="k", lw=0.8, ls="--", label="consistent (NIS = 1)")
+    ax.loglog([tuning.noise.force], [tuning.nis_tuned], "r*", ms=12,
+              label=f"tuned: {tuning.noise.force:.3g} N/sqrt(Hz)")
+    ax.set_xlabel("process force noise per element (N/sqrt(Hz))")
+    ax.set_ylabel("mean normalised innovation squared")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="small")
+    ax.set_title("process noise fitted to the record")
+    return fig
+
+
 def _ideal_loop_xy(s: np.ndarray, length: float, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Points at distance ``s`` (m) along the ideal loop from the head's departure point:
     return strand at ``y = -radius`` (head at ``x = 0`` to tail at ``x = length``), the tail

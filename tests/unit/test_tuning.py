@@ -118,9 +118,14 @@ def test_cli_estimate_with_tuned_and_given_noise(tmp_path, capsys, layout, truth
     out = tmp_path / "e.nc"
     base = ["estimate", "--preset", "paper", "--I0", "4", "--data", str(csv), "--out",
             str(out), "--quiet"]
-    assert main(base + ["--tune-noise"]) == 0
+    fig = tmp_path / "nis.png"
+    assert main(base + ["--tune-noise", "--tuning-plot", str(fig)]) == 0
     stdout, _ = capsys.readouterr()
     assert "tuned process noise: force 0.1 N/sqrt(Hz)" in stdout and "low end" in stdout
+    assert fig.stat().st_size > 10_000
+    assert main(base + ["--tuning-plot", str(fig)]) == 2
+    _, err = capsys.readouterr()
+    assert err.count("\n") == 1 and "--tuning-plot needs --tune-noise" in err
     assert main(base + ["--force-noise", "5"]) == 0
     capsys.readouterr()
     import xarray as xr
