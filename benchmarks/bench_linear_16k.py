@@ -35,6 +35,7 @@ import numpy as np
 
 from chaintension import build_model, load_preset
 from chaintension.bench import lengthened
+from chaintension.memory import avoid_hugepage_stalls
 from chaintension.simulate import simulate
 from chaintension.stream import simulate_blocks, simulate_to_file
 
@@ -51,6 +52,7 @@ def _blocks(model, duration, rate):
 
 
 def main(argv=None) -> int:
+    avoid_hugepage_stalls()  # see chaintension.memory
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rate", type=float, default=1000.0, help="output samples per s")

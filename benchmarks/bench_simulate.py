@@ -73,6 +73,7 @@ import scipy
 from chaintension.config import MIN_LINKS_PER_STRAND, ConveyorConfig, load_preset
 from chaintension.drives import DriveModel
 from chaintension.integrate import RK4_SAFETY, rk4_stable_step
+from chaintension.memory import avoid_hugepage_stalls
 from chaintension.model import ChainModel, build_model
 from chaintension.plants import make_plant
 from chaintension.simulate import sample_times, simulate
@@ -727,6 +728,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    avoid_hugepage_stalls()  # see chaintension.memory
     """Run the benchmark and print the report.
 
     Parameters

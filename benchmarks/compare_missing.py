@@ -15,6 +15,7 @@ import numpy as np
 
 from chaintension import build_model, load_preset
 from chaintension.estimate import estimate
+from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
 from chaintension.sensors import equal_interval_layout, synthesize
 from chaintension.simulate import simulate
@@ -33,6 +34,7 @@ def _holey(truth, layout, case: str):
 
 
 def main() -> int:
+    avoid_hugepage_stalls()  # see chaintension.memory
     cfg = load_preset("paper")
     full = build_model(cfg)
     truth = simulate(full, duration=5.0, plant="lumped", solver="bdf").to_xarray()

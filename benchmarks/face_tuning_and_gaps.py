@@ -5,7 +5,7 @@ Run on demand: ``python benchmarks/face_tuning_and_gaps.py`` (about 1 minute). T
 1 % noise, error over 5.5-7 s, the modal observer. Prints the tuning (its wall time, the
 tuned force noise, its mean NIS), the RMS error with the default and the tuned noise, and
 the RMS and real-time factor with 5 % of the tension cells lost at random (two runs: the
-first of a process pays for fresh memory).
+first of a process faults its output memory in).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from chaintension import load_preset
 from chaintension.bench import _truth_and_data
 from chaintension.estimate import estimate
 from chaintension.evaluate import rms_error
+from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
 from chaintension.observe.modal import default_modes
 from chaintension.observe.tuning import tune_force_noise
@@ -26,6 +27,7 @@ WINDOW = (5.5, 7.0)
 
 
 def main() -> int:
+    avoid_hugepage_stalls()  # see chaintension.memory
     model, truth, layout, data, away = _truth_and_data(load_preset("face-300"), 16, 7.0)
     modes = default_modes(model, layout.rate)
     t0 = time.perf_counter()

@@ -15,6 +15,7 @@ from scipy.signal import lfilter
 
 from chaintension import build_model, load_preset
 from chaintension.estimate import FaultSettings, estimate
+from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
 from chaintension.sensors import equal_interval_layout, synthesize
 from chaintension.simulate import simulate
@@ -34,6 +35,7 @@ def _ratios(design, data) -> np.ndarray:
 
 
 def main() -> int:
+    avoid_hugepage_stalls()  # see chaintension.memory
     cfg = load_preset("paper")
     full = build_model(cfg)
     truths = {"lumped": simulate(full, duration=5.0, plant="lumped", solver="bdf").to_xarray(),

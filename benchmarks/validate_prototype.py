@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from chaintension import build_model, load_preset
+from chaintension.memory import avoid_hugepage_stalls
 from chaintension.plants import make_plant
 from chaintension.simulate import simulate
 
@@ -181,6 +182,7 @@ def cost():
 
 
 def main(argv=None) -> int:
+    avoid_hugepage_stalls()  # see chaintension.memory
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=None, help="folder for figures")
     ap.add_argument("--quick", action="store_true", help="shorter runs")

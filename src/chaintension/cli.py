@@ -16,6 +16,7 @@ from . import __version__
 from .config import PRESETS, ConveyorConfig, config_to_toml, load_config, load_preset, preset_text
 from .errors import ChaintensionError
 from .integrate import INTEGRATORS
+from .memory import avoid_hugepage_stalls
 from .observe import OBSERVERS
 from .plants import PLANTS
 from .stream import PRECISIONS
@@ -528,6 +529,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its one-line usage error
         return int(exc.code or 0)
+    avoid_hugepage_stalls()  # process-wide: see chaintension.memory
     try:
         return COMMANDS[args.command](args)
     except ChaintensionError as exc:

@@ -13,9 +13,10 @@ block's outputs go to a sink and are dropped:
 - :func:`simulate_to_file` does both, and is what ``chaintension simulate`` runs.
 
 Blocks are small (:func:`block_samples`, about 8 MB of states each): buffers of that
-size are recycled by the allocator instead of being mapped fresh from the system, and on
-this project's virtual machines writing to freshly mapped memory costs up to 3 s per GB,
-more than the simulation itself.
+size are recycled by the allocator instead of being mapped fresh from the system. Fresh
+memory has a cost of its own: about 0.3 s per GB of page faults here, and up to 3 s per
+GB where the kernel compacts memory for NumPy's huge-page advice
+(:mod:`chaintension.memory`).
 """
 
 from __future__ import annotations
