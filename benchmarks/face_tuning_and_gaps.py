@@ -4,19 +4,23 @@ Run on demand: ``python benchmarks/face_tuning_and_gaps.py`` (about 1 minute). T
 ``chaintension bench --preset face-300``: lumped truth 7 s, 16 equal-interval sensors,
 1 % noise, error over 5.5-7 s, the modal observer. Prints the tuning (its wall time, the
 tuned force noise, its mean NIS), the RMS error with the default and the tuned noise, and
-the RMS and real-time factor with 5 % of the tension cells lost at random (two runs: the
-first of a process faults its output memory in).
+the real-time factor of the block-by-block estimate written to a file, and the RMS and
+real-time factor with 5 % of the tension cells lost at random (two runs each: the first
+of a process faults its output memory in).
 """
 
 from __future__ import annotations
 
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 from chaintension import load_preset
 from chaintension.bench import _truth_and_data
 from chaintension.estimate import estimate
+from chaintension.estimate_stream import estimate_to_file
 from chaintension.evaluate import rms_error
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
@@ -42,6 +46,12 @@ def main() -> int:
               f"worst point away from the sprockets "
               f"{100 * err.rms[away].max() / err.mean_tension:.2f} %, "
               f"2-sigma coverage {100 * err.coverage_2sigma:.1f} %")
+    with tempfile.TemporaryDirectory() as tmp:
+        for run in (1, 2):
+            out = estimate_to_file(design_observer(model, layout, modes=modes), data,
+                                   Path(tmp) / "e.nc")
+            print(f"block by block to a file (complete record), run {run}: "
+                  f"{out.realtime_factor:.2f}x real time")
     holey = data
     holey.tension[np.random.default_rng(1).random(holey.tension.shape) < 0.05] = np.nan
     design = design_observer(model, layout, modes=modes)

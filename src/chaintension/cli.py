@@ -221,7 +221,8 @@ def _observer_model(args: argparse.Namespace):
 
 @command("estimate")
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from .estimate import estimate_from_data
+    from . import estimate_stream
+    from .estimate import design_for_data, estimate
     from .sensors import read_sensor_table
 
     if args.tuning_plot and not args.tune_noise:
@@ -233,36 +234,50 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
         from .observe import ObserverNoise
 
         noise = ObserverNoise(force=args.force_noise)
-    res = estimate_from_data(model, data, layout_noise=cfg.sensors, method=args.observer,
-                             progress=not args.quiet, noise=noise,
-                             modes="auto" if args.modes is None else (args.modes or None),
-                             tune_noise=args.tune_noise,
-                             say=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
-    if res.design.name != args.observer:
+    design, tn = design_for_data(
+        model, data, layout_noise=cfg.sensors, method=args.observer, noise=noise,
+        modes="auto" if args.modes is None else (args.modes or None),
+        tune_noise=args.tune_noise,
+        say=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    if design.name != args.observer:
         print(f"rows are absent from the record (gaps in time): used the time-varying "
-              f"Kalman filter ({res.design.name})", file=sys.stderr)
-    if res.tuning is not None:
-        tn = res.tuning
+              f"Kalman filter ({design.name})", file=sys.stderr)
+    if tn is not None:
         edge = f" (the grid's {tn.bounded} end: NIS does not cross 1)" if tn.bounded else ""
         print(f"tuned process noise: force {tn.noise.force:.3g} N/sqrt(Hz) per element{edge}, "
               f"mean NIS {tn.nis_tuned:.3g}")
         if args.tuning_plot:
             _save_figure("tuning", args.tuning_plot, tn)
-    ds = res.to_xarray()
+    full = None
     if model.table.I0 != 1:  # every link, interpolated on the full model's steady slope
         from .model import build_model
+
+        full = build_model(cfg)
+    n_out = cfg.n_elements
+    size = 16 * data.time.size * n_out  # tension and its 1-sigma, float64
+    how = ""
+    if size > estimate_stream.STREAM_ABOVE_BYTES:
+        how = f" (block by block: {size / 1e9:.1f} GB would not be kept in memory)"
+        res = estimate_stream.estimate_to_file(design, data, args.out, full=full,
+                                               progress=not args.quiet)
+        samples, run_s, rt, fault = res.samples, res.run_s, res.realtime_factor, \
+            res.sensor_fault
+    else:
         from .resolution import to_full_resolution
 
-        ds = to_full_resolution(ds, build_model(cfg))
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(args.out, engine="netcdf4")
-    faults = [n for n, f in zip(res.design.system.names, res.sensor_fault) if f]
-    print(f"wrote {args.out}: {res.time.size} samples x {ds.sizes['contact_point']} contact "
-          f"points, observer "
-          f"{res.design.name} ({res.design.system.kind}, {res.design.system.n_states} states, "
-          f"I0 = {args.I0}); design "
-          f"{res.design.design_s:.2f} s, estimation {res.run_s:.2f} s = "
-          f"{res.realtime_factor:.3g}x real time")
+        res = estimate(design, data, progress=not args.quiet)
+        ds = res.to_xarray()
+        if full is not None:
+            ds = to_full_resolution(ds, full)
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        ds.to_netcdf(args.out, engine="netcdf4")
+        samples, run_s, rt, fault = res.time.size, res.run_s, res.realtime_factor, \
+            res.sensor_fault
+    faults = [n for n, f in zip(design.system.names, fault, strict=True) if f]
+    print(f"wrote {args.out}: {samples} samples x {n_out} contact points{how}, observer "
+          f"{design.name} ({design.system.kind}, {design.system.n_states} states, "
+          f"I0 = {args.I0}); design {design.design_s:.2f} s, estimation {run_s:.2f} s = "
+          f"{rt:.3g}x real time")
     if faults:
         print(f"flagged sensor faults: {', '.join(faults)}", file=sys.stderr)
     return 0

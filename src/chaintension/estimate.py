@@ -51,7 +51,7 @@ from .observe.filter import FilterState, initial_state, predict, update
 from .sensors import SensorData
 
 __all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate",
-           "estimate_from_data", "AUTO_MODAL_STATES"]
+           "estimate_from_data", "design_for_data", "run_rows", "AUTO_MODAL_STATES"]
 
 #: Above this many nodal states, :func:`estimate_from_data` uses the large-scale modal observer.
 AUTO_MODAL_STATES = 1000
@@ -339,10 +339,10 @@ class EstimateResult:
     sensor_fault : ndarray of bool, (p,)
     fault_time : ndarray, (p,), s (-1 where no fault)
     run_s : float
+        Wall time of the estimation loop, s.
     tuning : NoiseTuning or None
         How the process noise was fitted to the record, when it was
         (:func:`estimate_from_data` with ``tune_noise``).
-        Wall time of the estimation loop, s.
     """
 
     design: ObserverDesign
@@ -569,8 +569,22 @@ def _streaming_batch(design: ObserverDesign, data: SensorData, faults: FaultSett
     are then rebuilt from the posteriors at once (one matrix product instead of one per
     sample), the same numbers as :meth:`Estimator.step` gives."""
     est = Estimator(design, faults=faults)
-    y_all = data.measurements
-    n_t = data.time.size
+    with tqdm(total=data.time.size, disable=not progress, delay=2.0, mininterval=1.0,
+              desc=f"estimate/{design.name}", unit="sample") as bar:
+        return run_rows(est, data, 0, data.time.size, bar=bar)
+
+
+def run_rows(est: Estimator, data: SensorData, start: int, stop: int, *,
+             bar=None) -> EstimateResult:
+    """Feed rows ``start .. stop - 1`` of ``data`` to ``est`` and gather the estimate.
+
+    The estimator carries its state from the rows it was given before, so consecutive
+    calls over consecutive rows give the numbers of one call over all of them.
+    ``sensor_fault`` and ``fault_time`` are as at the last row.
+    """
+    design = est.design
+    y_all = data.measurements[start:stop]
+    n_t = stop - start
     n_obs = design.system.model.n
     p = design.system.n_outputs
     post = np.empty((n_t, design.system.n_states))
@@ -582,18 +596,16 @@ def _streaming_batch(design: ObserverDesign, data: SensorData, faults: FaultSett
     resist = np.empty((n_t, 2))
     u_used = np.empty((n_t, 2))
     t0 = _time.perf_counter()
-    with tqdm(total=n_t, disable=not progress, delay=2.0, mininterval=1.0,
-              desc=f"estimate/{design.name}", unit="sample") as bar:
-        for k in range(n_t):
-            s = est.step(data.time[k], y_all[k], data.torque[k], tensions=False)
-            post[k], out_s[k], res[k], meas[k] = s.state, s.tension_std, s.residual, s.measured
-            speed[k], pre[k], resist[k] = s.speed, s.pretension, s.resistance
-            u_used[k] = est._u_prev
-            if k % 500 == 0:
-                bar.update(min(500, n_t - k))
+    for k in range(n_t):
+        s = est.step(data.time[start + k], y_all[k], data.torque[start + k], tensions=False)
+        post[k], out_s[k], res[k], meas[k] = s.state, s.tension_std, s.residual, s.measured
+        speed[k], pre[k], resist[k] = s.speed, s.pretension, s.resistance
+        u_used[k] = est._u_prev
+        if bar is not None and k % 500 == 0:
+            bar.update(min(500, n_t - k))
     out_t = _bulk_tension(design.system, post, u_used)
     run_s = _time.perf_counter() - t0
-    return EstimateResult(design=design, time=data.time.copy(), tension=out_t,
+    return EstimateResult(design=design, time=data.time[start:stop].copy(), tension=out_t,
                           tension_std=out_s, residual=res, measured=meas, speed=speed,
                           pretension=pre, resistance=resist, sensor_fault=est.flagged.copy(),
                           fault_time=est.fault_time.copy(), run_s=run_s)
@@ -629,6 +641,25 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
     say : callable, optional
         Called with a line of text at each tuning step.
     """
+    design, tuning = design_for_data(model, data, layout_noise=layout_noise, method=method,
+                                     noise=noise, modes=modes, tune_noise=tune_noise,
+                                     say=say)
+    res = estimate(design, data, faults=faults, progress=progress)
+    return res if tuning is None else dataclasses.replace(res, tuning=tuning)
+
+
+def design_for_data(model, data: SensorData, *, layout_noise, method: str = "kalman",
+                    noise=None, modes: int | str | None = "auto", tune_noise: bool = False,
+                    say=None):
+    """The observer :func:`estimate_from_data` runs, and its noise tuning (or ``None``).
+
+    Same arguments as :func:`estimate_from_data`; tuning uses the record's first
+    :data:`chaintension.observe.tuning.TUNE_SECONDS` seconds.
+
+    Returns
+    -------
+    (ObserverDesign, NoiseTuning or None)
+    """
     from .sensors import SensorLayout
 
     layout = SensorLayout(points=tuple(int(p) for p in data.points), rate=1.0 / data.dt,
@@ -649,6 +680,4 @@ def estimate_from_data(model, data: SensorData, *, layout_noise, method: str = "
 
         tuning = tune_force_noise(model, layout, data, noise=noise, modes=modes, progress=say)
         noise = tuning.noise
-    design = design_observer(model, layout, method=method, noise=noise, modes=modes)
-    res = estimate(design, data, faults=faults, progress=progress)
-    return res if tuning is None else dataclasses.replace(res, tuning=tuning)
+    return design_observer(model, layout, method=method, noise=noise, modes=modes), tuning

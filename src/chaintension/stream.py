@@ -21,18 +21,17 @@ GB where the kernel compacts memory for NumPy's huge-page advice
 
 from __future__ import annotations
 
-import os
 import time as _time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import netCDF4
 import numpy as np
 
 from .errors import DataError
 from .integrate import integrate_blocks
 from .model import ChainModel
+from .ncappend import TimeAppender
 from .plants import PlantOutputs, TorqueSchedule, make_plant
 from .simulate import result_dataset, sample_times
 
@@ -124,12 +123,12 @@ def simulate_blocks(model: ChainModel, *, duration: float, plant: str = "lumped"
 class ResultWriter:
     """Append :class:`SimulationBlock` objects to a netCDF result file.
 
-    The file has the layout of :meth:`chaintension.simulate.SimulationResult.write` (it
-    is created from the same :func:`~chaintension.simulate.result_dataset`, with the
-    time dimension unlimited), and reads back with
-    :func:`~chaintension.simulate.read_result`. Data go to ``<path>.partial`` and the file
-    is renamed to ``path`` by :meth:`close`: a run that fails leaves the samples written so
-    far in the ``.partial`` file and no file that looks complete.
+    The file has the layout of :meth:`chaintension.simulate.SimulationResult.write` (the
+    first block is written through the same :func:`~chaintension.simulate.result_dataset`,
+    the time dimension unlimited; :class:`chaintension.ncappend.TimeAppender`) and reads
+    back with :func:`~chaintension.simulate.read_result`. Data go to ``<path>.partial`` and
+    the file is renamed to ``path`` by :meth:`close`: a run that fails leaves the samples
+    written so far in the ``.partial`` file and no file that looks complete.
 
     Use as a context manager, or call :meth:`close`.
     """
@@ -140,14 +139,24 @@ class ResultWriter:
             raise DataError(f"precision = {precision!r}: expected one of "
                             f"{', '.join(PRECISIONS)}")
         self.precision = precision
-        self.path = Path(path)
-        self.partial = self.path.with_name(self.path.name + ".partial")
         self.model = model
         self.plant, self.solver = plant, solver
-        self.samples = 0
-        self._nc = None
+        self._out: TimeAppender | None = None
+        self._path = Path(path)
         self._tmax = self._tmin = None
         self._t0 = _time.perf_counter()
+
+    @property
+    def path(self) -> Path:
+        return self._path
+
+    @property
+    def partial(self) -> Path:
+        return self._path.with_name(self._path.name + ".partial")
+
+    @property
+    def samples(self) -> int:
+        return 0 if self._out is None else self._out.samples
 
     def __enter__(self) -> ResultWriter:
         return self
@@ -160,49 +169,28 @@ class ResultWriter:
 
     def abandon(self) -> None:
         """Stop writing after a failure: the samples so far stay in ``<path>.partial``."""
-        if self._nc is not None:
-            self._nc.close()
-            self._nc = None
-
-    def _create(self, blk: SimulationBlock) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.partial.exists():
-            self.partial.unlink()
-        o = blk.outputs
-        empty = PlantOutputs(tension=o.tension[:0], velocity=o.velocity[:0],
-                             speed=o.speed[:0], torque=o.torque[:0])
-        extras = {k: (v[:0], units) for k, (v, units) in blk.extras.items()}
-        skeleton = result_dataset(self.model, blk.time[:0], empty, extras, plant=self.plant,
-                                  solver=self.solver, wall_time=np.nan)
-        rows = max(1, blk.time.size)
-        encoding = {"time": {"chunksizes": (max(rows, 512),)}}
-        for name, var in skeleton.data_vars.items():
-            if var.dims and var.dims[0] == "time":
-                encoding[name] = {"chunksizes": (rows, *(min(s, 2048) for s in var.shape[1:])),
-                                  "dtype": PRECISIONS[self.precision]}
-        skeleton.to_netcdf(self.partial, engine="netcdf4", unlimited_dims=["time"],
-                           encoding=encoding)
-        self._nc = netCDF4.Dataset(self.partial, "a")
-        self._nc.set_auto_mask(False)
+        if self._out is not None:
+            self._out.abandon()
 
     def append(self, blk: SimulationBlock) -> None:
         """Write one block's samples after those already written."""
-        if self._nc is None:
-            self._create(blk)
-        a, b = self.samples, self.samples + blk.time.size
         o = blk.outputs
-        nc = self._nc.variables
-        nc["time"][a:b] = blk.time
-        for name, values in (("tension", o.tension), ("velocity", o.velocity),
-                             ("speed", o.speed), ("torque", o.torque)):
-            nc[name][a:b] = values
-        for name, (values, _units) in blk.extras.items():
-            nc[name][a:b] = values
+        if self._out is None:
+            ds = result_dataset(self.model, blk.time, o, blk.extras, plant=self.plant,
+                                solver=self.solver, wall_time=np.nan)
+            dt = PRECISIONS[self.precision]
+            self._out = TimeAppender(self._path, dtypes={
+                name: dt for name, v in ds.data_vars.items() if v.dims[:1] == ("time",)})
+            self._out.append(ds)
+        else:
+            values = {"time": blk.time, "tension": o.tension, "velocity": o.velocity,
+                      "speed": o.speed, "torque": o.torque}
+            values.update({name: v for name, (v, _units) in blk.extras.items()})
+            self._out.append_values(values)
         if o.tension.shape[0]:
             hi, lo = o.tension.max(axis=0), o.tension.min(axis=0)
             self._tmax = hi if self._tmax is None else np.maximum(self._tmax, hi)
             self._tmin = lo if self._tmin is None else np.minimum(self._tmin, lo)
-        self.samples = b
 
     @property
     def tension_max(self) -> np.ndarray | None:
@@ -225,18 +213,12 @@ class ResultWriter:
         DataError
             If no block was written.
         """
-        if self._nc is None:
-            raise DataError(f"{str(self.path)!r}: no samples were written")
-        nc = self._nc
-        nc.variables["tension_max"][:] = self._tmax
-        nc.variables["tension_min"][:] = self._tmin
+        if self._out is None:
+            raise DataError(f"{str(self._path)!r}: no samples were written")
         if wall_time is None:
             wall_time = _time.perf_counter() - self._t0
-        nc.setncattr("wall_time_s", float(wall_time))
-        nc.close()
-        self._nc = None
-        os.replace(self.partial, self.path)
-        return self.path
+        return self._out.close(final={"tension_max": self._tmax, "tension_min": self._tmin},
+                               attrs={"wall_time_s": float(wall_time)})
 
 
 @dataclass(frozen=True)

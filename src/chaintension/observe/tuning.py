@@ -45,7 +45,11 @@ from ..model import ChainModel
 from ..sensors import SensorData, SensorLayout
 from .system import ObserverNoise
 
-__all__ = ["NoiseTuning", "tune_force_noise", "mean_nis", "DEFAULT_FORCE_GRID"]
+__all__ = ["NoiseTuning", "tune_force_noise", "mean_nis", "DEFAULT_FORCE_GRID", "TUNE_SECONDS"]
+
+#: Seconds of a record (from its start) the tuning uses: enough for the innovation
+#: statistics, and ten estimates of it fit in memory whatever the record's length.
+TUNE_SECONDS = 30.0
 
 #: Force-noise intensities scanned, N/sqrt(Hz) per element.
 DEFAULT_FORCE_GRID = tuple(float(x) for x in np.logspace(-1, 3, 9))
@@ -100,7 +104,7 @@ def mean_nis(design, result, *, warmup_s: float = 1.0) -> float:
 def tune_force_noise(model: ChainModel, layout: SensorLayout, data: SensorData, *,
                      noise: ObserverNoise | None = None, modes: int | None = None,
                      forces=DEFAULT_FORCE_GRID, warmup_s: float = 1.0,
-                     progress=None) -> NoiseTuning:
+                     seconds: float = TUNE_SECONDS, progress=None) -> NoiseTuning:
     """The force noise at which the steady Kalman filter's innovations are consistent.
 
     Parameters
@@ -117,6 +121,8 @@ def tune_force_noise(model: ChainModel, layout: SensorLayout, data: SensorData, 
         Increasing grid, N/sqrt(Hz).
     warmup_s : float
         Innovations of the filter's start-up left out, s.
+    seconds : float
+        Use the record's first ``seconds`` only.
     progress : callable, optional
         Called with a line per grid point.
 
@@ -138,6 +144,11 @@ def tune_force_noise(model: ChainModel, layout: SensorLayout, data: SensorData, 
         raise DataError(f"force grid {forces!r}: expected at least 2 increasing values > 0")
     base = noise or ObserverNoise()
     say = progress or (lambda _m: None)
+    head = (data.time - data.time[0]) < seconds
+    if not head.all():
+        data = SensorData(time=data.time[head], points=data.points,
+                          tension=data.tension[head], speed=data.speed[head],
+                          torque=data.torque[head])
     quiet = FaultSettings(enabled=False)  # a badly tuned filter must not drop sensors
 
     def nis_at(force: float) -> float:
