@@ -7,29 +7,8 @@ numbers (complete records take a vectorised path with the same result);
 design per set of available sensors, :mod:`chaintension.observe.availability`) and
 packages the result.
 
-Sensor faults are flagged from the residuals and the raw readings (:class:`FaultSettings`),
-and a flagged channel is no longer used:
-
-- **stuck or saturated:** the readings repeat exactly for ``flat_samples`` samples although
-  the channel's noise is not zero;
-- **residual change:** the channel's normalised squared residual, averaged over
-  ``window_s`` (an exponential moving average), exceeds ``threshold`` times the channel's
-  own mean over the baseline period ``[warmup_s, warmup_s + baseline_s)`` from the first
-  sample. One channel is flagged at a time, the one furthest above its baseline; the other
-  channels' averages restart from their baselines, and no channel is flagged by this test
-  for ``window_s`` after (a faulty channel pulls its neighbours' estimates, and with them
-  their residuals, until it is dropped).
-
-The residual test compares each channel with itself, not with the filter's predicted
-innovation variance: a truth plant that differs from the observer's model (the
-multibody prototype's chordal ripple, strongest next to the sprockets) raises some
-channels' residuals far above the prediction, steadily, and an absolute test then drops
-healthy sensors; the filter's conservative process noise, on the other hand, makes the
-predicted variance too large for an absolute test to see a bias of a few per cent. Measured
-on the paper preset (8 sensors, 1 % noise): healthy channels stay below 1.6 times their
-baseline against both the lumped and the prototype truth (I0 = 1 to 8); a 2 kN bias
-(4 % of the tension) reaches 15 to 24 times. A channel already faulty during its baseline
-period is caught only by the stuck and saturated test.
+Sensor faults are flagged by :class:`chaintension.faults.FaultMonitor` (its module says how)
+and a flagged channel is no longer used.
 """
 
 from __future__ import annotations
@@ -45,6 +24,7 @@ from tqdm.auto import tqdm
 from .config import config_to_toml
 from .drives import DRIVES
 from .errors import DataError
+from .faults import FaultMonitor, FaultSettings, noisy_channels, would_flag
 from .observe import ObserverDesign, design_observer
 from .observe.availability import REDESIGN_AFTER_S, SteadyRegimes
 from .observe.filter import FilterState, initial_state, predict, update
@@ -57,37 +37,6 @@ __all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "es
 AUTO_MODAL_STATES = 1000
 
 
-@dataclass(frozen=True)
-class FaultSettings:
-    """Thresholds of the sensor fault monitor (see the module docstring)."""
-
-    window_s: float = 0.25
-    threshold: float = 8.0
-    flat_samples: int = 25
-    warmup_s: float = 0.5
-    baseline_s: float = 1.0
-    enabled: bool = True
-
-    def __post_init__(self) -> None:
-        for name in ("window_s", "threshold", "warmup_s", "baseline_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise DataError(f"FaultSettings.{name} = {value!r}: expected a number > 0")
-        if not (isinstance(self.flat_samples, (int, np.integer)) and self.flat_samples >= 2):
-            raise DataError(f"FaultSettings.flat_samples = {self.flat_samples!r}: expected "
-                            "an integer >= 2")
-
-    def baseline_mask(self, elapsed: np.ndarray) -> np.ndarray:
-        """Samples (by time since the first, s) in the baseline period."""
-        return (elapsed >= self.warmup_s) & (elapsed < self.warmup_s + self.baseline_s)
-
-    def testing(self, elapsed: np.ndarray) -> np.ndarray:
-        """Samples (by time since the first, s) at which the residual test runs."""
-        return elapsed >= self.warmup_s + self.baseline_s
-
-
-#: Floor of a channel's baseline normalised residual power (a noiseless channel).
-_BASELINE_FLOOR = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,20 +125,9 @@ class Estimator:
                                                  time_varying=design.time_varying)
         self._cache: dict = {}
         self._t_prev: float | None = None
-        self._t0: float | None = None
         self._u_prev = np.zeros(2)
         p = sysm.n_outputs
-        self._ewma = np.zeros(p)
-        self._base_sum = np.zeros(p)
-        self._base_count = np.zeros(p, dtype=int)
-        self._holdoff = -np.inf
-        self._run = np.zeros(p, dtype=int)
-        self._last = np.full(p, np.nan)
-        self.flagged = np.zeros(p, dtype=bool)
-        self.fault_time = np.full(p, -1.0)
-        noise = np.concatenate([np.full(p - 2, sysm.layout.tension_noise),
-                                np.full(2, sysm.layout.speed_noise)])
-        self._noisy = noise > 0
+        self.monitor = FaultMonitor(self.faults, noisy_channels(sysm), sysm.dt)
         self._std = _TensionStd(sysm.tension_rows)
         self._rows = _tension_rows(sysm)
         self._steady_std = None if design.time_varying else self._std(design.gain.P_post)
@@ -252,8 +190,6 @@ class Estimator:
                 raise DataError(f"Estimator.step: time {t!r} s is not after the previous "
                                 f"sample ({self._t_prev!r} s) by at least one interval")
             self._state = predict(sysm, self._upd, self._u_prev, steps=steps)
-        else:
-            self._t0 = t
         u = np.where(np.isnan(u), self._u_prev, u)
         self._u_prev = u
 
@@ -272,7 +208,7 @@ class Estimator:
         else:
             upd = update(sysm, self.design.gain, self._state, y_s, mask, u=u, cache=self._cache)
         self._upd = upd
-        self._monitor(t, y, y_s - pred, available, upd.innovation_var)
+        self.monitor.observe(t, y, y_s - pred, available, upd.innovation_var)
 
         x = upd.x
         tension = (self._t_offset + self._rows @ x + sysm.tension_u @ u) if tensions else None
@@ -288,38 +224,15 @@ class Estimator:
                               pretension=float(sysm.pretension(x)),
                               resistance=sysm.resistance(x), state=x)
 
-    def _monitor(self, t: float, y: np.ndarray, nu: np.ndarray, available: np.ndarray,
-                 var: np.ndarray) -> None:
-        f = self.faults
-        if not f.enabled:
-            return
-        dt = self.design.system.dt
-        alpha = min(1.0, dt / f.window_s)
-        e2 = np.where(available, nu**2 / var, 0.0)
-        self._ewma = np.where(available, (1 - alpha) * self._ewma + alpha * e2, self._ewma)
-        same = available & (y == self._last)
-        # a missing sample is no evidence that the reading changed: it keeps the run
-        self._run = np.where(same, self._run + 1, np.where(available, 0, self._run))
-        self._last = np.where(available, y, self._last)
-        stuck = self._noisy & (self._run >= f.flat_samples) & ~self.flagged
-        elapsed = t - self._t0
-        if f.baseline_mask(np.array(elapsed)):
-            self._base_sum += e2
-            self._base_count += available
-        new = stuck
-        if f.testing(np.array(elapsed)) and t >= self._holdoff:
-            base = np.maximum(self._base_sum / np.maximum(self._base_count, 1), _BASELINE_FLOOR)
-            ratio = np.where(available & ~self.flagged & (self._base_count > 0),
-                             self._ewma / base, 0.0)
-            j = int(np.argmax(ratio))
-            if ratio[j] > f.threshold:
-                new = new.copy()
-                new[j] = True
-                self._holdoff = t + f.window_s
-                self._ewma = np.where(new, self._ewma, base)
-        if new.any():
-            self.flagged |= new
-            self.fault_time[new] = t
+    @property
+    def flagged(self) -> np.ndarray:
+        """Channels flagged faulty so far, (p,) bool."""
+        return self.monitor.flagged
+
+    @property
+    def fault_time(self) -> np.ndarray:
+        """Time of each channel's flag, (p,) s (-1 where none)."""
+        return self.monitor.fault_time
 
 
 @dataclass(frozen=True, eq=False)
@@ -485,8 +398,6 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
     if it would flag a channel, ``None`` is returned and the streaming path (which drops
     the channel from then on) takes over. Same numbers as :class:`Estimator` otherwise.
     """
-    from scipy.signal import lfilter
-
     s, g = design.system, design.gain
     n_t = data.time.size
     y = data.measurements / s.y_sigma
@@ -505,23 +416,8 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
 
     if faults.enabled:
         var = np.einsum("ij,jk,ik->i", s.H, g.P_prior, s.H) + 1.0
-        alpha = min(1.0, s.dt / faults.window_s)
-        e2 = nu**2 / var
-        ewma = lfilter([alpha], [1.0, alpha - 1.0], e2, axis=0)
-        elapsed = data.time - data.time[0]
-        in_base = faults.baseline_mask(elapsed)
-        base = np.maximum(e2[in_base].mean(axis=0) if in_base.any() else np.inf,
-                          _BASELINE_FLOOR)
-        late = faults.testing(elapsed)
-        raw = data.measurements
-        same = np.vstack([np.zeros((1, raw.shape[1]), bool), raw[1:] == raw[:-1]])
-        # run length of equal consecutive readings
-        idx = np.where(~same, np.arange(n_t)[:, None], 0)
-        run = np.arange(n_t)[:, None] - np.maximum.accumulate(idx, axis=0)
-        noisy = np.concatenate([np.full(s.n_outputs - 2, s.layout.tension_noise),
-                                np.full(2, s.layout.speed_noise)]) > 0
-        if ((ewma > faults.threshold * base) & late[:, None]).any() or (
-                (run >= faults.flat_samples) & noisy).any():
+        if would_flag(faults, data.time, nu**2 / var, data.measurements,
+                      noisy_channels(s), s.dt):
             return None
 
     rows = s.tension_rows
