@@ -26,7 +26,7 @@ from .drives import DRIVES
 from .errors import DataError
 from .faults import FaultMonitor, FaultSettings, noisy_channels, would_flag
 from .observe import ObserverDesign, design_observer
-from .observe.availability import REDESIGN_AFTER_S, SteadyRegimes
+from .observe.availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
 from .observe.filter import FilterState, initial_state, predict, update
 from .sensors import SensorData
 
@@ -123,7 +123,7 @@ class Estimator:
         sysm = design.system
         self._state: FilterState = initial_state(sysm, design.gain,
                                                  time_varying=design.time_varying)
-        self._cache: dict = {}
+        self._cache = BoundedCache()
         self._t_prev: float | None = None
         self._u_prev = np.zeros(2)
         p = sysm.n_outputs

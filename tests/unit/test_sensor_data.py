@@ -658,3 +658,24 @@ def test_step_matches_batch_with_missing_samples(kalman_tv, data):
                                               tension=short.tension, speed=short.speed,
                                               torque=held))
     np.testing.assert_array_equal(explicit.tension, batch.tension)
+
+
+def test_pattern_caches_stay_bounded(data, kalman, monkeypatch):
+    """Random dropouts over 10 channels make hundreds of patterns; a long record must not
+    keep a gain and a 1-sigma for each: the least recently used are dropped (and the
+    numbers do not change)."""
+    import chaintension.observe.availability as av
+
+    holey = copy_data(data)
+    rng = np.random.default_rng(9)
+    holey.tension[rng.random(holey.tension.shape) < 0.3] = np.nan
+    holey.speed[rng.random(holey.speed.shape) < 0.3] = np.nan
+    free = estimate(kalman, holey)
+    monkeypatch.setattr(av, "PATTERNS_KEPT", 16)
+    monkeypatch.setattr(av.BoundedCache.__init__, "__defaults__", (16,))
+    est = Estimator(kalman)
+    stds = [est.step(holey.time[k], holey.measurements[k], holey.torque[k]).tension_std
+            for k in range(holey.time.size)]
+    full = est.regimes.full
+    assert len(full.cache) <= 16 and len(full._std) <= 16
+    np.testing.assert_allclose(np.array(stds), free.tension_std, rtol=1e-12)

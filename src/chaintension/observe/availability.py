@@ -24,6 +24,7 @@ returns); the tests measure the difference against ``kalman-tv``.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,10 +32,34 @@ import numpy as np
 from .gains import Gain, ObserverError, design_kalman
 from .system import ObserverSystem
 
-__all__ = ["Regime", "SteadyRegimes", "REDESIGN_AFTER_S"]
+__all__ = ["Regime", "SteadyRegimes", "BoundedCache", "REDESIGN_AFTER_S", "PATTERNS_KEPT"]
 
 #: A channel missing for at least this long (s) makes the filter use the design without it.
 REDESIGN_AFTER_S = 0.1
+
+#: Patterns of missing channels whose gains and 1-sigma are kept per design (random
+#: dropouts over q sensors make up to 2**(q + 2) patterns: a long record must not keep
+#: them all; the least recently used are recomputed when they come back).
+PATTERNS_KEPT = 512
+
+
+class BoundedCache(OrderedDict):
+    """A dict that keeps its ``maxsize`` most recently used entries."""
+
+    def __init__(self, maxsize: int = PATTERNS_KEPT) -> None:
+        super().__init__()
+        self.maxsize = maxsize
+
+    def __getitem__(self, key):
+        value = super().__getitem__(key)
+        self.move_to_end(key)
+        return value
+
+    def __setitem__(self, key, value) -> None:
+        super().__setitem__(key, value)
+        self.move_to_end(key)
+        while len(self) > self.maxsize:
+            self.popitem(last=False)
 
 
 @dataclass(eq=False)
@@ -45,17 +70,17 @@ class Regime:
     ----------
     keep : ndarray of bool, (p,)
     gain : Gain
-    cache : dict
+    cache : BoundedCache
         Memo for :func:`chaintension.observe.filter.update` (subset gains by mask).
     """
 
     keep: np.ndarray
     gain: Gain
-    cache: dict = field(default_factory=dict)
+    cache: dict = field(default_factory=BoundedCache)
     _prior_var: np.ndarray | None = None
     _g: np.ndarray | None = None
     _post_std: np.ndarray | None = None
-    _std: dict = field(default_factory=dict)
+    _std: dict = field(default_factory=BoundedCache)
 
 
 class SteadyRegimes:
@@ -103,17 +128,19 @@ class SteadyRegimes:
         if np.array_equal(mask, regime.keep):
             return regime._post_std
         key = mask.tobytes()
-        if key not in regime._std:
-            sysm = self.system
-            p_prior = regime.gain.P_prior
-            if regime._g is None:
-                regime._prior_var = self._tension_std(p_prior) ** 2
-                regime._g = np.asarray(sysm.tension_rows @ (p_prior @ sysm.H.T))
-            var = regime._prior_var
-            if mask.any():
-                h = sysm.H[mask]
-                s = h @ p_prior @ h.T + np.eye(h.shape[0])
-                g = regime._g[:, mask]
-                var = var - np.einsum("ij,ij->i", np.linalg.solve(s, g.T).T, g)
-            regime._std[key] = np.sqrt(np.maximum(var, 0.0))
-        return regime._std[key]
+        if key in regime._std:
+            return regime._std[key]
+        sysm = self.system
+        p_prior = regime.gain.P_prior
+        if regime._g is None:
+            regime._prior_var = self._tension_std(p_prior) ** 2
+            regime._g = np.asarray(sysm.tension_rows @ (p_prior @ sysm.H.T))
+        var = regime._prior_var
+        if mask.any():
+            h = sysm.H[mask]
+            s = h @ p_prior @ h.T + np.eye(h.shape[0])
+            g = regime._g[:, mask]
+            var = var - np.einsum("ij,ij->i", np.linalg.solve(s, g.T).T, g)
+        std = np.sqrt(np.maximum(var, 0.0))
+        regime._std[key] = std
+        return std
