@@ -17,6 +17,7 @@ from chaintension import build_model, load_preset
 from chaintension.estimate import FaultSettings, estimate
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
+from chaintension.observe.filter import innovation_variance
 from chaintension.sensors import equal_interval_layout, synthesize
 from chaintension.simulate import simulate
 
@@ -24,7 +25,7 @@ from chaintension.simulate import simulate
 def _ratios(design, data) -> np.ndarray:
     res = estimate(design, data, faults=FaultSettings(enabled=False))
     s = design.system
-    var = np.einsum("ij,jk,ik->i", s.H, design.gain.P_prior, s.H) + 1.0
+    var = innovation_variance(s.H, design.gain.P_prior)
     e2 = (res.residual / s.y_sigma) ** 2 / var
     f = FaultSettings()
     alpha = s.dt / f.window_s

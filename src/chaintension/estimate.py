@@ -27,7 +27,7 @@ from .errors import DataError
 from .faults import FaultMonitor, FaultSettings, noisy_channels, would_flag
 from .observe import ObserverDesign, design_observer
 from .observe.availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
-from .observe.filter import FilterState, initial_state, predict, update
+from .observe.filter import FilterState, initial_state, innovation_variance, predict, update
 from .sensors import SensorData
 
 __all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate",
@@ -35,8 +35,6 @@ __all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "es
 
 #: Above this many nodal states, :func:`estimate_from_data` uses the large-scale modal observer.
 AUTO_MODAL_STATES = 1000
-
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -415,7 +413,7 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
     post = prior + nu @ g.K.T
 
     if faults.enabled:
-        var = np.einsum("ij,jk,ik->i", s.H, g.P_prior, s.H) + 1.0
+        var = innovation_variance(s.H, g.P_prior)
         if would_flag(faults, data.time, nu**2 / var, data.measurements,
                       noisy_channels(s), s.dt):
             return None
@@ -444,9 +442,10 @@ def _tension_rows(s):
     return rows.toarray() if rows.nnz > 0.1 * rows.shape[0] * rows.shape[1] else rows
 
 
-def _bulk_tension(s, post: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Tension at every contact point for many posteriors, ``(T, n_obs)`` N, chunked."""
-    rows = _tension_rows(s)
+def _bulk_tension(s, post: np.ndarray, u: np.ndarray, rows=None) -> np.ndarray:
+    """Tension at every contact point for many posteriors, ``(T, n_obs)`` N, chunked;
+    ``rows`` as :func:`_tension_rows` gives them (made here when not given)."""
+    rows = _tension_rows(s) if rows is None else rows
     n_t, n_obs = post.shape[0], rows.shape[0]
     rows_t = rows.T if isinstance(rows, np.ndarray) else None
     tension = np.empty((n_t, n_obs))
@@ -499,7 +498,7 @@ def run_rows(est: Estimator, data: SensorData, start: int, stop: int, *,
         u_used[k] = est._u_prev
         if bar is not None and k % 500 == 0:
             bar.update(min(500, n_t - k))
-    out_t = _bulk_tension(design.system, post, u_used)
+    out_t = _bulk_tension(design.system, post, u_used, rows=est._rows)
     run_s = _time.perf_counter() - t0
     return EstimateResult(design=design, time=data.time[start:stop].copy(), tension=out_t,
                           tension_std=out_s, residual=res, measured=meas, speed=speed,

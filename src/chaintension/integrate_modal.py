@@ -73,7 +73,8 @@ def modal_blocks(plant, times: np.ndarray, *, z0: np.ndarray, step: float | None
     Yields ``(start, states)`` with ``states`` the ``[s; v]`` of samples
     ``start .. start + len(states) - 1``, shape ``(<= block, 2 n)``. The array is a view
     into one buffer reused for every block: valid until the next block is asked for (copy
-    it to keep it). The set-up (modes, discretisation, static correction) is done before
+    it to keep it); ``block`` >= 1 (:func:`chaintension.integrate.integrate_blocks`
+    checks it). The set-up (modes, discretisation, static correction) is done before
     the first block is asked for, so bad arguments fail at the call. Memory is
     ``O(block n + r**2)`` whatever the duration: only the ``2 r + 1`` reduced states are
     stepped, and each block of elements is rebuilt from them by one matrix product.
@@ -81,8 +82,6 @@ def modal_blocks(plant, times: np.ndarray, *, z0: np.ndarray, step: float | None
     yielded arrays are its rows.
     """
     form, h = linear_form_on_grid(plant, times, "modal")
-    if block < 1:
-        raise SimulationError(f"block = {block!r}: expected a number of samples >= 1")
     model: ChainModel = plant.model
     t = model.table
     n = t.n

@@ -94,9 +94,9 @@ def result_dataset(model: ChainModel, time: np.ndarray, outputs: PlantOutputs,
                    wall_time: float) -> xr.Dataset:
     """Sampled outputs as an :class:`xarray.Dataset` in the layout of the module docstring.
 
-    Also the skeleton of a streamed file (:mod:`chaintension.stream`), built from
-    zero-length blocks. ``tension_max`` and ``tension_min`` (contact_point), N, are the
-    envelope over the samples given (NaN when there are none).
+    Also the first block of a streamed file (:mod:`chaintension.stream`).
+    ``tension_max`` and ``tension_min`` (contact_point), N, are the envelope over the
+    samples given (NaN when there are none).
     """
     from . import __version__
 

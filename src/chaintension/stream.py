@@ -271,13 +271,12 @@ def simulate_to_file(model: ChainModel, path: str | Path, *, duration: float,
         On an unknown ``precision``.
     """
     solver = solver or "rk4"
-    if precision not in PRECISIONS:
-        raise DataError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
     t0 = _time.perf_counter()
+    # the writer checks the precision and touches no file before the first block
+    writer = ResultWriter(path, model, plant=plant, solver=solver, precision=precision)
     blocks = simulate_blocks(model, duration=duration, plant=plant, solver=solver,
                              sample_rate=sample_rate, step=step, torque=torque, z0=z0,
                              rtol=rtol, progress=progress, block=block)
-    writer = ResultWriter(path, model, plant=plant, solver=solver, precision=precision)
     try:
         for blk in blocks:
             writer.append(blk)

@@ -9,11 +9,9 @@ import pytest
 import xarray as xr
 
 from chaintension.cli import main
-from chaintension.config import load_preset
 from chaintension.errors import DataError
 from chaintension.estimate import estimate
 from chaintension.estimate_stream import block_rows, estimate_blocks, estimate_to_file
-from chaintension.model import build_model
 from chaintension.observe import design_observer
 from chaintension.resolution import to_full_resolution
 from chaintension.sensors import (
@@ -23,16 +21,6 @@ from chaintension.sensors import (
     write_sensor_table,
 )
 from chaintension.simulate import simulate
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_preset("paper")
-
-
-@pytest.fixture(scope="module")
-def full(cfg):
-    return build_model(cfg)
 
 
 @pytest.fixture(scope="module")

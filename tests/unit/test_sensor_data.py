@@ -24,7 +24,6 @@ import pytest
 import xarray as xr
 
 from chaintension.cli import main
-from chaintension.config import load_preset
 from chaintension.errors import DataError
 from chaintension.estimate import Estimator, FaultSettings, estimate, estimate_from_data
 from chaintension.model import build_model
@@ -45,11 +44,6 @@ TOLERANCE_FRACTION = 0.02
 
 
 # --------------------------------------------------------------------------- fixtures
-@pytest.fixture(scope="module")
-def cfg():
-    return load_preset("paper")
-
-
 @pytest.fixture(scope="module")
 def model(cfg):
     return build_model(cfg, I0=4)

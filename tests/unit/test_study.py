@@ -7,10 +7,8 @@ import pytest
 import xarray as xr
 
 from chaintension.cli import main
-from chaintension.config import load_preset
 from chaintension.errors import SimulationError
 from chaintension.estimate import estimate
-from chaintension.model import build_model
 from chaintension.observability import observability, q_min
 from chaintension.observe import ObserverError, design_observer
 from chaintension.observe.system import observer_system
@@ -19,11 +17,6 @@ from chaintension.resolution import interpolation_matrix, to_full_resolution
 from chaintension.sensors import SensorLayout, equal_interval_points, synthesize
 from chaintension.simulate import simulate
 from chaintension.study import TABLE_COLUMNS, StudySettings, run_study
-
-
-@pytest.fixture(scope="module")
-def full():
-    return build_model(load_preset("paper"))
 
 
 @pytest.fixture(scope="module")

@@ -6,24 +6,12 @@ import numpy as np
 import pytest
 
 from chaintension.cli import main
-from chaintension.config import load_preset
 from chaintension.errors import DataError
 from chaintension.estimate import estimate, estimate_from_data
-from chaintension.model import build_model
 from chaintension.observe import ObserverNoise, design_observer
 from chaintension.observe.tuning import mean_nis, tune_force_noise
 from chaintension.sensors import equal_interval_layout, synthesize, write_sensor_table
 from chaintension.simulate import simulate
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_preset("paper")
-
-
-@pytest.fixture(scope="module")
-def full(cfg):
-    return build_model(cfg)
 
 
 @pytest.fixture(scope="module")

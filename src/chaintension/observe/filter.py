@@ -22,7 +22,8 @@ import numpy as np
 from .gains import Gain
 from .system import ObserverSystem
 
-__all__ = ["FilterState", "Update", "initial_state", "update", "predict"]
+__all__ = ["FilterState", "Update", "initial_state", "update", "predict",
+           "innovation_variance"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,10 +127,16 @@ def update(system: ObserverSystem, gain: Gain, state: FilterState, y: np.ndarray
     return Update(x=state.x + k @ nu[mask], P=None, innovation=nu, innovation_var=var)
 
 
+def innovation_variance(h: np.ndarray, p_prior: np.ndarray) -> np.ndarray:
+    """Predicted variance of each innovation from a prior covariance, ``diag(H P H^T) + 1``
+    (scaled units: unit measurement noise), shape (p,)."""
+    return np.einsum("ij,jk,ik->i", h, p_prior, h) + 1.0
+
+
 def _steady_var(gain: Gain, h: np.ndarray, cache: dict | None) -> np.ndarray:
     if cache is not None and "var" in cache:
         return cache["var"]
-    var = np.einsum("ij,jk,ik->i", h, gain.P_prior, h) + 1.0
+    var = innovation_variance(h, gain.P_prior)
     if cache is not None:
         cache["var"] = var
     return var

@@ -43,6 +43,7 @@ import numpy as np
 from ..errors import DataError
 from ..model import ChainModel
 from ..sensors import SensorData, SensorLayout
+from .filter import innovation_variance
 from .system import ObserverNoise
 
 __all__ = ["NoiseTuning", "tune_force_noise", "mean_nis", "DEFAULT_FORCE_GRID", "TUNE_SECONDS"]
@@ -91,7 +92,7 @@ def mean_nis(design, result, *, warmup_s: float = 1.0) -> float:
         ``design`` run over a record.
     """
     s = design.system
-    var = np.einsum("ij,jk,ik->i", s.H, design.gain.P_prior, s.H) + 1.0
+    var = innovation_variance(s.H, design.gain.P_prior)
     late = (result.time - result.time[0]) >= warmup_s
     q = s.n_outputs - 2
     used = result.measured[late][:, :q]
