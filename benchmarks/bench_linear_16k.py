@@ -7,13 +7,13 @@ exists only as a benchmark, pretension, rated torque and sprocket inertia scaled
 length so that its steady state has no slack), ``linear`` plant,
 ``modal`` integrator, output at ``--rate``. Every repeat times, in this order:
 
-- ``blocks``: :func:`chaintension.stream.simulate_blocks`, every element's state and every
-  link's tension at every sample, reduced as it goes to the envelope (highest and lowest
+- ``blocks``: :func:`chaintension.simulation.blocks.simulate_blocks`, every element's state and
+  every link's tension at every sample, reduced as it goes to the envelope (highest and lowest
   tension of each link): the simulator itself, memory bounded by the block;
-- ``file``: :func:`chaintension.stream.simulate_to_file`, the same run written to a netCDF
-  file in a temporary folder (what ``chaintension simulate`` does): simulator plus
+- ``file``: :func:`chaintension.simulation.blocks.simulate_to_file`, the same run written to a
+  netCDF file in a temporary folder (what ``chaintension simulate`` does): simulator plus
   storage, 16,000 x 2 float64 per sample;
-- ``in_memory``: :func:`chaintension.simulate.simulate`, the whole run kept in memory
+- ``in_memory``: :func:`chaintension.simulation.run.simulate`, the whole run kept in memory
   (states and outputs, 0.38 GB per simulated second at 1 kHz).
 
 Set-up (modes, discretisation) is included in every timing. The baseline of the same run
@@ -34,10 +34,10 @@ from pathlib import Path
 import numpy as np
 
 from chaintension import build_model, load_preset
-from chaintension.bench import lengthened
 from chaintension.memory import avoid_hugepage_stalls
-from chaintension.simulate import simulate
-from chaintension.stream import simulate_blocks, simulate_to_file
+from chaintension.simulation.blocks import simulate_blocks, simulate_to_file
+from chaintension.simulation.run import simulate
+from chaintension.study.bench import lengthened
 
 
 def _blocks(model, duration, rate):

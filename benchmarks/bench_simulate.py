@@ -8,7 +8,7 @@ For every loop size ``n = 2 Ns + 2`` this measures, in one run:
   (``rk4_stable_step(linear plant) * RK4_SAFETY``, cut to divide the sample interval),
   only where the dense ``A`` fits in ``--dense-mem-gib``;
 - ``rk4/linear``, ``rk4/lumped``, ``exact/linear`` and ``bdf/lumped`` through
-  :func:`chaintension.simulate.simulate`.
+  :func:`chaintension.simulation.run.simulate`.
 
 What is timed
 -------------
@@ -71,13 +71,13 @@ import numpy as np
 import scipy
 
 from chaintension.config import MIN_LINKS_PER_STRAND, ConveyorConfig, load_preset
-from chaintension.drives import DriveModel
-from chaintension.integrate import RK4_SAFETY, rk4_stable_step
 from chaintension.memory import avoid_hugepage_stalls
-from chaintension.model import ChainModel, build_model
-from chaintension.plants import make_plant
-from chaintension.simulate import sample_times, simulate
-from chaintension.statespace import state_space
+from chaintension.model.chain import ChainModel, build_model
+from chaintension.model.drives import DriveModel
+from chaintension.model.statespace import state_space
+from chaintension.simulation.integrate import RK4_SAFETY, rk4_stable_step
+from chaintension.simulation.plants import make_plant
+from chaintension.simulation.run import sample_times, simulate
 
 #: Default loop sizes n (elements).
 DEFAULT_SIZES = (146, 1000, 4000, 16000)
@@ -153,7 +153,7 @@ class _Clock:
 
 @dataclass(frozen=True, eq=False)
 class _TimedDrive(DriveModel):
-    """A :class:`~chaintension.drives.DriveModel` whose ``sync_speed`` ticks a clock.
+    """A :class:`~chaintension.model.drives.DriveModel` whose ``sync_speed`` ticks a clock.
 
     Both plants call ``sync_speed`` (directly, or through ``droop_torque``) in every
     right-hand side and never while setting up, so the first call marks the start of the
@@ -306,7 +306,7 @@ def _loop_info(n: int, cfg: ConveyorConfig, model: ChainModel, paper: ConveyorCo
 # --------------------------------------------------------------------------- timers
 def time_simulate(model: ChainModel, *, plant: str, solver: str, duration: float,
                   sample_rate: float, target_s: float, budget_s: float) -> _Timing:
-    """Time one :func:`~chaintension.simulate.simulate` call, split at the first step.
+    """Time one :func:`~chaintension.simulation.run.simulate` call, split at the first step.
 
     Parameters
     ----------

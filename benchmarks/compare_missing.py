@@ -14,11 +14,11 @@ import time
 import numpy as np
 
 from chaintension import build_model, load_preset
-from chaintension.estimate import estimate
+from chaintension.io.sensors import equal_interval_layout, synthesize
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
-from chaintension.sensors import equal_interval_layout, synthesize
-from chaintension.simulate import simulate
+from chaintension.observe.estimator import estimate
+from chaintension.simulation.run import simulate
 
 CASES = ("drop5", "drop20", "dead", "dead+drop5")
 

@@ -18,14 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from chaintension import load_preset
-from chaintension.bench import _truth_and_data
-from chaintension.estimate import estimate
-from chaintension.estimate_stream import estimate_to_file
-from chaintension.evaluate import rms_error
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
+from chaintension.observe.estimator import estimate
 from chaintension.observe.modal import default_modes
+from chaintension.observe.streaming import estimate_to_file
 from chaintension.observe.tuning import tune_force_noise
+from chaintension.study.bench import _truth_and_data
+from chaintension.study.evaluate import rms_error
 
 WINDOW = (5.5, 7.0)
 

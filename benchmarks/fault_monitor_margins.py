@@ -4,7 +4,7 @@ Run on demand: ``python benchmarks/fault_monitor_margins.py``. Paper preset, 8
 equal-interval sensors, 1 % noise, 5 s. For the lumped and the prototype truth and
 observers at I0 = 1, 4, 8 (lumped and modal reductions), prints each channel's largest
 ratio of its windowed normalised residual power (0.25 s) after 1.5 s to its own mean over
-0.5-1.5 s, the statistic :class:`chaintension.estimate.FaultSettings` thresholds at 8;
+0.5-1.5 s, the statistic :class:`chaintension.observe.estimator.FaultSettings` thresholds at 8;
 then the same for a bias of 1, 2 and 5 kN added to sensor 2 from 2 s (lumped truth).
 """
 
@@ -14,12 +14,12 @@ import numpy as np
 from scipy.signal import lfilter
 
 from chaintension import build_model, load_preset
-from chaintension.estimate import FaultSettings, estimate
+from chaintension.io.sensors import equal_interval_layout, synthesize
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
+from chaintension.observe.estimator import FaultSettings, estimate
 from chaintension.observe.filter import innovation_variance
-from chaintension.sensors import equal_interval_layout, synthesize
-from chaintension.simulate import simulate
+from chaintension.simulation.run import simulate
 
 
 def _ratios(design, data) -> np.ndarray:

@@ -27,8 +27,8 @@ import numpy as np
 
 from chaintension import build_model, load_preset
 from chaintension.memory import avoid_hugepage_stalls
-from chaintension.plants import make_plant
-from chaintension.simulate import simulate
+from chaintension.simulation.plants import make_plant
+from chaintension.simulation.run import simulate
 
 
 def _cfg(*, pretension=None, ramp=None, ns=None):

@@ -1,7 +1,7 @@
 """Figures (a leaf: the library imports without matplotlib; only this module needs it).
 
 Every ``plot_*`` function takes a result :class:`xarray.Dataset` (the layout of
-:mod:`chaintension.simulate`), draws on ``ax`` (created when ``None``) and returns it.
+:mod:`chaintension.simulation.run`), draws on ``ax`` (created when ``None``) and returns it.
 """
 
 from __future__ import annotations
@@ -235,12 +235,12 @@ def plot_loop(data, ax=None, *, time: float | None = None, cmap: str = "viridis"
     Parameters
     ----------
     data : xarray.Dataset or dict
-        A result (the layout of :mod:`chaintension.simulate`, with its ``config``
+        A result (the layout of :mod:`chaintension.simulation.run`, with its ``config``
         attribute): the contact points are drawn on the ideal loop (straight strands,
         half circles of the effective radius ``R = z pitch / pi``) at their ``position``,
         coloured by ``tension`` at ``time``. Or a snapshot of the prototype plant
-        (:meth:`chaintension.plants.prototype.PrototypePlant.loop_snapshot`): ``x``, ``y``
-        joint positions (m, shape (N,)) and ``tension`` of link ``i`` (joint ``i`` to
+        (:meth:`chaintension.simulation.plants.prototype.PrototypePlant.loop_snapshot`):
+        ``x``, ``y`` joint positions (m, shape (N,)) and ``tension`` of link ``i`` (joint ``i`` to
         ``i + 1``, N), optionally ``sprockets`` (drawn as their pocket polygons).
     ax : matplotlib.axes.Axes, optional
     time : float, optional, s

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from chaintension.config import load_preset
-from chaintension.drives import DriveModel
-from chaintension.elements import ElementTable
-from chaintension.model import ChainModel, build_model
-from chaintension.modes import max_angular_frequency, natural_frequencies
-from chaintension.simulate import simulate
+from chaintension.model.chain import ChainModel, build_model
+from chaintension.model.drives import DriveModel
+from chaintension.model.elements import ElementTable
+from chaintension.model.modes import max_angular_frequency, natural_frequencies
+from chaintension.simulation.run import simulate
 
 
 def _ring_model(n: int, m: float, k: float) -> ChainModel:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from chaintension.config import load_preset
-from chaintension.model import build_model
+from chaintension.model.chain import build_model
 
 
 @pytest.fixture(scope="session")

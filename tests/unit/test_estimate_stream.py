@@ -1,4 +1,4 @@
-"""Block-wise estimation (``chaintension.estimate_stream``) against the in-memory estimate."""
+"""Block-wise estimation (``chaintension.observe.streaming``) against the in-memory estimate."""
 
 from __future__ import annotations
 
@@ -10,17 +10,17 @@ import xarray as xr
 
 from chaintension.cli import main
 from chaintension.errors import DataError
-from chaintension.estimate import estimate
-from chaintension.estimate_stream import block_rows, estimate_blocks, estimate_to_file
-from chaintension.observe import design_observer
-from chaintension.resolution import to_full_resolution
-from chaintension.sensors import (
+from chaintension.io.sensors import (
     SensorData,
     equal_interval_layout,
     synthesize,
     write_sensor_table,
 )
-from chaintension.simulate import simulate
+from chaintension.observe import design_observer
+from chaintension.observe.estimator import estimate
+from chaintension.observe.resolution import to_full_resolution
+from chaintension.observe.streaming import block_rows, estimate_blocks, estimate_to_file
+from chaintension.simulation.run import simulate
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +135,7 @@ def test_data_for_another_layout_is_refused_at_the_call(design, truth, layout):
 
 
 def test_failure_leaves_only_a_partial_file(design, truth, layout, tmp_path, monkeypatch):
-    import chaintension.estimate_stream as es
+    import chaintension.observe.streaming as es
 
     calls = []
     real = es.run_rows
@@ -161,7 +161,7 @@ def test_cli_goes_block_by_block_for_large_estimates(tmp_path, capsys, truth, la
     base = ["estimate", "--preset", "paper", "--I0", "4", "--data", str(csv), "--quiet"]
     assert main(base + ["--out", str(tmp_path / "memory.nc")]) == 0
     assert "block by block" not in capsys.readouterr().out
-    monkeypatch.setattr("chaintension.estimate_stream.STREAM_ABOVE_BYTES", 1)
+    monkeypatch.setattr("chaintension.observe.streaming.STREAM_ABOVE_BYTES", 1)
     assert main(base + ["--out", str(tmp_path / "blocks.nc")]) == 0
     out = capsys.readouterr().out
     assert "block by block" in out and "146 contact points" in out

@@ -5,17 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from chaintension.bench import sprocket_mask
 from chaintension.config import load_preset
-from chaintension.elements import ElementTable
-from chaintension.estimate import estimate
-from chaintension.evaluate import rms_error
-from chaintension.model import ChainModel, build_model
-from chaintension.modes import lowest_modes, static_elongation
+from chaintension.io.sensors import SensorLayout, equal_interval_points, synthesize
+from chaintension.model.chain import ChainModel, build_model
+from chaintension.model.elements import ElementTable
+from chaintension.model.modes import lowest_modes, static_elongation
 from chaintension.observe import design_observer
+from chaintension.observe.estimator import estimate
 from chaintension.observe.modal import default_modes
-from chaintension.sensors import SensorLayout, equal_interval_points, synthesize
-from chaintension.simulate import simulate
+from chaintension.simulation.run import simulate
+from chaintension.study.bench import sprocket_mask
+from chaintension.study.evaluate import rms_error
 
 
 @pytest.fixture(scope="module")
@@ -87,8 +87,8 @@ def test_modal_integrator_matches_exact_discretisation(paper):
     assert np.sqrt((err**2).mean()) < 1e-3 * span
     np.testing.assert_allclose(modal.outputs.speed, exact.outputs.speed, atol=1e-3)
     # with every mode kept the only difference is rounding
-    from chaintension.integrate_modal import modal_integrate
-    from chaintension.plants import make_plant
+    from chaintension.simulation.integrate_modal import modal_integrate
+    from chaintension.simulation.plants import make_plant
 
     plant = make_plant("linear", paper)
     z = modal_integrate(plant, exact.time, z0=np.zeros(paper.n_states), step=None, rtol=0,
@@ -99,7 +99,7 @@ def test_modal_integrator_matches_exact_discretisation(paper):
 
 
 def test_bench_reports_the_contract_keys_and_the_baseline_ratio():
-    from chaintension.bench import run_bench
+    from chaintension.study.bench import run_bench
 
     out = run_bench(load_preset("paper"), q=8, duration=2.2, baseline_sizes=(146,))
     for key in ("n_elements", "design_s", "realtime_factor", "rms_relative", "peak_rss_mib"):

@@ -10,11 +10,16 @@ import scipy.sparse as sp
 
 from chaintension.config import load_preset
 from chaintension.errors import ModelError, SimulationError
-from chaintension.integrate import INTEGRATORS, integrate, rk4_stability_radius, rk4_stable_step
-from chaintension.model import build_model
-from chaintension.plants import PLANTS, make_plant
-from chaintension.simulate import sample_times, simulate
-from chaintension.statespace import state_space
+from chaintension.model.chain import build_model
+from chaintension.model.statespace import state_space
+from chaintension.simulation.integrate import (
+    INTEGRATORS,
+    integrate,
+    rk4_stability_radius,
+    rk4_stable_step,
+)
+from chaintension.simulation.plants import PLANTS, make_plant
+from chaintension.simulation.run import sample_times, simulate
 
 
 @pytest.fixture(scope="module")
@@ -164,7 +169,7 @@ def test_rk4_and_exact_discretisation_agree(paper):
 
 
 def test_exact_sparse_path_matches_dense(paper, monkeypatch):
-    import chaintension.integrate as integ
+    import chaintension.simulation.integrate as integ
 
     dense = simulate(paper, duration=0.05, plant="linear", solver="exact", sample_rate=1000)
     monkeypatch.setattr(integ, "DENSE_EXACT_LIMIT", 0)
@@ -217,7 +222,7 @@ def test_implicit_solvers_agree_with_rk4_on_lumped_plant(paper):
 
 def test_netcdf_round_trip(paper, tmp_path):
     from chaintension.config import config_from_toml
-    from chaintension.simulate import read_result
+    from chaintension.simulation.run import read_result
 
     res = simulate(paper, duration=0.05, plant="linear", solver="exact", sample_rate=200)
     path = res.write(tmp_path / "run.nc")

@@ -9,16 +9,16 @@ import pytest
 import scipy.signal as signal
 
 from chaintension.config import load_preset
-from chaintension.estimate import Estimator, estimate
-from chaintension.model import build_model
-from chaintension.observability import observability, q_min
+from chaintension.io.sensors import SensorData, SensorLayout, equal_interval_points
+from chaintension.model.chain import build_model
+from chaintension.model.statespace import state_space
 from chaintension.observe import ObserverError, ObserverNoise, design_observer
+from chaintension.observe.estimator import Estimator, estimate
 from chaintension.observe.filter import initial_state, predict, update
 from chaintension.observe.gains import design_kalman, design_luenberger
+from chaintension.observe.pbh import observability, q_min
 from chaintension.observe.system import observer_system, sensor_rows
-from chaintension.sensors import SensorData, SensorLayout, equal_interval_points
-from chaintension.simulate import simulate
-from chaintension.statespace import state_space
+from chaintension.simulation.run import simulate
 
 
 def _layout(model, q, *, noise=0.01, speed_noise=0.001):
@@ -113,7 +113,7 @@ def paper_truth(paper_cfg):
 
 
 def _noisy(res, layout, seed=0):
-    from chaintension.sensors import synthesize
+    from chaintension.io.sensors import synthesize
 
     return synthesize(res.to_xarray(), layout, rng=np.random.default_rng(seed))
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from chaintension import SimulationError, build_model, load_preset
-from chaintension.plants import PLANTS, make_plant
-from chaintension.simulate import read_result, simulate
+from chaintension.simulation.plants import PLANTS, make_plant
+from chaintension.simulation.run import read_result, simulate
 
 DURATION = 1.5
 WINDOW = (0.8, 1.5)
@@ -229,7 +229,7 @@ def test_prescribed_speed_drive_reads_the_torque_from_the_constraint():
 
     from chaintension import build_model, load_preset
     from chaintension.errors import ConfigError, SimulationError
-    from chaintension.simulate import simulate
+    from chaintension.simulation.run import simulate
 
     cfg = load_preset("paper")
     cfg = cfg.replace(drive=dataclasses.replace(cfg.drive, mode="speed"))

@@ -25,10 +25,7 @@ import xarray as xr
 
 from chaintension.cli import main
 from chaintension.errors import DataError
-from chaintension.estimate import Estimator, FaultSettings, estimate, estimate_from_data
-from chaintension.model import build_model
-from chaintension.observe import design_observer
-from chaintension.sensors import (
+from chaintension.io.sensors import (
     SensorData,
     SensorLayout,
     equal_interval_points,
@@ -36,7 +33,11 @@ from chaintension.sensors import (
     synthesize,
     write_sensor_table,
 )
-from chaintension.simulate import simulate
+from chaintension.model.chain import build_model
+from chaintension.observe import design_observer
+from chaintension.observe.estimator import Estimator, FaultSettings, estimate
+from chaintension.observe.pipeline import estimate_from_data
+from chaintension.simulation.run import simulate
 
 N_CONTACTS = 146
 #: 2 % of the mean tension (the pretension, 50 kN): the accuracy asked of the estimate.
@@ -168,7 +169,7 @@ def test_empty_cells_are_missing_samples(tmp_path, cfg, model, data, truth, comp
     assert back.n_missing == gone.sum()
     assert not np.isnan(back.torque).any()
 
-    res = estimate_from_data(model, back, layout_noise=cfg.sensors)
+    res = estimate_from_data(model, back, sensors=cfg.sensors)
     assert res.design.name == "kalman"  # missing cells keep the steady filter
     assert_finite(res)
     np.testing.assert_array_equal(res.measured, ~gone)
@@ -187,7 +188,7 @@ def test_random_dropouts_keep_the_steady_filter_and_agree_with_kalman_tv(
     frac = holey.n_missing / holey.measurements.size
     assert 0.18 < frac < 0.22
 
-    res = estimate_from_data(model, holey, layout_noise=cfg.sensors)
+    res = estimate_from_data(model, holey, sensors=cfg.sensors)
     assert res.design.name == "kalman" and not res.design.time_varying
     assert_finite(res)
     assert not res.sensor_fault.any()
@@ -253,7 +254,7 @@ def test_absent_rows_are_missing_samples_too(cfg, model, data, truth, mean_tensi
     gappy = SensorData(time=data.time[keep], points=data.points, tension=data.tension[keep],
                        speed=data.speed[keep], torque=data.torque[keep])
     assert gappy.n_missing == 0
-    res = estimate_from_data(model, gappy, layout_noise=cfg.sensors)
+    res = estimate_from_data(model, gappy, sensors=cfg.sensors)
     assert res.design.name == "kalman-tv"
     assert_finite(res)
     np.testing.assert_array_equal(res.time, gappy.time)
@@ -524,7 +525,7 @@ def test_prototype_truth_raises_no_false_alarm(cfg, prototype_truth, i0, method)
     """The prototype's chordal ripple, which no observer model has, raises the residuals
     next to the sprockets far above the filter's prediction; an absolute residual test
     dropped those healthy sensors at I0 >= 4. Each channel is judged against itself."""
-    from chaintension.sensors import equal_interval_layout
+    from chaintension.io.sensors import equal_interval_layout
 
     full = build_model(cfg)
     red = full.lumped(i0)

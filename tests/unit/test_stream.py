@@ -1,4 +1,4 @@
-"""Block-wise simulation (``chaintension.stream``) against the in-memory simulator."""
+"""Block-wise simulation (``chaintension.simulation.blocks``) against the in-memory simulator."""
 
 from __future__ import annotations
 
@@ -9,16 +9,16 @@ import pytest
 
 from chaintension.config import load_preset
 from chaintension.errors import DataError, SimulationError
-from chaintension.integrate import integrate_blocks
-from chaintension.model import build_model
-from chaintension.plants import make_plant
-from chaintension.simulate import read_result, sample_times, simulate
-from chaintension.stream import (
+from chaintension.model.chain import build_model
+from chaintension.simulation.blocks import (
     ResultWriter,
     block_samples,
     simulate_blocks,
     simulate_to_file,
 )
+from chaintension.simulation.integrate import integrate_blocks
+from chaintension.simulation.plants import make_plant
+from chaintension.simulation.run import read_result, sample_times, simulate
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +148,7 @@ def test_failed_run_leaves_only_a_partial_file(paper, tmp_path, monkeypatch):
                 yield b
         return gen()
 
-    monkeypatch.setattr("chaintension.stream.simulate_blocks", failing_blocks)
+    monkeypatch.setattr("chaintension.simulation.blocks.simulate_blocks", failing_blocks)
     path = tmp_path / "run.nc"
     with pytest.raises(SimulationError, match="blew up"):
         simulate_to_file(paper, path, duration=0.1, plant="linear", solver="rk4", block=20)

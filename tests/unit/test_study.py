@@ -8,15 +8,15 @@ import xarray as xr
 
 from chaintension.cli import main
 from chaintension.errors import SimulationError
-from chaintension.estimate import estimate
-from chaintension.observability import observability, q_min
+from chaintension.io.sensors import SensorLayout, equal_interval_points, synthesize
 from chaintension.observe import ObserverError, design_observer
+from chaintension.observe.estimator import estimate
+from chaintension.observe.pbh import observability, q_min
+from chaintension.observe.resolution import interpolation_matrix, to_full_resolution
 from chaintension.observe.system import observer_system
-from chaintension.report import findings, markdown_table
-from chaintension.resolution import interpolation_matrix, to_full_resolution
-from chaintension.sensors import SensorLayout, equal_interval_points, synthesize
-from chaintension.simulate import simulate
-from chaintension.study import TABLE_COLUMNS, StudySettings, run_study
+from chaintension.simulation.run import simulate
+from chaintension.study.paper import TABLE_COLUMNS, StudySettings, run_study
+from chaintension.study.report import findings, markdown_table
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +105,7 @@ def test_study_table_and_report(full, tmp_path):
     lines = findings(res)
     assert any("rises along both strands" in s for s in lines)
     assert markdown_table(tab).count("\n") == len(tab) + 1
-    from chaintension.report import write_report
+    from chaintension.study.report import write_report
 
     path = write_report(res, tmp_path)
     for f in ("report.md", "table.csv", "table.md", "surfaces.png", "trajectories.png",

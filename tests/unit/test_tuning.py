@@ -7,11 +7,12 @@ import pytest
 
 from chaintension.cli import main
 from chaintension.errors import DataError
-from chaintension.estimate import estimate, estimate_from_data
+from chaintension.io.sensors import equal_interval_layout, synthesize, write_sensor_table
 from chaintension.observe import ObserverNoise, design_observer
+from chaintension.observe.estimator import estimate
+from chaintension.observe.pipeline import estimate_from_data
 from chaintension.observe.tuning import mean_nis, tune_force_noise
-from chaintension.sensors import equal_interval_layout, synthesize, write_sensor_table
-from chaintension.simulate import simulate
+from chaintension.simulation.run import simulate
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +94,7 @@ def test_no_tension_after_the_warmup_is_refused(model, layout, truths):
 def test_estimate_from_data_reports_the_tuning(model, cfg, layout, truths):
     data = synthesize(truths["lumped"], layout, rng=np.random.default_rng(0))
     lines = []
-    res = estimate_from_data(model, data, layout_noise=cfg.sensors, tune_noise=True,
+    res = estimate_from_data(model, data, sensors=cfg.sensors, tune_noise=True,
                              say=lines.append)
     assert res.tuning is not None and len(lines) == len(res.tuning.forces)
     assert res.design.system.noise == res.tuning.noise

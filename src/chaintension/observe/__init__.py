@@ -1,8 +1,13 @@
-"""Observers behind one protocol: design -> state -> step.
+"""Observers and estimation: design -> state -> step, then runs over records.
 
-:func:`design_observer` builds the estimation model (:mod:`.system`) and a gain
-(:mod:`.gains`) chosen by name from :data:`OBSERVERS`; :mod:`.filter` steps it;
-:class:`chaintension.estimate.Estimator` runs it over data.
+Layer 4. :func:`design_observer` (:mod:`.design`) builds the estimation model
+(:mod:`.system`, or the large-scale :mod:`.modal` one) and a gain (:mod:`.gains`) chosen by
+name from :data:`OBSERVERS`; :mod:`.filter` steps it; :class:`Estimator` and
+:func:`estimate` (:mod:`.estimator`) run it over data, with the fault monitor
+(:mod:`.faults`) and missing samples (:mod:`.availability`); :func:`estimate_from_data`
+(:mod:`.pipeline`) designs for a record and runs; :mod:`.streaming` runs block by block into
+a file; :mod:`.tuning` fits the process noise; :mod:`.observability` and :mod:`.resolution`
+(lumped estimates carried to every link) complete it.
 
 =============  ===========================================================================
 name           what
@@ -16,82 +21,20 @@ name           what
                refuses, with the reason, when placement is ill-conditioned
 =============  ===========================================================================
 """
+from .design import OBSERVERS, ObserverDesign, design_observer
+from .estimator import EstimateResult, EstimateSample, Estimator, estimate
+from .faults import FaultMonitor, FaultSettings
+from .gains import Gain, ObserverError
+from .pbh import ObservabilityReport, observability, q_min
+from .pipeline import AUTO_MODAL_STATES, design_for_data, estimate_from_data
+from .resolution import to_full_resolution
+from .streaming import estimate_blocks, estimate_to_file
+from .system import ObserverNoise, ObserverSystem
+from .tuning import NoiseTuning, tune_force_noise
 
-from __future__ import annotations
-
-import time
-from collections.abc import Callable
-from dataclasses import dataclass, replace
-
-from ..model import ChainModel
-from ..sensors import SensorLayout
-from .gains import Gain, ObserverError, design_kalman, design_luenberger
-from .modal import modal_observer_system
-from .system import ObserverNoise, ObserverSystem, observer_system
-
-__all__ = ["OBSERVERS", "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
-           "Gain", "design_observer"]
-
-
-@dataclass(frozen=True)
-class _Method:
-    design: Callable[[ObserverSystem], Gain]
-    time_varying: bool
-
-
-#: Observers by name; the CLI's ``--observer`` choices.
-OBSERVERS: dict[str, _Method] = {
-    "kalman": _Method(design_kalman, time_varying=False),
-    "kalman-tv": _Method(design_kalman, time_varying=True),
-    "luenberger": _Method(design_luenberger, time_varying=False),
-}
-
-
-@dataclass(frozen=True, eq=False)
-class ObserverDesign:
-    """A designed observer: its estimation model, gain and whether it is time-varying."""
-
-    name: str
-    system: ObserverSystem
-    gain: Gain
-    time_varying: bool
-
-    @property
-    def design_s(self) -> float:
-        return self.gain.design_s
-
-
-def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "kalman",
-                    noise: ObserverNoise | None = None,
-                    modes: int | None = None) -> ObserverDesign:
-    """Design an observer of ``model`` (full or lumped) for a sensor layout.
-
-    Parameters
-    ----------
-    model : ChainModel
-    layout : SensorLayout
-        Tension sensor points in full-model numbering, rate and noise levels.
-    method : str
-        A key of :data:`OBSERVERS`.
-    noise : ObserverNoise, optional
-    modes : int, optional
-        Build a modal observer of ``model`` keeping this many flexible modes
-        (:func:`chaintension.observe.modal.modal_observer_system`) instead of the nodal one.
-
-    Raises
-    ------
-    ObserverError
-        On an unknown method, or when the gain cannot be designed.
-    """
-    if method not in OBSERVERS:
-        raise ObserverError(f"unknown observer {method!r}; expected one of: "
-                            f"{', '.join(OBSERVERS)}")
-    t0 = time.perf_counter()
-    if modes is None:
-        system = observer_system(model, layout, noise=noise)
-    else:
-        system = modal_observer_system(model, layout, modes=modes, noise=noise)
-    m = OBSERVERS[method]
-    gain = m.design(system)
-    gain = replace(gain, design_s=time.perf_counter() - t0)
-    return ObserverDesign(name=method, system=system, gain=gain, time_varying=m.time_varying)
+__all__ = ["AUTO_MODAL_STATES", "EstimateResult", "EstimateSample", "Estimator",
+           "FaultMonitor", "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS",
+           "ObservabilityReport", "ObserverDesign", "ObserverError", "ObserverNoise",
+           "ObserverSystem", "design_for_data", "design_observer", "estimate",
+           "estimate_blocks", "estimate_from_data", "estimate_to_file", "observability",
+           "q_min", "to_full_resolution", "tune_force_noise"]

@@ -7,7 +7,7 @@ anew. Measurements may be missing: ``mask`` selects the rows that are used.
 - Steady-state observers (``kalman``, ``luenberger``) keep their designed gain. With rows
   missing they use the gain for that subset computed from the steady prior covariance,
   ``K_S = P H_S^T (H_S P H_S^T + I)^{-1}`` (the covariance is frozen: exact for one missing
-  sample; for long outages :class:`chaintension.estimate.Estimator` passes the steady
+  sample; for long outages :class:`chaintension.observe.estimator.Estimator` passes the steady
   design without the missing sensors, :mod:`.availability`).
 - The time-varying Kalman filter (``kalman-tv``) propagates its covariance: Joseph-form
   update, ``P = Phi P Phi^T + Q_d`` prediction (dense, ``O(N**3)`` per step).

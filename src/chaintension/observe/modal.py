@@ -36,9 +36,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ModelError
-from ..model import ChainModel
-from ..modes import check_count, lowest_modes, static_elongation
-from ..sensors import SensorLayout
+from ..io.sensors import SensorLayout
+from ..model.chain import ChainModel
+from ..model.modes import check_count, lowest_modes, static_elongation
 from .system import ObserverNoise, ObserverSystem, _measurement_sigma, assemble, sensor_rows
 
 __all__ = ["modal_observer_system", "default_modes"]

@@ -1,7 +1,7 @@
 """The estimation model: the chain model, augmented, discretised and scaled for observers.
 
 State ``x = [s; v; w_ret; w_car]`` (``N = 2 n + 2``): the chain's elongation tensions and
-velocities (:mod:`chaintension.statespace`) and the two strands' resistance multipliers,
+velocities (:mod:`chaintension.model.statespace`) and the two strands' resistance multipliers,
 unknown constants modelled as random walks (real coal load and friction differ from the
 configuration by tens of percent). The pretension needs no state of its own: a uniform
 shift of all ``s_i`` is an exact invariant of the chain equations (the take-up's total
@@ -38,9 +38,9 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..errors import ModelError
-from ..model import ChainModel
-from ..sensors import SensorLayout
-from ..statespace import state_space
+from ..io.sensors import SensorLayout
+from ..model.chain import ChainModel
+from ..model.statespace import state_space
 
 __all__ = ["ObserverNoise", "ObserverSystem", "observer_system", "sensor_rows", "assemble",
            "DENSE_OBSERVER_LIMIT"]

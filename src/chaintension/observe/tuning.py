@@ -41,8 +41,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import DataError
-from ..model import ChainModel
-from ..sensors import SensorData, SensorLayout
+from ..io.sensors import SensorData, SensorLayout
+from ..model.chain import ChainModel
+from .design import design_observer
+from .estimator import estimate
+from .faults import FaultSettings
 from .filter import innovation_variance
 from .system import ObserverNoise
 
@@ -137,9 +140,6 @@ def tune_force_noise(model: ChainModel, layout: SensorLayout, data: SensorData, 
         On a grid that is not positive and increasing, or no tension data after
         ``warmup_s``.
     """
-    from ..estimate import FaultSettings, estimate
-    from . import design_observer
-
     forces = tuple(float(f) for f in forces)
     if len(forces) < 2 or not all(0 < a < b for a, b in zip(forces, forces[1:])):
         raise DataError(f"force grid {forces!r}: expected at least 2 increasing values > 0")

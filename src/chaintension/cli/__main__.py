@@ -1,0 +1,7 @@
+"""``python -m chaintension.cli``."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

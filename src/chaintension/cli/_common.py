@@ -1,0 +1,87 @@
+"""What every command shares: the conveyor source, argument types, one-line errors, figures."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..config import PRESETS, ConveyorConfig, load_config, load_preset
+from ..errors import ChaintensionError
+
+__all__ = ["Parser", "add_source", "conveyor_config", "int_list", "positive_float", "positive_int",
+           "save_figure", "window"]
+
+
+def add_source(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", nargs="?", help="conveyor TOML file")
+    p.add_argument("--preset", choices=PRESETS, help="an embedded preset instead of a file")
+
+
+def conveyor_config(args: argparse.Namespace) -> ConveyorConfig:
+    if args.config and args.preset:
+        raise ChaintensionError("give either a CONFIG file or --preset, not both")
+    if args.preset:
+        return load_preset(args.preset)
+    if args.config:
+        return load_config(args.config)
+    raise ChaintensionError(f"no conveyor given: pass a CONFIG file or --preset "
+                            f"({', '.join(PRESETS)})")
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {v:g}")
+    return v
+
+
+def int_list(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}") from None
+
+
+def window(text: str) -> list[float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected START,END in seconds, got {text!r}") from None
+    if not b > a:
+        raise argparse.ArgumentTypeError(f"expected END > START, got {text!r}")
+    return [a, b]
+
+
+def save_figure(kind: str, out: str, *args, **kwargs) -> None:
+    """Draw with :mod:`chaintension.plot` (``simulation``, ``estimate`` or ``loop``) and save."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .. import plot
+
+    drawn = getattr(plot, "plot_loop" if kind == "loop" else f"{kind}_figure")(*args, **kwargs)
+    fig = getattr(drawn, "figure", drawn)  # plot_loop returns its axes
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    print(f"wrote {out}")
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``chaintension: error: ...``), exit code 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"chaintension: error: {message} (see `{self.prog} --help`)\n")

@@ -1,0 +1,48 @@
+"""Figures of result files: ``plot``."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import ChaintensionError
+from ._common import (
+    int_list,
+    save_figure,
+)
+
+__all__ = ["add_parsers"]
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from ..simulation.run import read_result
+
+    ds = read_result(args.file)
+    valid = set(int(p) for p in ds["contact_point"].values)
+    if args.points:
+        bad = [p for p in args.points if p not in valid]
+        if bad:
+            raise ChaintensionError(f"--points: contact point {bad[0]} is not in {args.file} "
+                                    f"(0..{max(valid)})")
+    if args.loop_at is not None:
+        save_figure("loop", args.out, ds, time=args.loop_at)
+        return 0
+    if args.truth or "tension_std" in ds:
+        truth = read_result(args.truth) if args.truth else None
+        save_figure("estimate", args.out, ds, truth, args.points)
+    else:
+        save_figure("simulation", args.out, ds, args.points)
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Add this group's sub-commands to the ``chaintension`` parser."""
+    p = sub.add_parser("plot", help="figure of a result file")
+    p.add_argument("file", help="netCDF result")
+    p.add_argument("--out", required=True, help="PNG file")
+    p.add_argument("--points", type=int_list, default=None,
+                   help="contact points for the trajectories, e.g. 10,40,90")
+    p.add_argument("--truth", default=None,
+                   help="a simulation to compare an estimate against (actual tension)")
+    p.add_argument("--loop-at", type=float, default=None, metavar="T",
+                   help="instead: the loop at time T (s) coloured by tension")
+    p.set_defaults(handler=_cmd_plot)

@@ -1,0 +1,500 @@
+"""Run an observer over sensor data: streaming (:class:`Estimator`) and batch (:func:`estimate`).
+
+Batch estimation is the streaming estimator applied row by row, so both give the same
+numbers (complete records take a vectorised path with the same result).
+:func:`chaintension.observe.pipeline.estimate_from_data` adds the choice of filter for the
+data and packages the result.
+
+Sensor faults are flagged by :class:`chaintension.observe.faults.FaultMonitor` (its module says how)
+and a flagged channel is no longer used.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+from tqdm.auto import tqdm
+
+from ..config import config_to_toml
+from ..errors import DataError
+from ..io.sensors import SensorData
+from ..model.drives import DRIVES
+from .availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
+from .design import ObserverDesign
+from .faults import FaultMonitor, FaultSettings, noisy_channels, would_flag
+from .filter import FilterState, initial_state, innovation_variance, predict, update
+
+__all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate",
+           "run_rows"]
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateSample:
+    """The estimate at one sample time.
+
+    Attributes
+    ----------
+    time : float, s
+    tension, tension_std : ndarray, (n_obs,), N
+        Estimated tension and its 1 sigma at every contact point of the observer model.
+    residual : ndarray, (p,)
+        Measurement minus prediction (N for tension, rad/s for speed); 0 where missing.
+    measured : ndarray of bool, (p,)
+        Which measurements were used in the update.
+    speed : ndarray, (2,), rad/s
+        Estimated sprocket speeds.
+    pretension : float, N
+    resistance : ndarray, (2,)
+        Estimated resistance multipliers of the return and carrying strands.
+    state : ndarray, (N,)
+        Posterior scaled state of the observer.
+    """
+
+    time: float
+    tension: np.ndarray
+    tension_std: np.ndarray
+    residual: np.ndarray
+    measured: np.ndarray
+    speed: np.ndarray
+    pretension: float
+    resistance: np.ndarray
+    state: np.ndarray | None = None
+
+
+class _TensionStd:
+    """1-sigma of the tension at every contact point from a state covariance.
+
+    ``diag(R P R^T)`` for the tension rows ``R``: nodal rows have 3 non-zeros
+    (``s_i, v_i, v_{i+1}``), so it costs ``O(9 n)``; modal rows are dense (BLAS).
+    """
+
+    def __init__(self, rows) -> None:
+        rows = rows.tocsr()
+        rows.sort_indices()
+        counts = np.diff(rows.indptr)
+        width = int(counts.max())
+        self._dense = rows.toarray() if width > 8 else None
+        self._idx = np.zeros((rows.shape[0], width), dtype=int)
+        self._val = np.zeros((rows.shape[0], width))
+        for i in range(rows.shape[0]):
+            sl = slice(rows.indptr[i], rows.indptr[i + 1])
+            self._idx[i, :counts[i]] = rows.indices[sl]
+            self._val[i, :counts[i]] = rows.data[sl]
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        if self._dense is not None:
+            var = np.einsum("ij,ij->i", self._dense @ p, self._dense)
+        else:
+            block = p[self._idx[:, :, None], self._idx[:, None, :]]
+            var = np.einsum("ia,iab,ib->i", self._val, block, self._val)
+        return np.sqrt(np.maximum(var, 0.0))
+
+
+class Estimator:
+    """Streaming estimation: feed samples one at a time with :meth:`step`.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    faults : FaultSettings, optional
+
+    Examples
+    --------
+    >>> est = Estimator(design)                                    # doctest: +SKIP
+    >>> for t, y, u in stream:                                     # doctest: +SKIP
+    ...     sample = est.step(t, y, u)
+    """
+
+    def __init__(self, design: ObserverDesign, *, faults: FaultSettings | None = None,
+                 redesign_after_s: float = REDESIGN_AFTER_S) -> None:
+        self.design = design
+        self.faults = faults or FaultSettings()
+        sysm = design.system
+        self._state: FilterState = initial_state(sysm, design.gain,
+                                                 time_varying=design.time_varying)
+        self._cache = BoundedCache()
+        self._t_prev: float | None = None
+        self._u_prev = np.zeros(2)
+        p = sysm.n_outputs
+        self.monitor = FaultMonitor(self.faults, noisy_channels(sysm), sysm.dt)
+        self._std = _TensionStd(sysm.tension_rows)
+        self._rows = _tension_rows(sysm)
+        self._steady_std = None if design.time_varying else self._std(design.gain.P_post)
+        # steady Kalman: one design per set of long-available sensors (observe.availability)
+        self.regimes = (SteadyRegimes(sysm, design.gain, self._std)
+                        if not design.time_varying and design.gain.method == "kalman" else None)
+        self._redesign_after = float(redesign_after_s)
+        self._missing_since = np.full(p, np.nan)
+        self._t_offset = sysm.model.table.pretension
+
+    def step(self, t: float, y: np.ndarray, u: np.ndarray, *,
+             tensions: bool = True) -> EstimateSample:
+        """Take one sample and return the estimate at its time.
+
+        Parameters
+        ----------
+        t : float, s
+            Sample time; later than the previous one, on the observer's grid (a gap of
+            several intervals is predicted across).
+        y : ndarray, (q + 2,)
+            Tensions at the sensors (N, in the layout's order), then head and tail sprocket
+            speeds (rad/s); NaN where missing.
+        u : ndarray, (2,)
+            Drive torques per strand, N m; NaN holds the previous value.
+        tensions : bool
+            Reconstruct the tension at every contact point (``False``: ``tension`` is
+            ``None``, for callers that reconstruct many samples at once from ``state``).
+
+        Raises
+        ------
+        DataError
+            On a wrong shape, a time that is not a finite number or not after the previous
+            one, or an infinite reading (the filter's state would never recover from it).
+        """
+        sysm = self.design.system
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise DataError(f"Estimator.step: time {t!r} is not a number") from None
+        if not np.isfinite(t):
+            raise DataError(f"Estimator.step: time {t!r} s is not finite")
+        y = np.asarray(y, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if y.shape != (sysm.n_outputs,):
+            raise DataError(f"Estimator.step: y has shape {y.shape}, expected "
+                            f"({sysm.n_outputs},): {', '.join(sysm.names)}")
+        if u.shape != (2,):
+            raise DataError(f"Estimator.step: u has shape {u.shape}, expected (2,) torques")
+        if np.isinf(y).any():
+            j = int(np.flatnonzero(np.isinf(y))[0])
+            raise DataError(f"Estimator.step: time {t!r} s: {sysm.names[j]} = "
+                            f"{float(y[j])!r} is infinite (use NaN for a missing sample)")
+        if np.isinf(u).any():
+            j = int(np.flatnonzero(np.isinf(u))[0])
+            raise DataError(f"Estimator.step: time {t!r} s: torque_{DRIVES[j]} = "
+                            f"{float(u[j])!r} is infinite (use NaN to hold the previous value)")
+        if self._t_prev is not None:
+            steps = int(round((t - self._t_prev) / sysm.dt))
+            if steps < 1:
+                raise DataError(f"Estimator.step: time {t!r} s is not after the previous "
+                                f"sample ({self._t_prev!r} s) by at least one interval")
+            self._state = predict(sysm, self._upd, self._u_prev, steps=steps)
+        u = np.where(np.isnan(u), self._u_prev, u)
+        self._u_prev = u
+
+        available = ~np.isnan(y)
+        mask = available & ~self.flagged
+        y_s = np.where(available, y, 0.0) / sysm.y_sigma
+        pred = sysm.H @ self._state.x + sysm.y_offset + sysm.Du @ u
+        self._missing_since = np.where(available, np.nan,
+                                       np.where(np.isnan(self._missing_since), t,
+                                                self._missing_since))
+        regime = None
+        if self.regimes is not None:
+            gone = self.flagged | (~available & (t - self._missing_since >= self._redesign_after))
+            regime = self.regimes.regime(~gone)
+            upd = update(sysm, regime.gain, self._state, y_s, mask, u=u, cache=regime.cache)
+        else:
+            upd = update(sysm, self.design.gain, self._state, y_s, mask, u=u, cache=self._cache)
+        self._upd = upd
+        self.monitor.observe(t, y, y_s - pred, available, upd.innovation_var)
+
+        x = upd.x
+        tension = (self._t_offset + self._rows @ x + sysm.tension_u @ u) if tensions else None
+        if regime is not None:
+            std = self.regimes.std(regime, mask & regime.keep)
+        else:
+            std = self._steady_std if upd.P is None else self._std(upd.P)
+        residual = np.where(available, (y_s - pred) * sysm.y_sigma, 0.0)
+        speed = (sysm.H[-2:] @ x + sysm.Du[-2:] @ u) * sysm.y_sigma[-2:]
+        self._t_prev = t
+        return EstimateSample(time=float(t), tension=tension, tension_std=std,
+                              residual=residual, measured=mask, speed=speed,
+                              pretension=float(sysm.pretension(x)),
+                              resistance=sysm.resistance(x), state=x)
+
+    @property
+    def flagged(self) -> np.ndarray:
+        """Channels flagged faulty so far, (p,) bool."""
+        return self.monitor.flagged
+
+    @property
+    def fault_time(self) -> np.ndarray:
+        """Time of each channel's flag, (p,) s (-1 where none)."""
+        return self.monitor.fault_time
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateResult:
+    """Estimated tension over a whole sensor record, time-major.
+
+    Attributes
+    ----------
+    design : ObserverDesign
+    time : ndarray, (T,), s
+    tension, tension_std : ndarray, (T, n_obs), N
+    residual : ndarray, (T, p)
+    measured : ndarray of bool, (T, p)
+    speed : ndarray, (T, 2), rad/s
+    pretension : ndarray, (T,), N
+    resistance : ndarray, (T, 2)
+    sensor_fault : ndarray of bool, (p,)
+    fault_time : ndarray, (p,), s (-1 where no fault)
+    run_s : float
+        Wall time of the estimation loop, s.
+    tuning : NoiseTuning or None
+        How the process noise was fitted to the record, when it was
+        (:func:`estimate_from_data` with ``tune_noise``).
+    """
+
+    design: ObserverDesign
+    time: np.ndarray
+    tension: np.ndarray
+    tension_std: np.ndarray
+    residual: np.ndarray
+    measured: np.ndarray
+    speed: np.ndarray
+    pretension: np.ndarray
+    resistance: np.ndarray
+    sensor_fault: np.ndarray
+    fault_time: np.ndarray
+    run_s: float
+    tuning: object = None
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second (> 1: faster than real time)."""
+        span = float(self.time[-1] - self.time[0]) + self.design.system.dt
+        return span / max(self.run_s, 1e-12)
+
+    def to_xarray(self) -> xr.Dataset:
+        """The estimate in the simulation's netCDF layout plus the observer's own variables."""
+        from .._version import __version__
+
+        sysm = self.design.system
+        t = sysm.model.table
+        sensors = list(sysm.names)
+        sensor_point = [int(s.split("_")[1]) if s.startswith("tension_") else -1
+                        for s in sensors]
+        coords = {
+            "time": ("time", self.time, {"units": "s"}),
+            "contact_point": ("contact_point", t.contact_origin.astype(int)),
+            "position": ("contact_point", t.contact_position, {"units": "m"}),
+            "strand": ("contact_point", t.contact_strand.astype(str)),
+            "sensor": ("sensor", sensors),
+            "sensor_point": ("sensor", np.array(sensor_point)),
+            "drive": ("drive", list(DRIVES)),
+            "resistance_strand": ("resistance_strand", ["return", "carrying"]),
+        }
+        units = ["N"] * (len(sensors) - 2) + ["rad/s"] * 2
+        data = {
+            "tension": (("time", "contact_point"), self.tension,
+                        {"units": "N", "long_name": "estimated link tension"}),
+            "tension_std": (("time", "contact_point"), self.tension_std,
+                            {"units": "N", "long_name": "1-sigma of the estimated tension"}),
+            "residual": (("time", "sensor"), self.residual,
+                         {"long_name": "measurement minus prediction (0 where not measured)",
+                          "units": ", ".join(sorted(set(units)))}),
+            "measured": (("time", "sensor"), self.measured.astype(np.int8),
+                         {"long_name": "1 where the sample was used"}),
+            "sensor_fault": (("sensor",), self.sensor_fault.astype(np.int8),
+                             {"long_name": "1 where the channel was flagged faulty"}),
+            "fault_time": (("sensor",), self.fault_time,
+                           {"units": "s", "long_name": "time of the fault flag, -1 if none"}),
+            "speed": (("time", "drive"), self.speed, {"units": "rad/s"}),
+            "pretension": (("time",), self.pretension, {"units": "N"}),
+            "resistance_factor": (("time", "resistance_strand"), self.resistance,
+                                  {"long_name": "estimated resistance / configured"}),
+        }
+        attrs = {
+            "title": "chaintension estimate",
+            "observer": self.design.name,
+            "I0": int(t.I0),
+            "n_states": int(sysm.n_states),
+            "design_s": float(self.design.design_s),
+            "run_s": float(self.run_s),
+            "realtime_factor": float(self.realtime_factor),
+            "process_noise_force": float(sysm.noise.force),
+            "process_noise_pretension": float(sysm.noise.pretension),
+            "process_noise_resistance": float(sysm.noise.resistance),
+            "chaintension_version": __version__,
+        }
+        if sysm.model.config is not None:
+            attrs["config"] = config_to_toml(sysm.model.config)
+        return xr.Dataset(data, coords=coords, attrs=attrs)
+
+    def write(self, path) -> None:
+        from pathlib import Path
+
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        self.to_xarray().to_netcdf(p, engine="netcdf4")
+
+
+def _check_data(design: ObserverDesign, data: SensorData) -> None:
+    sysm = design.system
+    pts = tuple(int(p) for p in data.points)
+    if pts != sysm.layout.points:
+        raise DataError(f"sensor data measure contact points {list(pts)} but the observer was "
+                        f"designed for {list(sysm.layout.points)}")
+    dt = data.dt
+    if abs(dt - sysm.dt) > 1e-6 * sysm.dt:
+        raise DataError(f"sensor data step {dt:g} s differs from the observer's "
+                        f"{sysm.dt:g} s (rate {sysm.layout.rate:g} Hz)")
+
+
+def estimate(design: ObserverDesign, data: SensorData, *, faults: FaultSettings | None = None,
+             progress: bool = False) -> EstimateResult:
+    """Estimate the tension over a whole sensor record (batch).
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        Designed for the data's sensor points and rate (see :func:`estimate_from_data`
+        to design one from the data).
+    data : SensorData
+    faults : FaultSettings, optional
+    progress : bool
+
+    Returns
+    -------
+    EstimateResult
+    """
+    _check_data(design, data)
+    faults = faults or FaultSettings()
+    if not design.time_varying and _regular_and_complete(design, data):
+        t0 = _time.perf_counter()
+        fast = _steady_batch(design, data, faults)
+        if fast is not None:
+            return fast(_time.perf_counter() - t0)
+    return _streaming_batch(design, data, faults, progress)
+
+
+def _regular_and_complete(design: ObserverDesign, data: SensorData) -> bool:
+    steps = np.diff(data.time) / design.system.dt
+    return bool(np.all(np.abs(steps - 1) < 1e-6) and not np.isnan(data.measurements).any()
+                and np.isfinite(data.torque).all())
+
+
+def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSettings):
+    """The steady-gain filter over complete, regular data, vectorised.
+
+    The prior obeys the LTI recursion ``x_{k+1} = Phi (I - K H) x_k + c_k`` with ``c_k``
+    computed for all samples in one product, so the loop is one ``N x N`` matrix-vector
+    product per sample; innovations, posteriors and the tension at every contact point then
+    come from matrix products over all samples (``O(T N n)`` in BLAS, chunked). The fault
+    monitor runs on the innovations afterwards with the same rules as :class:`Estimator`;
+    if it would flag a channel, ``None`` is returned and the streaming path (which drops
+    the channel from then on) takes over. Same numbers as :class:`Estimator` otherwise.
+    """
+    s, g = design.system, design.gain
+    n_t = data.time.size
+    y = data.measurements / s.y_sigma
+    u = data.torque
+    resid_in = y - s.y_offset - u @ s.Du.T  # innovation = resid_in - H x_prior
+    phik = s.Phi @ g.K
+    a_f = s.Phi - phik @ s.H
+    c = resid_in @ phik.T + u @ s.Gamma.T
+    prior = np.empty((n_t, s.n_states))
+    x = s.x0.copy()
+    for k in range(n_t):
+        prior[k] = x
+        x = a_f @ x + c[k]
+    nu = resid_in - prior @ s.H.T
+    post = prior + nu @ g.K.T
+
+    if faults.enabled:
+        var = innovation_variance(s.H, g.P_prior)
+        if would_flag(faults, data.time, nu**2 / var, data.measurements,
+                      noisy_channels(s), s.dt):
+            return None
+
+    rows = s.tension_rows
+    n_obs = rows.shape[0]
+    tension = _bulk_tension(s, post, u)
+    std = np.broadcast_to(_TensionStd(rows)(g.P_post), (n_t, n_obs))
+    residual = nu * s.y_sigma
+    speed = (post @ s.H[-2:].T + u @ s.Du[-2:].T) * s.y_sigma[-2:]
+
+    def finish(run_s: float) -> EstimateResult:
+        return EstimateResult(design=design, time=data.time.copy(), tension=tension,
+                              tension_std=std, residual=residual,
+                              measured=np.ones((n_t, s.n_outputs), bool), speed=speed,
+                              pretension=s.pretension(post), resistance=s.resistance(post),
+                              sensor_fault=np.zeros(s.n_outputs, bool),
+                              fault_time=np.full(s.n_outputs, -1.0), run_s=run_s)
+
+    return finish
+
+
+def _tension_rows(s):
+    """The tension rows, dense where they are (modal rows: BLAS instead of sparse)."""
+    rows = s.tension_rows
+    return rows.toarray() if rows.nnz > 0.1 * rows.shape[0] * rows.shape[1] else rows
+
+
+def _bulk_tension(s, post: np.ndarray, u: np.ndarray, rows=None) -> np.ndarray:
+    """Tension at every contact point for many posteriors, ``(T, n_obs)`` N, chunked;
+    ``rows`` as :func:`_tension_rows` gives them (made here when not given)."""
+    rows = _tension_rows(s) if rows is None else rows
+    n_t, n_obs = post.shape[0], rows.shape[0]
+    rows_t = rows.T if isinstance(rows, np.ndarray) else None
+    tension = np.empty((n_t, n_obs))
+    chunk = max(1, int(2e7 // max(n_obs, 1)))
+    for a in range(0, n_t, chunk):
+        b = min(n_t, a + chunk)
+        part = post[a:b] @ rows_t if rows_t is not None else (rows @ post[a:b].T).T
+        tension[a:b] = part + u[a:b] @ s.tension_u.T
+    tension += s.model.table.pretension
+    return tension
+
+
+def _streaming_batch(design: ObserverDesign, data: SensorData, faults: FaultSettings,
+                     progress: bool) -> EstimateResult:
+    """:class:`Estimator` over the record, sample by sample; the tensions of all samples
+    are then rebuilt from the posteriors at once (one matrix product instead of one per
+    sample), the same numbers as :meth:`Estimator.step` gives."""
+    est = Estimator(design, faults=faults)
+    with tqdm(total=data.time.size, disable=not progress, delay=2.0, mininterval=1.0,
+              desc=f"estimate/{design.name}", unit="sample") as bar:
+        return run_rows(est, data, 0, data.time.size, bar=bar)
+
+
+def run_rows(est: Estimator, data: SensorData, start: int, stop: int, *,
+             bar=None) -> EstimateResult:
+    """Feed rows ``start .. stop - 1`` of ``data`` to ``est`` and gather the estimate.
+
+    The estimator carries its state from the rows it was given before, so consecutive
+    calls over consecutive rows give the numbers of one call over all of them.
+    ``sensor_fault`` and ``fault_time`` are as at the last row.
+    """
+    design = est.design
+    y_all = data.measurements[start:stop]
+    n_t = stop - start
+    n_obs = design.system.model.n
+    p = design.system.n_outputs
+    post = np.empty((n_t, design.system.n_states))
+    out_s = np.empty((n_t, n_obs))
+    res = np.empty((n_t, p))
+    meas = np.empty((n_t, p), dtype=bool)
+    speed = np.empty((n_t, 2))
+    pre = np.empty(n_t)
+    resist = np.empty((n_t, 2))
+    u_used = np.empty((n_t, 2))
+    t0 = _time.perf_counter()
+    for k in range(n_t):
+        s = est.step(data.time[start + k], y_all[k], data.torque[start + k], tensions=False)
+        post[k], out_s[k], res[k], meas[k] = s.state, s.tension_std, s.residual, s.measured
+        speed[k], pre[k], resist[k] = s.speed, s.pretension, s.resistance
+        u_used[k] = est._u_prev
+        if bar is not None and k % 500 == 0:
+            bar.update(min(500, n_t - k))
+    out_t = _bulk_tension(design.system, post, u_used, rows=est._rows)
+    run_s = _time.perf_counter() - t0
+    return EstimateResult(design=design, time=data.time[start:stop].copy(), tension=out_t,
+                          tension_std=out_s, residual=res, measured=meas, speed=speed,
+                          pretension=pre, resistance=resist, sensor_fault=est.flagged.copy(),
+                          fault_time=est.fault_time.copy(), run_s=run_s)

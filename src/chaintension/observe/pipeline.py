@@ -1,0 +1,143 @@
+"""From a sensor record to an estimate: the observer the record needs, then the run.
+
+:func:`estimate_from_data` is the main job's one call: it lays the sensors out from the
+record's own columns and rate, takes their noise levels from the conveyor's configuration,
+picks the filter for the data (``kalman`` becomes ``kalman-tv`` when whole rows are absent;
+missing cells keep the steady filter with one design per set of available sensors,
+:mod:`chaintension.observe.availability`), optionally fits the process noise to the record
+(:mod:`chaintension.observe.tuning`) and runs :func:`chaintension.observe.estimator.estimate`.
+
+It sits above both the estimator and the tuner (the tuner runs the estimator), so neither
+imports the other's caller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..errors import DataError
+from ..io.sensors import SensorData, SensorLayout
+from ..model.chain import ChainModel
+from .design import ObserverDesign, design_observer
+from .estimator import EstimateResult, estimate
+from .faults import FaultSettings
+from .modal import default_modes
+from .tuning import NoiseTuning, tune_force_noise
+
+__all__ = ["AUTO_MODAL_STATES", "design_for_data", "estimate_from_data", "record_layout"]
+
+#: Above this many nodal states, :func:`estimate_from_data` uses the large-scale modal observer.
+AUTO_MODAL_STATES = 1000
+
+
+def record_layout(model: ChainModel, data: SensorData, *, sensors=None) -> SensorLayout:
+    """The sensor layout of a record: its tension columns, its sample rate, and the noise.
+
+    Parameters
+    ----------
+    model : ChainModel
+        Supplies the configured noise levels (``model.config.sensors``) unless ``sensors``
+        is given.
+    data : SensorData
+    sensors : SensorSpec or SensorLayout, optional
+        Anything with ``tension_noise`` (relative) and ``speed_noise`` (rad/s).
+
+    Raises
+    ------
+    DataError
+        When neither ``sensors`` nor the model's configuration gives the noise levels.
+    """
+    if sensors is None:
+        if model.config is None:
+            raise DataError("the model has no configuration to take the sensor noise from: "
+                            "pass sensors=cfg.sensors")
+        sensors = model.config.sensors
+    return SensorLayout(points=tuple(int(p) for p in data.points), rate=1.0 / data.dt,
+                        tension_noise=sensors.tension_noise, speed_noise=sensors.speed_noise)
+
+
+def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
+                       method: str = "kalman", noise=None, faults: FaultSettings | None = None,
+                       progress: bool = False, modes: int | str | None = "auto",
+                       tune_noise: bool = False, say=None) -> EstimateResult:
+    """Design an observer for the data's sensors and run it.
+
+    Parameters
+    ----------
+    model : ChainModel
+        The observer's model (full or lumped, :func:`chaintension.build_model`).
+    data : SensorData
+        The record (:func:`chaintension.read_sensor_table` or
+        :func:`chaintension.synthesize`).
+    sensors : SensorSpec or SensorLayout, optional
+        The sensors' noise levels; default: the model's configuration (``cfg.sensors``).
+    method : str
+        A key of :data:`chaintension.observe.OBSERVERS`. ``kalman`` is replaced by
+        ``kalman-tv`` when whole rows are absent (a gap in the time stamps: the steady
+        filter would predict across it with the steady covariance).
+    noise : ObserverNoise, optional
+        Process noise; default :class:`chaintension.observe.ObserverNoise()`.
+    faults : FaultSettings, optional
+    progress : bool
+        A progress bar over the record.
+    modes : int, "auto" or None
+        Kept modes of a modal (large-scale) observer; ``None``: the nodal model as given;
+        ``"auto"``: nodal up to :data:`AUTO_MODAL_STATES` states, modal beyond
+        (:func:`chaintension.observe.modal.default_modes`).
+    tune_noise : bool
+        First fit the force-noise intensity to the record
+        (:func:`chaintension.observe.tuning.tune_force_noise`); the result's ``tuning``
+        says how.
+    say : callable, optional
+        Called with a line of text at each tuning step.
+
+    Returns
+    -------
+    EstimateResult
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import chaintension as ct
+    >>> cfg = ct.load_preset("paper")
+    >>> model = ct.build_model(cfg)
+    >>> truth = ct.simulate(model, duration=0.2).to_xarray()
+    >>> data = ct.synthesize(truth, ct.sensor_layout(cfg, q=8), rng=np.random.default_rng(0))
+    >>> est = ct.estimate_from_data(model, data)
+    >>> est.tension.shape
+    (201, 146)
+    """
+    design, tuning = design_for_data(model, data, sensors=sensors, method=method, noise=noise,
+                                     modes=modes, tune_noise=tune_noise, say=say)
+    res = estimate(design, data, faults=faults, progress=progress)
+    return res if tuning is None else dataclasses.replace(res, tuning=tuning)
+
+
+def design_for_data(model: ChainModel, data: SensorData, *, sensors=None,
+                    method: str = "kalman", noise=None, modes: int | str | None = "auto",
+                    tune_noise: bool = False,
+                    say=None) -> tuple[ObserverDesign, NoiseTuning | None]:
+    """The observer :func:`estimate_from_data` runs, and its noise tuning (or ``None``).
+
+    Same arguments as :func:`estimate_from_data`; tuning uses the record's first
+    :data:`chaintension.observe.tuning.TUNE_SECONDS` seconds.
+
+    Returns
+    -------
+    (ObserverDesign, NoiseTuning or None)
+    """
+    layout = record_layout(model, data, sensors=sensors)
+    absent_rows = bool(np.any(np.round(np.diff(data.time) / data.dt) > 1))
+    if method == "kalman" and absent_rows:
+        method = "kalman-tv"
+    if modes == "auto":
+        # the dense nodal observer up to AUTO_MODAL_STATES states, the modal one beyond
+        modes = None if 2 * model.n + 2 <= AUTO_MODAL_STATES else default_modes(
+            model, layout.rate)
+    tuning = None
+    if tune_noise:
+        tuning = tune_force_noise(model, layout, data, noise=noise, modes=modes, progress=say)
+        noise = tuning.noise
+    return design_observer(model, layout, method=method, noise=noise, modes=modes), tuning

@@ -1,0 +1,25 @@
+"""Simulation: the truth plants, the integrators, a run and its result, block-wise runs.
+
+Layer 3. A plant (:mod:`.plants`: ``linear``, ``lumped``, ``prototype``) is stepped by an
+integrator (:mod:`.integrate`: ``rk4``, ``exact``, ``bdf``, ``radau``, ``modal``);
+:func:`simulate` keeps a whole run in memory (:class:`SimulationResult`, netCDF layout in
+:func:`result_dataset`), :func:`simulate_blocks` / :func:`simulate_to_file` run block by
+block with memory bounded by the block (:mod:`.blocks`).
+"""
+
+from .blocks import (
+    PRECISIONS,
+    ResultWriter,
+    SimulationBlock,
+    StreamSummary,
+    simulate_blocks,
+    simulate_to_file,
+)
+from .integrate import INTEGRATORS, integrate_blocks
+from .plants import PLANTS, Plant, PlantOutputs, make_plant
+from .run import SimulationResult, read_result, result_dataset, sample_times, simulate
+
+__all__ = ["INTEGRATORS", "PLANTS", "PRECISIONS", "Plant", "PlantOutputs", "ResultWriter",
+           "SimulationBlock", "SimulationResult", "StreamSummary", "integrate_blocks",
+           "make_plant", "read_result", "result_dataset", "sample_times", "simulate",
+           "simulate_blocks", "simulate_to_file"]

@@ -1,0 +1,95 @@
+"""The nonlinear lumped truth plant (MODEL.md §7.2).
+
+Same elements as the linear model, but:
+
+- links carry tension only: ``T_i = max(P + s_i + c_i (v_{i+1} - v_i), 0)`` (the Kelvin
+  force as a whole is clipped, so a slack link neither pushes nor damps);
+- trough friction is regularised Coulomb, ``W_i tanh(v_i / v_eps)``, so the loop starts from
+  rest and can stop;
+- the drives are droop drives with the start-up ramp, or prescribed torques;
+- the coal load may vary along the face (``[load] profile`` in the configuration; it enters
+  through the element table).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ...model.chain import ChainModel
+from ...model.modes import damped_spectrum_bound
+from ._drive import DriveForces
+from .base import PlantOutputs, TorqueSchedule, register_plant
+
+
+@register_plant("lumped")
+class LumpedPlant:
+    """Tension-only Kelvin links, tanh Coulomb friction, droop or torque drives."""
+
+    name = "lumped"
+
+    def __init__(self, model: ChainModel, *, torque: TorqueSchedule | None = None) -> None:
+        self.model = model
+        self.drives = DriveForces(model, torque)
+        cfg = model.config
+        self.v_eps = 0.01 if cfg is None else cfg.friction.regularisation_speed
+        t = model.table
+        self._k, self._c, self._m = t.stiffness, t.damping, t.mass
+        self._w = t.resistance
+        self._p = t.pretension
+        self._d = model.difference()
+
+    @property
+    def n_states(self) -> int:
+        return self.model.n_states
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(self.n_states)
+
+    def _tension(self, s: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dv = np.roll(v, -1, axis=-1) - v
+        return np.maximum(self._p + s + self._c * dv, 0.0), dv
+
+    def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        n = self.model.n
+        s, v = z[:n], z[n:]
+        tension, dv = self._tension(s, v)
+        force = tension - np.roll(tension, 1) - self._w * np.tanh(v / self.v_eps)
+        rows, r = self.drives.rows, self.drives.radii
+        force[rows] += self.drives.torque(t, v[rows] / r) / r
+        return np.concatenate([self._k * dv, force / self._m])
+
+    def jacobian(self, t: float, z: np.ndarray) -> sp.csr_array:
+        n = self.model.n
+        s, v = z[:n], z[n:]
+        active = (self._p + s + self._c * (np.roll(v, -1) - v) > 0).astype(float)
+        d = self._d
+        minv = sp.diags_array(1.0 / self._m)
+        j_vs = -(minv @ d.T @ sp.diags_array(active))
+        fric = self._w / self.v_eps / np.cosh(v / self.v_eps) ** 2
+        diag = fric.copy()
+        if self.drives.mode == "droop":
+            diag[self.drives.rows] += self.model.drive_damping()
+        j_vv = -(minv @ (d.T @ sp.diags_array(active * self._c) @ d + sp.diags_array(diag)))
+        j_sv = sp.diags_array(self._k) @ d
+        return sp.block_array([[None, j_sv], [j_vs, j_vv]], format="csr")
+
+    def spectrum_bound(self) -> np.ndarray:
+        t = self.model.table
+        extra = self._w / self.v_eps / t.mass
+        if self.drives.mode == "droop":
+            extra = np.concatenate(
+                [extra, self.model.drive_damping() / t.mass[self.model.sprocket_rows()]])
+        return damped_spectrum_bound(self.model, extra_real=extra)
+
+    def linear_form(self) -> None:
+        return None
+
+    def outputs(self, times: np.ndarray, states: np.ndarray) -> PlantOutputs:
+        t = self.model.table
+        n = t.n
+        s, v = states[:, :n], states[:, n:]
+        tension, _ = self._tension(s, v)
+        omega = v[:, self.drives.rows] / t.radii
+        return PlantOutputs(tension=tension, velocity=v, speed=omega,
+                            torque=self.drives.torque(times, omega))

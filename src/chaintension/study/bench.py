@@ -1,0 +1,210 @@
+"""Whole-face estimation benchmark: the large-scale observer against the dense baseline.
+
+The large-scale observer is the modal Kalman filter of :mod:`chaintension.observe.modal`:
+the lowest modes of the full link-resolution model (sparse shift-invert eigensolve), a
+static correction for the rest (sparse solves), a dense Riccati solve only on the kept
+modal states, and a batch estimator whose per-sample loop is on those states; the tension
+at every link is reconstructed by one matrix product over all samples. Design cost is
+``O(n r)`` plus ``O(r**3)``; estimation ``O(r**2)`` per sample plus ``O(n r)`` for the
+reconstruction, so it is linear in ``n`` at fixed ``r``.
+
+The baseline is the dense full-order steady-state Kalman filter of the same model
+(``scipy.linalg.solve_discrete_are`` on ``2 n + 2`` states, ``O(n**3)``), measured at the
+largest sizes that finish within the time budget, with python-control's ``dlqe`` timed
+beside it where installed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import resource
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ..config import ConveyorConfig
+from ..errors import SimulationError
+from ..io.sensors import SensorData, SensorLayout, equal_interval_layout, synthesize
+from ..model.chain import ChainModel, build_model
+from ..observe import design_observer
+from ..observe.estimator import estimate
+from ..observe.modal import default_modes
+from ..simulation.run import simulate
+from .evaluate import rms_error
+
+__all__ = ["run_bench", "scaling", "sprocket_mask", "lengthened"]
+
+
+def sprocket_mask(model: ChainModel, distance: float) -> np.ndarray:
+    """True for contact points farther than ``distance`` (m, along the loop) from both
+    sprockets."""
+    t = model.table
+    pos = t.contact_position
+    head = np.minimum(pos, t.loop_length - pos)
+    tail_pos = t.element_position[t.tail_index]
+    return (head > distance) & (np.abs(pos - tail_pos) > distance + np.pi * t.tail_radius / 2)
+
+
+def lengthened(cfg: ConveyorConfig, n: int, *, scale_loads: bool = False) -> ConveyorConfig:
+    """``cfg`` with its centre distance set for ``n = 2 Ns + 2`` elements.
+
+    With ``scale_loads``, pretension, rated torque and sprocket inertia grow with
+    ``Ns / cfg.links_per_strand`` as the resistance does, so the steady state of a longer
+    loop stays free of slack (the loop is then a plausible conveyor, not only a size).
+    """
+    ns = (n - 2) // 2
+    out = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor,
+                                                   centre_distance=ns * cfg.chain.pitch))
+    if not scale_loads:
+        return out
+    s = ns / cfg.links_per_strand
+    return out.replace(
+        conveyor=dataclasses.replace(out.conveyor, pretension=s * cfg.conveyor.pretension),
+        drive=dataclasses.replace(out.drive, rated_torque=s * cfg.drive.rated_torque),
+        sprocket_head=dataclasses.replace(out.sprocket_head,
+                                          inertia=s * cfg.sprocket_head.inertia),
+        sprocket_tail=dataclasses.replace(out.sprocket_tail,
+                                          inertia=s * cfg.sprocket_tail.inertia))
+
+
+def _in_process(fn: Callable[[], dict], budget_s: float) -> dict:
+    """Run ``fn`` and record the process's peak resident memory so far (MiB).
+
+    The peak includes everything the process did before (the truth simulation), so it is an
+    upper bound on what the observer needs. A run that overshoots ``budget_s`` is reported
+    and stops the series of larger sizes.
+    """
+    t0 = time.perf_counter()
+    out = fn()
+    out["wall_s"] = time.perf_counter() - t0
+    out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    out["over_budget"] = out["wall_s"] > budget_s
+    return out
+
+
+def _truth_and_data(cfg: ConveyorConfig, q: int, duration: float):
+    """Lumped truth, equal-interval sensor data (seed 0) and the far-from-sprocket mask."""
+    model = build_model(cfg)
+    truth = simulate(model, duration=duration, plant="lumped", solver="rk4",
+                     sample_rate=cfg.sensors.rate).to_xarray()
+    layout = equal_interval_layout(model, q, cfg.sensors)
+    data = synthesize(truth, layout, rng=np.random.default_rng(0))
+    return model, truth, layout, data, sprocket_mask(model, 5.0)
+
+
+def _observer_run(model: ChainModel, data: SensorData, layout: SensorLayout, truth,
+                  modes: int | None, window, away: np.ndarray) -> Callable[[], dict]:
+    def run() -> dict:
+        t0 = time.perf_counter()
+        design = design_observer(model, layout, modes=modes)
+        design_s = time.perf_counter() - t0
+        res = estimate(design, data)
+        err = rms_error(res.to_xarray(), truth, window=window)
+        return {"n_elements": model.n, "n_states": design.system.n_states,
+                "modes": modes, "design_s": design_s,
+                "realtime_factor": res.realtime_factor, "rms_relative": err.rms_relative,
+                "max_rms_relative_away": float(err.rms[away].max() / err.mean_tension),
+                "max_rms_relative_near": float(err.rms[~away].max() / err.mean_tension)
+                if (~away).any() else 0.0}
+    return run
+
+
+def _dlqe_time(model: ChainModel, layout: SensorLayout) -> float | None:
+    try:
+        import control
+    except ImportError:
+        return None
+    from ..observe.system import observer_system
+
+    s = observer_system(model, layout)
+    t0 = time.perf_counter()
+    control.dlqe(s.Phi, np.eye(s.n_states), s.H, s.Qd, np.eye(s.n_outputs))
+    return time.perf_counter() - t0
+
+
+def run_bench(cfg: ConveyorConfig, *, q: int = 16, duration: float | None = None,
+              baseline_sizes=(146, 246, 402), budget_s: float = 300.0,
+              say: Callable[[str], None] = lambda _m: None) -> dict:
+    """Benchmark whole-conveyor estimation on ``cfg`` and the dense baseline.
+
+    Returns a dict with ``n_elements, design_s, realtime_factor, rms_relative,
+    peak_rss_mib`` for the large-scale method on ``cfg`` (lumped truth, ``q`` sensors,
+    the configured noise), and under ``"baseline"`` the same figures for the dense full-order
+    Kalman filter at each size that finished, with our method on the same data and the
+    ratios.
+    """
+    ramp = cfg.drive.ramp_time
+    duration = duration or ramp + 2.0
+    window = (ramp + 0.5, duration)
+    if window[0] >= window[1]:
+        raise SimulationError(f"duration {duration} s leaves no steady window after the ramp")
+    say(f"truth: lumped plant, {cfg.n_elements} elements, {duration:g} s ...")
+    model, truth, layout, data, away = _truth_and_data(cfg, q, duration)
+    modes = default_modes(model, cfg.sensors.rate)
+    say(f"large-scale observer: {modes} modes ...")
+    ours = _in_process(_observer_run(model, data, layout, truth, modes, window, away), budget_s)
+    out = dict(ours)
+    out["method"] = "modal Kalman filter with static correction"
+    out["window_s"] = list(window)
+    base = []
+    for n in baseline_sizes:
+        c = lengthened(cfg, n)
+        say(f"dense baseline at n = {c.n_elements} ...")
+        m, tr, lay, d, aw = _truth_and_data(c, q, duration)
+        dense = _in_process(_observer_run(m, d, lay, tr, None, window, aw), budget_s)
+        if dense["over_budget"]:
+            say(f"dense baseline at n = {m.n} took {dense['wall_s']:.0f} s > {budget_s:g} s: "
+                "stopping the series")
+        mine = _in_process(_observer_run(m, d, lay, tr, default_modes(m, c.sensors.rate), window,
+                                       aw), budget_s)
+        entry = {"method": "dense full-order Kalman (scipy solve_discrete_are)", **dense,
+                 "dlqe_design_s": _dlqe_time(m, lay) if m.n <= 250 else None,
+                 "ours_same_data": mine,
+                 "rms_ratio_ours_over_dense": mine["rms_relative"] / dense["rms_relative"],
+                 "design_ratio_dense_over_ours": dense["design_s"] / mine["design_s"]}
+        base.append(entry)
+        if dense["over_budget"]:
+            break
+    out["baseline"] = base
+    if base:
+        big = base[-1]
+        # dense design is O(N^3): extrapolate the largest measured one to this size
+        factor = (model.n / big["n_elements"]) ** 3
+        out["dense_extrapolated"] = {
+            "label": "EXTRAPOLATED (not measured): dense design time scaled by n^3 from "
+                     f"n = {big['n_elements']}",
+            "n_elements": model.n, "design_s": big["design_s"] * factor,
+            "design_ratio_dense_over_ours": big["design_s"] * factor / out["design_s"]}
+    return out
+
+
+def scaling(cfg: ConveyorConfig, sizes=(500, 2000, 8000, 16000), *, samples: int = 1000,
+            q: int = 16, modes: int | None = None,
+            say: Callable[[str], None] = lambda _m: None) -> dict:
+    """Cost per estimation step against ``n`` at fixed kept modes (default: what ``cfg``'s
+    own loop keeps), and the exponent of a power-law fit."""
+    rows = []
+    modes = modes or default_modes(build_model(cfg), cfg.sensors.rate)
+    for n in sizes:
+        c = lengthened(cfg, n)
+        m = build_model(c)
+        lay = equal_interval_layout(m, q, c.sensors)
+        say(f"scaling: n = {m.n}, {modes} modes ...")
+        t0 = time.perf_counter()
+        design = design_observer(m, lay, modes=modes)
+        design_s = time.perf_counter() - t0
+        ss = m.steady_state()
+        t = np.arange(samples) / c.sensors.rate
+        rng = np.random.default_rng(0)
+        ten = ss.tension[list(lay.points)] * (1 + 0.01 * rng.standard_normal((samples, lay.q)))
+        spd = ss.sprocket_speed + 0.001 * rng.standard_normal((samples, 2))
+        data = SensorData(time=t, points=np.array(lay.points), tension=ten, speed=spd,
+                          torque=np.tile(ss.torque, (samples, 1)))
+        res = estimate(design, data)
+        rows.append({"n_elements": m.n, "design_s": design_s,
+                     "step_us": 1e6 * res.run_s / samples})
+    ns = np.array([r["n_elements"] for r in rows], float)
+    cost = np.array([r["step_us"] for r in rows])
+    slope = float(np.polyfit(np.log(ns), np.log(cost), 1)[0]) if len(rows) > 1 else float("nan")
+    return {"modes": modes, "rows": rows, "exponent": slope}

@@ -1,0 +1,179 @@
+"""The paper's study: dimension-minimized observers for I0 = 1 ... 9 against a truth plant.
+
+:func:`run_study` simulates the truth at full link resolution (start-up with the ramp, then
+constant speed), synthesises ``q`` equal-interval tension sensors with the configured noise
+for each ``I0`` (equal intervals of the reduced model's contact points, so that the
+sensors sit at retained points), and runs two reduced observers of equal order per ``I0``:
+
+- ``lumped``: the paper's dimension-minimized observer on ``model.lumped(I0)``;
+- ``modal``: the full model truncated to its ``N' - 1`` lowest flexible modes with a
+  static correction (:mod:`chaintension.observe.modal`).
+
+Errors are judged at every original contact point (lumped estimates are interpolated on
+the steady slope, :mod:`chaintension.observe.resolution`) and at the retained ones, over the steady
+window.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from ..errors import SimulationError
+from ..io.sensors import equal_interval_layout, synthesize
+from ..model.chain import ChainModel
+from ..observe import ObserverNoise, design_observer
+from ..observe.estimator import estimate
+from ..observe.pbh import q_min as find_q_min
+from ..observe.resolution import to_full_resolution
+from ..simulation.plants import PLANTS
+from ..simulation.run import simulate
+from .evaluate import STEADY_WINDOW, rms_error
+
+__all__ = ["StudySettings", "StudyResult", "run_study", "METHODS", "TABLE_COLUMNS"]
+
+#: Reductions compared at each order.
+METHODS = ("lumped", "modal")
+
+TABLE_COLUMNS = ["I0", "N_prime", "M0", "q", "method", "rms_N", "rms_relative", "max_error_N",
+                 "design_s", "run_s_per_sim_s", "q_min", "n_states", "rms_retained_N",
+                 "coverage_2sigma", "faults_flagged"]
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """What the study runs.
+
+    Attributes
+    ----------
+    I0s : tuple of int
+        Lumping factors (each must divide ``Ns``).
+    q : int
+        Equal-interval tension sensors (raised to ``q_min`` where that is larger).
+    truth : str
+        Truth plant (a key of :data:`chaintension.simulation.plants.PLANTS`).
+    duration : float, s
+    window : (float, float), s
+        Steady window for the error (the paper's 1 s to 4.1 s).
+    seed : int
+        Sensor-noise seed.
+    methods : tuple of str
+    solver : str, optional
+        Integrator for the truth (default: ``rk4`` for the multibody prototype, whose
+        compiled loop is explicit, ``bdf`` otherwise).
+    """
+
+    I0s: tuple[int, ...] = (1, 2, 3, 4, 6, 8, 9)
+    q: int = 8
+    truth: str = "lumped"
+    duration: float = 5.0
+    window: tuple[float, float] = STEADY_WINDOW
+    seed: int = 0
+    methods: tuple[str, ...] = METHODS
+    solver: str | None = None
+    noise: ObserverNoise = field(default_factory=ObserverNoise)
+
+    def __post_init__(self) -> None:
+        if self.truth not in PLANTS:
+            raise SimulationError(
+                f"truth plant {self.truth!r} is not available; available: {', '.join(PLANTS)}")
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad:
+            raise SimulationError(f"unknown reduction {bad[0]!r}; expected {', '.join(METHODS)}")
+        if not self.I0s:
+            raise SimulationError("the study needs at least one I0")
+        if self.window[1] > self.duration:
+            raise SimulationError(f"the window {self.window} ends after the duration "
+                                  f"{self.duration} s")
+
+
+@dataclass(frozen=True, eq=False)
+class StudyResult:
+    """Everything the study produced.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per ``I0`` and method, columns :data:`TABLE_COLUMNS`.
+    truth : xarray.Dataset
+        The truth simulation.
+    estimates : dict
+        ``(I0, method) -> xarray.Dataset`` at every original contact point.
+    settings : StudySettings
+    wall_s : float
+    """
+
+    table: pd.DataFrame
+    truth: xr.Dataset
+    estimates: dict
+    settings: StudySettings
+    wall_s: float
+
+
+def run_study(full: ChainModel, settings: StudySettings | None = None, *,
+              progress: Callable[[str], None] | None = None) -> StudyResult:
+    """Run the study on a full-resolution model (see the module docstring).
+
+    Parameters
+    ----------
+    full : ChainModel
+        Unlumped, with its configuration (``full.config``) for the sensor noise.
+    settings : StudySettings, optional
+    progress : callable, optional
+        Called with a line of text at each stage.
+
+    Returns
+    -------
+    StudyResult
+    """
+    settings = settings or StudySettings()
+    say = progress or (lambda _msg: None)
+    cfg = full.config
+    if cfg is None:
+        raise SimulationError("run_study needs a model built from a configuration")
+    for i0 in settings.I0s:
+        full.lumped(i0)  # validate every I0 before the long work
+    t_start = time.perf_counter()
+    say(f"truth: {settings.truth} plant, {full.n} elements, {settings.duration:g} s ...")
+    solver = settings.solver or ("rk4" if settings.truth == "prototype" else "bdf")
+    truth = simulate(full, duration=settings.duration, plant=settings.truth,
+                     solver=solver, sample_rate=cfg.sensors.rate).to_xarray()
+    say(f"truth done in {time.perf_counter() - t_start:.1f} s")
+    rows, estimates = [], {}
+    span = settings.duration
+    for i0 in settings.I0s:
+        red = full.lumped(i0)
+        base = equal_interval_layout(red, 1, cfg.sensors)
+        qmin = find_q_min(red, base, q_max=min(red.n, 64))
+        q = max(settings.q, qmin or settings.q)
+        layout = equal_interval_layout(red, q, cfg.sensors)
+        data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed))
+        for method in settings.methods:
+            say(f"I0 = {i0}: {method} observer, N' = {red.n}, q = {q} ...")
+            if method == "lumped":
+                design = design_observer(red, layout, noise=settings.noise)
+            else:
+                design = design_observer(full, layout, noise=settings.noise, modes=red.n - 1)
+            res = estimate(design, data)
+            ds = res.to_xarray()
+            full_ds = to_full_resolution(ds, full)
+            err = rms_error(full_ds, truth, window=settings.window)
+            err_ret = rms_error(full_ds.sel(contact_point=list(red.table.contact_origin)),
+                                truth, window=settings.window)
+            estimates[(i0, method)] = full_ds
+            rows.append({"I0": i0, "N_prime": red.n, "M0": 2 * red.n, "q": q, "method": method,
+                         "rms_N": err.rms_overall, "rms_relative": err.rms_relative,
+                         "max_error_N": err.max_error, "design_s": design.design_s,
+                         "run_s_per_sim_s": res.run_s / span, "q_min": qmin,
+                         "n_states": design.system.n_states,
+                         "rms_retained_N": err_ret.rms_overall,
+                         "coverage_2sigma": err.coverage_2sigma,
+                         "faults_flagged": int(res.sensor_fault.sum())})
+    table = pd.DataFrame(rows, columns=TABLE_COLUMNS)
+    return StudyResult(table=table, truth=truth, estimates=estimates, settings=settings,
+                       wall_s=time.perf_counter() - t_start)

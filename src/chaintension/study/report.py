@@ -1,0 +1,233 @@
+"""The study's report: table (CSV and Markdown), figures, and what they say (a leaf).
+
+:func:`write_report` writes into a folder:
+
+- ``table.csv``, ``table.md``: one row per ``I0`` and reduction;
+- ``surfaces.png`` (the paper's Figure 13), ``trajectories.png`` (Figure 14),
+  ``rms_cost.png`` (Figure 15), ``drives.png`` (torque and sprocket speed);
+- ``report.md``: the figures, the table and statements computed from them, including where
+  the result differs from the paper's qualitative claims;
+- ``truth.nc``: the truth simulation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .paper import StudyResult
+
+__all__ = ["write_report", "markdown_table", "findings"]
+
+_MONO = {True: "growing monotonically with I0, as the paper says",
+         False: "not monotonic in I0, unlike the paper"}
+_NO_FALL = (" (the estimation cost does not fall here: where the fault monitor flags a "
+            "channel the estimator leaves its vectorised path for the sample-by-sample one; "
+            "see faults_flagged)")
+
+
+def markdown_table(df: pd.DataFrame, *, floatfmt: str = ".4g") -> str:
+    """A GitHub Markdown table of a DataFrame (no extra dependency)."""
+    head = "| " + " | ".join(df.columns) + " |"
+    sep = "|" + "|".join("---" for _ in df.columns) + "|"
+    lines = [head, sep]
+    for _, row in df.iterrows():
+        cells = [format(v, floatfmt) if isinstance(v, (float, np.floating)) else str(v)
+                 for v in row]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _strand_slopes(result: StudyResult) -> dict[str, float]:
+    truth = result.truth
+    w = result.settings.window
+    mean = truth["tension"].sel(time=slice(*w)).mean("time")
+    out = {}
+    for strand in ("return", "carrying"):
+        sel = mean.where(truth["strand"] == strand, drop=True)
+        pos = sel["position"].values
+        out[strand] = float(np.polyfit(pos, sel.values, 1)[0])  # N/m
+    return out
+
+
+def findings(result: StudyResult) -> list[str]:
+    """Statements the numbers support, each checked against the paper's claim."""
+    tab = result.table
+    lines = []
+    slopes = _strand_slopes(result)
+    rising = all(v > 0 for v in slopes.values())
+    lines.append(
+        f"Tension rises along both strands in the direction of travel "
+        f"({'as the paper says' if rising else 'NOT as the paper says'}): mean slope "
+        f"{slopes['return']:.1f} N/m on the return strand and {slopes['carrying']:.1f} N/m on "
+        "the carrying strand over the steady window; it drops across each driven sprocket.")
+    for method in tab["method"].unique():
+        t = tab[tab["method"] == method].sort_values("I0")
+        rms = t["rms_N"].to_numpy()
+        i0 = t["I0"].to_numpy()
+        mono = bool(np.all(np.diff(rms) >= 0))
+        lines.append(
+            f"{method}: RMS error over all links goes from {rms[0]:.0f} N at I0 = {i0[0]} to "
+            f"{rms[-1]:.0f} N at I0 = {i0[-1]} "
+            f"({_MONO[mono]}"
+            f"; largest {rms.max():.0f} N at I0 = {i0[int(np.argmax(rms))]}).")
+        cost = t["run_s_per_sim_s"].to_numpy()
+        design = t["design_s"].to_numpy()
+        lines.append(
+            f"{method}: estimation cost falls from {cost[0]:.3f} to {cost[-1]:.3f} s per "
+            f"simulated second and design time from {design[0]:.2f} s to {design[-1]:.3f} s "
+            f"from I0 = {i0[0]} to {i0[-1]}"
+            f"{'' if cost[-1] < cost[0] else _NO_FALL}.")
+    if {"lumped", "modal"} <= set(tab["method"]):
+        wins = []
+        for i0, grp in tab.groupby("I0"):
+            r = grp.set_index("method")["rms_N"]
+            if i0 == 1:
+                continue
+            best = "modal" if r["modal"] < r["lumped"] else "lumped"
+            wins.append(f"I0 = {i0}: {best} ({r['lumped']:.0f} vs {r['modal']:.0f} N)")
+        if wins:
+            lines.append("At equal order, the better reduction (lumped vs modal RMS): "
+                         + "; ".join(wins) + ".")
+    mean_t = float(result.truth["tension"].sel(time=slice(*result.settings.window)).mean())
+    lines.append(f"Every observer stays within {100 * tab['rms_N'].max() / mean_t:.2f} % RMS of "
+                 f"the mean tension ({mean_t / 1e3:.1f} kN).")
+    return lines
+
+
+def _figures(result: StudyResult, out: Path) -> dict[str, str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..plot import plot_drives, plot_tension_surface
+
+    files = {}
+    i0s = list(result.settings.I0s)
+    method = result.settings.methods[0]
+    truth = result.truth
+    # Figure 13: surfaces
+    cols = 4
+    nplots = len(i0s) + 1
+    rows = int(np.ceil(nplots / cols))
+    fig = plt.figure(figsize=(4.2 * cols, 3.6 * rows), layout="constrained")
+    ax = fig.add_subplot(rows, cols, 1, projection="3d")
+    plot_tension_surface(truth, ax, max_times=120, max_points=146, title="actual")
+    for k, i0 in enumerate(i0s, start=2):
+        ax = fig.add_subplot(rows, cols, k, projection="3d")
+        plot_tension_surface(result.estimates[(i0, method)], ax, max_times=120, max_points=146,
+                             title=f"estimated, I0 = {i0} ({method})")
+    fig.savefig(out / "surfaces.png", dpi=90)
+    plt.close(fig)
+    files["surfaces"] = "surfaces.png"
+
+    # Figure 14: trajectories at a few points, per I0
+    n = truth.sizes["contact_point"]
+    ns = (n - 2) // 2
+    pts = [ns // 2, ns + 1 + ns // 2, n - 1]
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), layout="constrained",
+                             squeeze=False, sharey=True)
+    t = truth["time"].values
+    for k, i0 in enumerate(i0s):
+        ax = axes.flat[k]
+        est = result.estimates[(i0, method)]
+        for j, p in enumerate(pts):
+            ax.plot(est["time"], est["tension"].sel(contact_point=p) / 1e3, lw=0.6,
+                    color=f"C{j}", label=f"point {p}")
+            ax.plot(t, truth["tension"].sel(contact_point=p) / 1e3, lw=0.9, color="k", ls="--")
+        ax.set_title(f"I0 = {i0}")
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+    axes.flat[0].set_ylabel("tension (kN)")
+    axes.flat[0].legend(fontsize="x-small")
+    for ax in axes.flat[len(i0s):]:
+        ax.axis("off")
+    fig.suptitle("estimated (colour) and actual (dashed) tension")
+    fig.savefig(out / "trajectories.png", dpi=90)
+    plt.close(fig)
+    files["trajectories"] = "trajectories.png"
+
+    # Figure 15: RMS and cost against I0
+    tab = result.table
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4), layout="constrained")
+    width = 0.8 / len(result.settings.methods)
+    x = np.arange(len(i0s))
+    for j, m in enumerate(result.settings.methods):
+        tm = tab[tab["method"] == m].set_index("I0").loc[i0s]
+        axes[0].bar(x + j * width, tm["rms_N"], width, label=m)
+        axes[1].bar(x + j * width, tm["run_s_per_sim_s"] * 1e3, width, label=m)
+        axes[2].bar(x + j * width, tm["design_s"], width, label=m)
+    for ax, lab in zip(axes, ["RMS error, all links (N)", "estimation cost (ms per simulated s)",
+                              "design time (s)"]):
+        ax.set_xticks(x + width * (len(result.settings.methods) - 1) / 2, [str(i) for i in i0s])
+        ax.set_xlabel("I0")
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize="small")
+    axes[2].set_yscale("log")
+    fig.savefig(out / "rms_cost.png", dpi=100)
+    plt.close(fig)
+    files["rms_cost"] = "rms_cost.png"
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True, layout="constrained")
+    plot_drives(truth, axes)
+    fig.suptitle(f"truth ({result.settings.truth} plant): drive torque and sprocket speed")
+    fig.savefig(out / "drives.png", dpi=100)
+    plt.close(fig)
+    files["drives"] = "drives.png"
+    return files
+
+
+def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> Path:
+    """Write the study's table, figures, truth and ``report.md`` into ``out``; return it."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tab = result.table
+    tab.to_csv(out / "table.csv", index=False)
+    md_tab = markdown_table(tab)
+    (out / "table.md").write_text(md_tab + "\n", encoding="utf-8")
+    result.truth.to_netcdf(out / "truth.nc", engine="netcdf4")
+    files = _figures(result, out)
+    s = result.settings
+    lines = [
+        "# chaintension: the dimension-minimized observer study",
+        "",
+        f"Reproduce with `{command or 'chaintension reproduce'}`.",
+        "",
+        f"Truth: the `{s.truth}` plant at full link resolution "
+        f"({result.truth.sizes['contact_point']} contact points), start-up with the ramp, then "
+        f"constant speed, {s.duration:g} s. Sensors: q equal-interval tension sensors at the "
+        "reduced model's contact points (1 % noise as configured), both sprocket encoders, "
+        "drive torques as inputs. Error: RMS over "
+        f"{s.window[0]:g}-{s.window[1]:g} s at every original contact point (lumped estimates "
+        "interpolated on the steady slope); `rms_retained_N` at the retained points only.",
+        "",
+        "## What the numbers say",
+        "",
+        *[f"- {f}" for f in findings(result)],
+        "",
+        "## Table",
+        "",
+        md_tab,
+        "",
+        "`M0 = 2 N'` is the paper's observer order; `n_states` adds the two resistance states; "
+        "`faults_flagged` counts channels the fault monitor dropped.",
+        "",
+        "## Figures",
+        "",
+        f"![actual and estimated tension surfaces]({files['surfaces']})",
+        "",
+        f"![trajectories]({files['trajectories']})",
+        "",
+        f"![RMS and cost against I0]({files['rms_cost']})",
+        "",
+        f"![drive torque and speed]({files['drives']})",
+        "",
+        f"Study wall time: {result.wall_s:.1f} s.",
+        "",
+    ]
+    (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
+    return out / "report.md"
