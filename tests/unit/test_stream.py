@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tracemalloc
 
 import numpy as np
@@ -201,3 +202,48 @@ def test_cli_simulate_streams_and_reports_the_envelope(tmp_path, capsys):
                "--precision", "half"])
     _, err = capsys.readouterr()
     assert rc == 2 and err.count("\n") == 1 and "precision" in err
+
+
+def _small_loop(mode: str):
+    """A 54-joint loop (20 links a strand, 7 pockets) with a short start-up ramp, so that
+    the drives are past their ramp at most block boundaries of a 0.12 s run."""
+    cfg = load_preset("paper")
+    cfg = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor, centre_distance=20 * 0.152),
+                      drive=dataclasses.replace(cfg.drive, mode=mode, ramp_time=0.04))
+    return build_model(cfg)
+
+
+def _schedule(t: float) -> np.ndarray:
+    return np.array([1500.0 + 400.0 * np.sin(30.0 * t), 900.0])
+
+
+#: Every plant with every drive mode it accepts (a torque schedule is a torque drive).
+PLANT_MODES = [("linear", "droop"), ("linear", "torque"), ("linear", "schedule"),
+               ("lumped", "droop"), ("lumped", "torque"), ("lumped", "schedule"),
+               ("prototype", "droop"), ("prototype", "torque"), ("prototype", "schedule"),
+               ("prototype", "speed")]
+
+
+@pytest.mark.parametrize(("plant", "mode"), PLANT_MODES)
+def test_blocks_equal_the_in_memory_run_for_every_plant_and_drive(plant, mode):
+    """Block-wise (what ``chaintension simulate`` runs) equals the run in memory, sample for
+    sample, across 7 block boundaries, for every plant and drive mode: the drives' references
+    are functions of absolute time anchored once, not at each block."""
+    model = _small_loop("droop" if mode == "schedule" else mode)
+    torque = _schedule if mode == "schedule" else None
+    kw = {"duration": 0.12, "plant": plant, "solver": "rk4", "torque": torque}
+    whole = simulate(model, **kw)
+    blocks = [(b.start, b.time.copy(), b.outputs.tension.copy(), b.states.copy(),
+               b.outputs.torque.copy()) for b in simulate_blocks(model, block=17, **kw)]
+    starts, t, tension, states, torques = zip(*blocks)
+    t, tension, states, torques = map(np.concatenate, (t, tension, states, torques))
+    assert list(starts) == list(range(0, 121, 17))
+    np.testing.assert_array_equal(t, whole.time)
+    scale = np.max(np.abs(whole.outputs.tension))
+    np.testing.assert_allclose(tension, whole.outputs.tension, rtol=0, atol=1e-12 * scale)
+    # each state to 1e-12 of its own range (the positions grow, the velocities do not)
+    ref = np.maximum(np.max(np.abs(whole.states), axis=0), 1e-300)
+    worst = float(np.max(np.abs(states - whole.states) / ref))
+    assert worst <= 1e-12, f"state off by {worst:.3g} of its range"
+    np.testing.assert_allclose(torques, whole.outputs.torque, rtol=0,
+                               atol=1e-12 * np.max(np.abs(whole.outputs.torque)))

@@ -33,9 +33,13 @@ SPEED_SERVO_DAMPING = 0.7
 # parameter vector layout
 (_K, _C, _L0, _G, _KC, _CC, _MUS, _VES, _KT, _CT, _VE, _RF, _RTIP, _A, _Z, _XT, _JH, _JT,
  _XA, _XB, _RAMPW, _YU, _YL, _BAND, _DMODE, _SPEED, _RAMPT, _GH, _GT, _TSH, _TST, _TAH,
- _TAT, _MUC, _MUCOAL, _ALPHA, _LOCK, _RSEARCH, _DRH, _DRT, _CFX, _CFY, _RHO, _PHI0H, _PHI0T,
- _KPH, _KPT, _KDH, _KDT) = range(49)
-_NPAR = 49
+ _TAT, _MUC, _MUCOAL, _ALPHA, _LOCK, _RSEARCH, _DRH, _DRT, _CFX, _CFY, _RHO,
+ _KPH, _KPT, _KDH, _KDT) = range(47)
+_NPAR = 47
+#: State offsets after the ``4 N`` joint coordinates: sprocket angles and speeds, the seven
+#: energy integrals, and the speed servo's reference angles at ``t = 0`` (constant states,
+#: so that the reference travels with the state through a run cut into blocks).
+_NSPROCKET, _NENERGY, _NANCHOR = 4, 7, 2
 
 
 @njit(cache=True)
@@ -207,8 +211,8 @@ def _rhs(t, z, dz, par, mdry, cx, cm, st, sm):
             fy -= alpha * m * vy
         dz[n2 + i] = fx / m
         dz[n3 + i] = fy / m
-    for q in range(4 + 7):
-        dz[n4 + q] = 0.0
+    for q in range(_NSPROCKET + _NENERGY + _NANCHOR):
+        dz[n4 + q] = 0.0  # the reference angles (the last two) stay constant
     if locked:  # settling: sprockets free but damped, no drive
         dz[n4] = wh
         dz[n4 + 1] = wt
@@ -227,7 +231,8 @@ def _rhs(t, z, dz, par, mdry, cx, cm, st, sm):
             md_t = par[_TST] + (par[_TAT] if ramping else 0.0)
         elif mode == 3.0:
             # prescribed speed: a stiff PD servo on the ramped reference angle; its torque
-            # is the constraint's reaction (penalty form of the speed constraint)
+            # is the constraint's reaction (penalty form of the speed constraint). The
+            # reference is phi_ref0 + angle(t) on absolute time, phi_ref0 a constant state.
             rt = par[_RAMPT]
             if rt <= 0.0:
                 frac, ang = 1.0, t
@@ -236,10 +241,9 @@ def _rhs(t, z, dz, par, mdry, cx, cm, st, sm):
             else:
                 frac, ang = 1.0, t - rt / 2.0
             wref, aref = frac * par[_SPEED], ang * par[_SPEED]
-            md_h = par[_DRH] * (par[_KPH] * (par[_PHI0H] + aref - ph)
-                                + par[_KDH] * (wref - wh))
-            md_t = par[_DRT] * (par[_KPT] * (par[_PHI0T] + aref - pt)
-                                + par[_KDT] * (wref - wt))
+            na = n4 + _NSPROCKET + _NENERGY
+            md_h = par[_DRH] * (par[_KPH] * (z[na] + aref - ph) + par[_KDH] * (wref - wh))
+            md_t = par[_DRT] * (par[_KPT] * (z[na + 1] + aref - pt) + par[_KDT] * (wref - wt))
         else:
             md_h = _table(t, st, sm[:, 0])[0]
             md_t = _table(t, st, sm[:, 1])[0]
@@ -288,7 +292,7 @@ def _rk4_run(times, z0, h_max, out, par, mdry, cx, cm, st, sm):
             for q in range(nz):
                 z[q] += h / 6.0 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
         out[s + 1, :] = z
-        if not np.isfinite(z[0]) or not np.isfinite(z[nz - 1]):
+        if not np.all(np.isfinite(z)):
             return False
     return True
 

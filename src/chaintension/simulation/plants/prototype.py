@@ -66,10 +66,14 @@ Model (choices)
   compression (slack links pass through each other); coal momentum flux neglected.
 
 State ``z = [x (N), y (N), vx (N), vy (N), phi_head, phi_tail, omega_head, omega_tail,
-E_drive_head, E_drive_tail, D_link, W_trough, W_sprocket, W_gravity, S_coal]`` (SI); the
-last seven are energy integrals (J) stepped with the state, for the energy balance
-(:meth:`PrototypePlant.energy`). The right-hand side and the whole fixed-step RK4 loop run
-in numba (:meth:`PrototypePlant.rk4_native`).
+E_drive_head, E_drive_tail, D_link, W_trough, W_sprocket, W_gravity, S_coal,
+phi_ref_head, phi_ref_tail]`` (SI); the seven after the sprockets are energy integrals (J)
+stepped with the state, for the energy balance (:meth:`PrototypePlant.energy`); the last
+two are constant: the prescribed-speed servo's reference angles at ``t = 0`` (rad), set to
+the settled sprocket angles by :meth:`PrototypePlant.initial_state`. The reference is
+``phi_ref + angle(t)`` on absolute time, so a run cut into blocks (each started from the
+last state of the one before) follows the same reference as one run in memory. The
+right-hand side and the whole fixed-step RK4 loop run in numba (:meth:`PrototypePlant.rk4_native`).
 """
 
 from __future__ import annotations
@@ -112,9 +116,9 @@ from ._prototype_kernel import (  # the parameter layout and the kernels
     _MUC,
     _MUCOAL,
     _MUS,
+    _NANCHOR,
+    _NENERGY,
     _NPAR,
-    _PHI0H,
-    _PHI0T,
     _RAMPT,
     _RAMPW,
     _RF,
@@ -144,7 +148,7 @@ from .base import PlantOutputs, TorqueSchedule, register_plant
 __all__ = ["PrototypePlant", "N_ENERGY"]
 
 #: Number of energy integrals appended to the state.
-N_ENERGY = 7
+N_ENERGY = _NENERGY
 
 @register_plant("prototype")
 class PrototypePlant:
@@ -256,8 +260,9 @@ class PrototypePlant:
     # ------------------------------------------------------------------ protocol
     @property
     def n_states(self) -> int:
-        """``4 N + 4`` mechanical states plus :data:`N_ENERGY` energy integrals."""
-        return 4 * self.n_joints + 4 + N_ENERGY
+        """``4 N + 4`` mechanical states, :data:`N_ENERGY` energy integrals and the two
+        servo reference angles."""
+        return 4 * self.n_joints + 4 + N_ENERGY + _NANCHOR
 
     @property
     def rest_length(self) -> float:
@@ -308,6 +313,7 @@ class PrototypePlant:
         nj = self.n_joints
         zs[2 * nj:4 * nj] = 0.0
         zs[4 * nj + 2:] = 0.0
+        zs[4 * nj + 4 + N_ENERGY:] = zs[4 * nj:4 * nj + 2]  # the servo reference at t = 0
         return zs
 
     def _mean_static_tension(self, z: np.ndarray) -> float:
@@ -429,8 +435,6 @@ class PrototypePlant:
         if not (np.isfinite(step) and step > 0):
             raise SimulationError(f"step = {step!r}: expected a number > 0")
         self._prepare_schedule(times)
-        nj = self.n_joints
-        self._par[_PHI0H], self._par[_PHI0T] = z0[4 * nj], z0[4 * nj + 1]  # servo reference
         out = np.empty((times.size, z0.size))
         out[0] = z0
         chunk = max(1, int(np.ceil(0.1 / max(float(np.mean(np.diff(times))), 1e-12))))
@@ -518,7 +522,7 @@ class PrototypePlant:
         wref, aref = frac * dm.speed, ang * dm.speed
         kp = np.array([par[_KPH], par[_KPT]])
         kd = np.array([par[_KDH], par[_KDT]])
-        phi0 = np.array([par[_PHI0H], par[_PHI0T]])
+        phi0 = states[:, 4 * nj + 4 + N_ENERGY:4 * nj + 6 + N_ENERGY]
         return dm.driven * (kp * (phi0 + aref[:, None] - phi) + kd * (wref[:, None] - omega))
 
     def extra_outputs(self, times: np.ndarray, states: np.ndarray) -> dict:
@@ -556,7 +560,7 @@ class PrototypePlant:
         dx, dy = np.roll(x, -1, 1) - x, np.roll(y, -1, 1) - y
         e = np.maximum(np.hypot(dx, dy) - par[_L0], 0.0)
         el = 0.5 * par[_K] * np.sum(e**2, 1)
-        acc = states[:, 4 * nj + 4:]
+        acc = states[:, 4 * nj + 4:4 * nj + 4 + N_ENERGY]
         return {"kinetic": kin, "elastic": el, "drive": acc[:, 0] + acc[:, 1],
                 "link_damping": acc[:, 2], "trough": acc[:, 3], "sprocket": acc[:, 4],
                 "gravity": acc[:, 5], "coal": acc[:, 6]}
