@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ChaintensionError
+from ..observe.baseline import BASELINES
 from ..observe.design import OBSERVERS
 from ._common import (
     add_source,
@@ -42,6 +43,8 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
         raise ChaintensionError("--tuning-plot needs --tune-noise")
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
+    if args.observer in BASELINES:
+        return _baseline_estimate(args, cfg, model, data)
     noise = None
     if args.force_noise is not None:
         from ..observe import ObserverNoise
@@ -96,22 +99,70 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _baseline_estimate(args: argparse.Namespace, cfg, model, data) -> int:
+    from ..model.chain import build_model
+    from ..observe.pipeline import estimate_from_data
+    from ..observe.resolution import to_full_resolution
+
+    if args.tune_noise or args.force_noise is not None or args.modes is not None:
+        raise ChaintensionError(f"--observer {args.observer} has no process noise or modes: "
+                                "drop --tune-noise, --force-noise and --modes")
+    res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer)
+    ds = res.to_xarray()
+    if model.table.I0 != 1:
+        ds = to_full_resolution(ds, build_model(cfg))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(args.out, engine="netcdf4")
+    print(f"wrote {args.out}: {res.time.size} samples x {cfg.n_elements} contact points, "
+          f"baseline {args.observer} (no model states, I0 = {args.I0}); estimation "
+          f"{res.run_s:.2f} s = {res.realtime_factor:.3g}x real time")
+    return 0
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from ..simulation.run import read_result
-    from ..study.evaluate import rms_error
+    from ..study.evaluate import baseline_estimate, compare_to_baseline, rms_error, run_windows
 
     est, truth = read_result(args.estimate), read_result(args.truth)
-    summary = rms_error(est, truth, window=tuple(args.window))
-    d = summary.as_dict()
+    base = None
+    if args.baseline is not None:
+        base = read_result(args.baseline)
+    elif args.data is not None:
+        from ..io.sensors import read_sensor_table
+
+        data = read_sensor_table(args.data, n_contacts=truth.sizes["contact_point"])
+        base = baseline_estimate(est, data)
+    if args.window is not None:
+        windows = {"window": tuple(args.window)}
+    else:
+        windows = run_windows(est)
+        if not windows:
+            raise ChaintensionError(f"{args.estimate} is too short for a steady window: "
+                                    "give --window START,END")
+    rows = {}
+    for label, win in windows.items():
+        d = rms_error(est, truth, window=win).as_dict()
+        d["window_s"] = list(win)
+        if base is not None:
+            d.update(compare_to_baseline(est, base, truth, window=win).as_dict())
+        rows[label] = d
     if args.json:
-        print(json.dumps(d))
+        print(json.dumps(rows["window"] if args.window is not None else rows))
         return 0
-    print(f"window {args.window[0]:g}-{args.window[1]:g} s, {len(summary.rms)} contact points, "
-          f"mean actual tension {d['mean_tension_N'] / 1e3:.2f} kN")
-    print(f"RMS error overall {d['rms_N']:.1f} N ({100 * d['rms_relative']:.3f} %), worst point "
-          f"{d['max_rms_point']}: {d['max_rms_N']:.1f} N ({100 * d['max_rms_relative']:.3f} %), "
-          f"max |error| {d['max_error_N']:.1f} N, "
-          f"within 2 sigma {100 * d['coverage_2sigma']:.1f} %")
+    for label, d in rows.items():
+        a, b = d["window_s"]
+        name = "" if label == "window" else f"{label}: "
+        print(f"{name}window {a:g}-{b:g} s, {est.sizes['contact_point']} contact points, "
+              f"mean actual tension {d['mean_tension_N'] / 1e3:.2f} kN")
+        print(f"  RMS error overall {d['rms_N']:.1f} N ({100 * d['rms_relative']:.3f} %), "
+              f"worst point {d['max_rms_point']}: {d['max_rms_N']:.1f} N "
+              f"({100 * d['max_rms_relative']:.3f} %), max |error| {d['max_error_N']:.1f} N, "
+              f"within 2 sigma {100 * d['coverage_2sigma']:.1f} %")
+        if base is not None:
+            print(f"  baseline (interpolation) RMS {d['baseline_rms_N']:.1f} N "
+                  f"({100 * d['baseline_rms_relative']:.3f} %), skill 1 - RMS/RMS_baseline "
+                  f"{d['skill']:.3f}; the baseline is better at {d['baseline_wins']} of "
+                  f"{est.sizes['contact_point']} contact points")
     return 0
 
 
@@ -156,7 +207,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     add_source(p)
     p.add_argument("--data", required=True, help="sensor table (.csv or .parquet)")
     p.add_argument("--out", required=True, help="output netCDF")
-    p.add_argument("--observer", choices=list(OBSERVERS), default="kalman")
+    p.add_argument("--observer", choices=[*OBSERVERS, *BASELINES], default="kalman",
+                   help="an observer, or the model-free baseline 'interpolate' (the steady "
+                        "profile plus interpolation between sensors)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--force-noise", type=positive_float, default=None, metavar="F",
                    help="process force noise, N/sqrt(Hz) per element (default 20)")
@@ -176,8 +229,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="RMS error of an estimate against a truth run")
     p.add_argument("estimate", help="estimate netCDF")
     p.add_argument("--truth", required=True, help="simulation netCDF (actual tension)")
-    p.add_argument("--window", type=window, default=[1.0, 4.1], help="START,END s")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--window", type=window, default=None,
+                   help="START,END s (default: start-up and steady running apart, split at "
+                        "the end of the configured drive ramp)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--data", default=None,
+                   help="the sensor table the estimate came from: also judge the model-free "
+                        "baseline (interpolation between sensors) and print the skill")
+    g.add_argument("--baseline", default=None,
+                   help="a baseline estimate (estimate --observer interpolate) to judge beside")
+    p.add_argument("--json", action="store_true",
+                   help="JSON: the numbers of --window, or one object per window")
     p.set_defaults(handler=_cmd_evaluate)
 
     p = sub.add_parser("observability", help="is the model observable with these sensors")

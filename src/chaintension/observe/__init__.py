@@ -9,32 +9,37 @@ name from :data:`OBSERVERS`; :mod:`.filter` steps it; :class:`Estimator` and
 a file; :mod:`.tuning` fits the process noise; :mod:`.observability` and :mod:`.resolution`
 (lumped estimates carried to every link) complete it.
 
-=============  ===========================================================================
-name           what
-=============  ===========================================================================
-``kalman``     steady-state discrete Kalman filter (Riccati) in scaled coordinates; the
-               default. Missing samples: the subset update from the steady prior, and a
-               design without a sensor missing for long (:mod:`.availability`)
-``kalman-tv``  time-varying Kalman filter (covariance propagated every step, ``O(N**3)``);
-               chosen automatically when whole rows of a record are absent
-``luenberger`` the paper's observer: gain by pole placement, for small (lumped) models;
-               refuses, with the reason, when placement is ill-conditioned
-=============  ===========================================================================
+===============  ===========================================================================
+name             what
+===============  ===========================================================================
+``kalman``       steady-state discrete Kalman filter (Riccati) in scaled coordinates; the
+                 default. Missing samples: the subset update from the steady prior, and a
+                 design without a sensor missing for long (:mod:`.availability`)
+``kalman-tv``    time-varying Kalman filter (covariance propagated every step, ``O(N**3)``);
+                 chosen automatically when whole rows of a record are absent
+``luenberger``   the paper's observer: gain by pole placement, for small (lumped) models;
+                 refuses, with the reason, when placement is ill-conditioned
+``interpolate``  no model: the steady profile plus straight-line interpolation of the
+                 readings' deviation between neighbouring sensors (:mod:`.baseline`), the
+                 baseline every observer must beat
+===============  ===========================================================================
 """
+from .baseline import BASELINES, BaselineResult, interpolate_estimate
 from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, EstimateSample, Estimator, estimate
 from .faults import FaultMonitor, FaultSettings
 from .gains import Gain, ObserverError
 from .pbh import ObservabilityReport, observability, q_min
-from .pipeline import AUTO_MODAL_STATES, design_for_data, estimate_from_data
+from .pipeline import AUTO_MODAL_STATES, ESTIMATORS, design_for_data, estimate_from_data
 from .resolution import to_full_resolution
 from .streaming import estimate_blocks, estimate_to_file
 from .system import ObserverNoise, ObserverSystem
 from .tuning import NoiseTuning, tune_force_noise
 
-__all__ = ["AUTO_MODAL_STATES", "EstimateResult", "EstimateSample", "Estimator",
-           "FaultMonitor", "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS",
-           "ObservabilityReport", "ObserverDesign", "ObserverError", "ObserverNoise",
-           "ObserverSystem", "design_for_data", "design_observer", "estimate",
-           "estimate_blocks", "estimate_from_data", "estimate_to_file", "observability",
-           "q_min", "to_full_resolution", "tune_force_noise"]
+__all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "ESTIMATORS",
+           "EstimateResult", "EstimateSample", "Estimator", "FaultMonitor",
+           "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS", "ObservabilityReport",
+           "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
+           "design_for_data", "design_observer", "estimate", "estimate_blocks",
+           "estimate_from_data", "estimate_to_file", "interpolate_estimate",
+           "observability", "q_min", "to_full_resolution", "tune_force_noise"]

@@ -20,13 +20,18 @@ import numpy as np
 from ..errors import DataError
 from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel
-from .design import ObserverDesign, design_observer
+from .baseline import BASELINES, BaselineResult
+from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, estimate
 from .faults import FaultSettings
 from .modal import default_modes
 from .tuning import NoiseTuning, tune_force_noise
 
-__all__ = ["AUTO_MODAL_STATES", "design_for_data", "estimate_from_data", "record_layout"]
+__all__ = ["AUTO_MODAL_STATES", "ESTIMATORS", "design_for_data", "estimate_from_data",
+           "record_layout"]
+
+#: Every estimator by name: the observers, then the model-free baselines.
+ESTIMATORS: tuple[str, ...] = (*OBSERVERS, *BASELINES)
 
 #: Above this many nodal states, :func:`estimate_from_data` uses the large-scale modal observer.
 AUTO_MODAL_STATES = 1000
@@ -61,7 +66,7 @@ def record_layout(model: ChainModel, data: SensorData, *, sensors=None) -> Senso
 def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
                        method: str = "kalman", noise=None, faults: FaultSettings | None = None,
                        progress: bool = False, modes: int | str | None = "auto",
-                       tune_noise: bool = False, say=None) -> EstimateResult:
+                       tune_noise: bool = False, say=None) -> EstimateResult | BaselineResult:
     """Design an observer for the data's sensors and run it.
 
     Parameters
@@ -74,7 +79,10 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
     sensors : SensorSpec or SensorLayout, optional
         The sensors' noise levels; default: the model's configuration (``cfg.sensors``).
     method : str
-        A key of :data:`chaintension.observe.OBSERVERS`. ``kalman`` is replaced by
+        A key of :data:`ESTIMATORS`: an observer of :data:`chaintension.observe.OBSERVERS`
+        or a baseline of :data:`chaintension.observe.baseline.BASELINES` (``interpolate``:
+        the steady profile plus interpolation between the sensors; ``noise``, ``faults``,
+        ``modes`` and ``tune_noise`` do not apply to it). ``kalman`` is replaced by
         ``kalman-tv`` when whole rows are absent (a gap in the time stamps: the steady
         filter would predict across it with the steady covariance).
     noise : ObserverNoise, optional
@@ -95,7 +103,13 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
 
     Returns
     -------
-    EstimateResult
+    EstimateResult or BaselineResult
+        The same result layout (``.tension``, ``.tension_std``, ``.to_xarray()``).
+
+    Raises
+    ------
+    ObserverError
+        On an unknown method.
 
     Examples
     --------
@@ -109,6 +123,8 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
     >>> est.tension.shape
     (201, 146)
     """
+    if method in BASELINES:
+        return BASELINES[method](model, data, record_layout(model, data, sensors=sensors))
     design, tuning = design_for_data(model, data, sensors=sensors, method=method, noise=noise,
                                      modes=modes, tune_noise=tune_noise, say=say)
     res = estimate(design, data, faults=faults, progress=progress)

@@ -7,9 +7,18 @@ paper's dimension-minimized study (:mod:`.paper`) and :func:`write_report` its r
 """
 
 from .bench import run_bench, scaling
-from .evaluate import STEADY_WINDOW, ErrorSummary, rms_error
+from .evaluate import (
+    STEADY_WINDOW,
+    BaselineComparison,
+    ErrorSummary,
+    baseline_estimate,
+    compare_to_baseline,
+    rms_error,
+    run_windows,
+)
 from .paper import StudyResult, StudySettings, run_study
 from .report import write_report
 
-__all__ = ["STEADY_WINDOW", "ErrorSummary", "StudyResult", "StudySettings", "rms_error",
-           "run_bench", "run_study", "scaling", "write_report"]
+__all__ = ["STEADY_WINDOW", "BaselineComparison", "ErrorSummary", "StudyResult",
+           "StudySettings", "baseline_estimate", "compare_to_baseline", "rms_error",
+           "run_bench", "run_study", "run_windows", "scaling", "write_report"]

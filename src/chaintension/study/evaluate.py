@@ -3,6 +3,15 @@
 ``RMS_j = sqrt(mean_t (T_hat_j - T_j)**2)`` over a time window (MODEL.md section 8; the
 paper's steady window is 1 s to 4.1 s), with the truth taken at the estimate's contact
 points (full-model numbering) and interpolated to its times.
+
+Windows: :func:`run_windows` splits a record into the start-up (until the configured drive
+ramp ends) and steady running (after it), from the configuration an estimate carries, so
+that a conveyor with a long soft start is not judged inside it.
+
+Whether the model adds information: :func:`compare_to_baseline` judges an estimate beside
+the model-free baseline (:mod:`chaintension.observe.baseline`) on the same window: both
+RMS, the skill ``1 - RMS / RMS_baseline`` (> 0: the model helps) and the contact points
+where the baseline is better.
 """
 
 from __future__ import annotations
@@ -12,9 +21,14 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
+from ..config import config_from_toml
 from ..errors import DataError
+from ..io.sensors import SensorData
+from ..model.chain import build_model
+from ..observe.pipeline import estimate_from_data
 
-__all__ = ["ErrorSummary", "rms_error", "STEADY_WINDOW"]
+__all__ = ["BaselineComparison", "ErrorSummary", "STEADY_WINDOW", "baseline_estimate",
+           "compare_to_baseline", "rms_error", "run_windows"]
 
 #: The paper's steady window, s.
 STEADY_WINDOW = (1.0, 4.1)
@@ -102,3 +116,98 @@ def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
     return ErrorSummary(contact_point=pts, rms=rms, rms_overall=float(np.sqrt((err**2).mean())),
                         max_rms=float(rms.max()), max_error=float(np.abs(err).max()),
                         mean_tension=float(act.mean()), coverage_2sigma=cover)
+
+
+def run_windows(result: xr.Dataset) -> dict[str, tuple[float, float]]:
+    """The start-up and steady-running windows of a result, s, from its configuration.
+
+    Start-up runs from the first sample to the end of the configured drive ramp
+    (``drive.ramp_time`` of the configuration in ``result.attrs["config"]``, the time at
+    which the drives reach their set speed); steady running from there to the last sample.
+    A result without a configuration gets the paper's :data:`STEADY_WINDOW` (clipped to
+    the record) as its steady window.
+
+    Returns
+    -------
+    dict
+        ``{"start-up": (t0, t_ramp), "steady": (t_ramp, t_end)}``; a window the record does
+        not cover is left out.
+    """
+    t = result["time"].values
+    t0, t1 = float(t[0]), float(t[-1])
+    text = result.attrs.get("config")
+    if not text:
+        a, b = max(STEADY_WINDOW[0], t0), min(STEADY_WINDOW[1], t1)
+        return {"steady": (a, b)} if b > a else {}
+    ramp = float(config_from_toml(text, source="the result's config").drive.ramp_time)
+    out = {}
+    if ramp > t0:
+        out["start-up"] = (t0, min(ramp, t1))
+    if t1 > max(ramp, t0):
+        out["steady"] = (max(ramp, t0), t1)
+    return out
+
+
+def baseline_estimate(estimate: xr.Dataset, data: SensorData) -> xr.Dataset:
+    """The interpolation baseline (:mod:`chaintension.observe.baseline`) of a record, at
+    full link resolution, for the conveyor in an estimate's configuration.
+
+    Raises
+    ------
+    DataError
+        If the estimate carries no configuration.
+    """
+    text = estimate.attrs.get("config")
+    if not text:
+        raise DataError("the estimate carries no conveyor configuration: give the baseline "
+                        "as an estimate file (estimate --observer interpolate)")
+    cfg = config_from_toml(text, source="the estimate's config")
+    return estimate_from_data(build_model(cfg), data, sensors=cfg.sensors,
+                              method="interpolate").to_xarray()
+
+
+@dataclass(frozen=True)
+class BaselineComparison:
+    """An estimate judged beside the model-free baseline on the same window.
+
+    Attributes
+    ----------
+    estimate, baseline : ErrorSummary
+    baseline_wins : ndarray of int
+        Contact points where the baseline's RMS is lower than the estimate's.
+    """
+
+    estimate: ErrorSummary
+    baseline: ErrorSummary
+    baseline_wins: np.ndarray
+
+    @property
+    def skill(self) -> float:
+        """``1 - RMS / RMS_baseline``: > 0 where the model adds information, 1 at no error."""
+        return 1.0 - self.estimate.rms_overall / self.baseline.rms_overall
+
+    def as_dict(self) -> dict:
+        return {"baseline_rms_N": self.baseline.rms_overall,
+                "baseline_rms_relative": self.baseline.rms_relative,
+                "baseline_max_rms_N": self.baseline.max_rms,
+                "skill": self.skill, "baseline_wins": int(self.baseline_wins.size),
+                "baseline_wins_points": [int(p) for p in self.baseline_wins]}
+
+
+def compare_to_baseline(estimate: xr.Dataset, baseline: xr.Dataset, truth: xr.Dataset, *,
+                        window: tuple[float, float] = STEADY_WINDOW) -> BaselineComparison:
+    """Judge ``estimate`` and ``baseline`` against ``truth`` on ``window`` (s).
+
+    Raises
+    ------
+    DataError
+        If the two estimates are not at the same contact points (or as :func:`rms_error`).
+    """
+    pe = estimate["contact_point"].values.astype(int)
+    pb = baseline["contact_point"].values.astype(int)
+    if not np.array_equal(pe, pb):
+        raise DataError(f"the baseline has {pb.size} contact points, the estimate {pe.size}: "
+                        "estimate both at full link resolution")
+    e = rms_error(estimate, truth, window=window)
+    b = rms_error(baseline, truth, window=window)
+    return BaselineComparison(estimate=e, baseline=b, baseline_wins=pe[b.rms < e.rms])
