@@ -63,27 +63,37 @@ def test_coal_profile_changes_carrying_masses_only():
 
 
 # ------------------------------------------------------------------ lumping
-@pytest.mark.parametrize("I0", [2, 3, 4, 6, 8, 9])
+@pytest.mark.parametrize("I0", [2, 3, 4, 5, 6, 7, 8, 9, 10, 71, 72])
 def test_lumping_keeps_mass_resistance_and_series_compliance(paper, I0):
+    """Any I0 (the last group of a strand takes the remainder of Ns = 72): masses,
+    resistances and the loop's series compliance exact; each reduced spring has the
+    compliance of the springs between the two centres it joins, ``(a + b) / 2`` springs for
+    neighbours of ``a`` and ``b`` links (a sprocket counts as one)."""
     full, red = paper.table, paper.lumped(I0).table
-    assert red.n == 2 + 2 * 72 // I0
+    g = -(-72 // I0)
+    assert red.n == 2 + 2 * g
     assert red.mass.sum() == pytest.approx(full.mass.sum(), rel=1e-12)
     assert red.resistance.sum() == pytest.approx(full.resistance.sum(), rel=1e-12)
     assert (1 / red.stiffness).sum() == pytest.approx((1 / full.stiffness).sum(), rel=1e-12)
     k = full.stiffness[0]
-    inner = red.stiffness[1:red.links_per_strand]
-    np.testing.assert_allclose(inner, k / I0, rtol=1e-12)
-    assert red.stiffness[0] == pytest.approx(2 * k / (I0 + 1), rel=1e-12)
+    strand = [I0] * (g - 1) + [72 - (g - 1) * I0]
+    sizes = np.array([1, *strand, 1, *strand])
+    np.testing.assert_allclose(red.stiffness, k / ((sizes + np.roll(sizes, -1)) / 2),
+                               rtol=1e-12)
+    if 72 % I0 == 0:
+        np.testing.assert_allclose(red.stiffness[1:red.links_per_strand], k / I0, rtol=1e-12)
+        assert red.stiffness[0] == pytest.approx(2 * k / (I0 + 1), rel=1e-12)
     np.testing.assert_allclose(red.damping / red.stiffness, full.damping[0] / k, rtol=1e-12)
     np.testing.assert_array_equal(red.contact_origin[:red.links_per_strand + 1],
-                                  np.arange(0, 73, I0))
+                                  [*range(0, 72, I0), 72])
     np.testing.assert_allclose(red.contact_position, full.contact_position[red.contact_origin])
+    np.testing.assert_array_equal(np.bincount(red.element_group), sizes)
 
 
 def test_lumping_identity_and_errors(paper):
     assert paper.lumped(1) is paper
-    with pytest.raises(ModelError, match="I0 = 5 does not divide Ns = 72"):
-        paper.lumped(5)
+    with pytest.raises(ModelError, match="I0 = 73 is more than the Ns = 72 links"):
+        paper.lumped(73)
     with pytest.raises(ModelError, match="I0 = 0"):
         paper.lumped(0)
     with pytest.raises(ModelError, match="already lumped"):

@@ -121,8 +121,8 @@ def test_study_settings_validation(full):
         StudySettings(methods=("bogus",))
     with pytest.raises(SimulationError, match="ends after"):
         StudySettings(duration=2.0)
-    with pytest.raises(Exception, match="I0 = 5 does not divide"):
-        run_study(full, StudySettings(I0s=(5,)))
+    with pytest.raises(Exception, match="I0 = 73 is more than the Ns = 72 links"):
+        run_study(full, StudySettings(I0s=(73,)))
 
 
 def test_reproduce_cli_unknown_truth_is_a_clear_error(capsys, tmp_path):

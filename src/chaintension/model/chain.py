@@ -127,8 +127,10 @@ class ChainModel:
     def lumped(self, I0: int) -> ChainModel:
         """The model with ``I0`` adjacent links of each strand merged (MODEL.md §8).
 
-        Returns ``self`` when ``I0 == 1``. Raises :class:`~chaintension.errors.ModelError`
-        when ``I0`` does not divide ``Ns``. See :func:`chaintension.model.elements.lump`.
+        Returns ``self`` when ``I0 == 1``; the last element of each strand takes the
+        remainder when ``I0`` does not divide ``Ns``. Raises
+        :class:`~chaintension.errors.ModelError` when ``I0 > Ns``. See
+        :func:`chaintension.model.elements.lump`.
         """
         table = lump(self.table, I0)
         return self if table is self.table else ChainModel(table=table, drive=self.drive,

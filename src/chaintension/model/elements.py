@@ -13,7 +13,8 @@ Ns + 2 ... 2 Ns + 1   carrying (upper) strand links, tail -> head
 
 Contact point ``i`` is the Kelvin link between element ``i`` and ``(i + 1) mod n``.
 
-Lumping (:func:`lump`) merges ``I0`` adjacent links of each strand into one element.
+Lumping (:func:`lump`) merges ``I0`` adjacent links of each strand into one element (the
+last element of a strand takes the remainder when ``I0`` does not divide ``Ns``).
 MODEL.md section 8 gives every reduced spring ``k / I0``; that is right between two merged
 groups (``I0`` springs from centre to centre) but not next to a sprocket, which stays a
 single element: from the sprocket to the centre of the first group there are
@@ -253,24 +254,30 @@ def lump(table: ElementTable, I0: int) -> ElementTable:
     why this departs from MODEL.md's ``k / I0`` next to the sprockets); damping follows
     with the compliance-weighted damping time, exact for ``c = beta k``. The reduced
     contact point ``j`` stands at original contact ``contact_origin[j]``: every ``I0``-th
-    original one.
+    original one, and each strand's end.
+
+    Any ``I0 <= Ns`` works: each strand is cut into ``g = ceil(Ns / I0)`` groups of ``I0``
+    consecutive links in the direction of travel, the last group of the strand taking the
+    remainder ``Ns - (g - 1) I0`` (fewer links, so a lighter, stiffer element). Masses,
+    resistances and the series compliance stay exact whatever the group sizes, since
+    they are sums over the merged links.
 
     Parameters
     ----------
     table : ElementTable
         A full (unlumped) table.
     I0 : int
-        Links per reduced element; must divide ``Ns``.
+        Links per reduced element, ``1 <= I0 <= Ns``.
 
     Returns
     -------
     ElementTable
-        ``N' = 2 + 2 Ns / I0`` elements; ``table`` itself when ``I0 == 1``.
+        ``N' = 2 + 2 ceil(Ns / I0)`` elements; ``table`` itself when ``I0 == 1``.
 
     Raises
     ------
     ModelError
-        If ``I0 < 1``, ``I0`` does not divide ``Ns``, or ``table`` is already lumped.
+        If ``I0 < 1``, ``I0 > Ns``, or ``table`` is already lumped.
     """
     if isinstance(I0, bool) or not isinstance(I0, (int, np.integer)) or I0 < 1:
         raise ModelError(f"I0 = {I0!r}: expected an integer >= 1")
@@ -281,13 +288,12 @@ def lump(table: ElementTable, I0: int) -> ElementTable:
         raise ModelError(f"lump: the table is already lumped (I0 = {table.I0}); "
                          "lump the full model")
     ns = table.links_per_strand
-    if ns % I0:
-        divisors = [d for d in range(1, ns + 1) if ns % d == 0]
-        raise ModelError(f"I0 = {I0} does not divide Ns = {ns} links per strand; "
-                         f"expected one of {divisors}")
+    if I0 > ns:
+        raise ModelError(f"I0 = {I0} is more than the Ns = {ns} links of a strand; "
+                         f"expected 1 .. {ns}")
     n = table.n
     tail = table.tail_index
-    g = ns // I0
+    g = -(-ns // I0)  # groups per strand; the last one takes the remainder
     # element -> group map: head 0, return groups 1..g, tail g+1, carrying g+2..2g+1
     group = np.empty(n, dtype=int)
     group[0] = 0
