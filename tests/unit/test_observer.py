@@ -9,6 +9,7 @@ import pytest
 import scipy.signal as signal
 
 from chaintension.config import load_preset
+from chaintension.errors import ModelError
 from chaintension.io.sensors import SensorData, SensorLayout, equal_interval_points
 from chaintension.model.chain import build_model
 from chaintension.model.statespace import state_space
@@ -202,8 +203,12 @@ def test_observer_registry_and_errors(small):
     with pytest.raises(ObserverError, match="unknown observer 'bogus'"):
         design_observer(small, layout, method="bogus")
     full = build_model(load_preset("paper"))
-    with pytest.raises(Exception, match="not a contact point of the observer model"):
-        design_observer(small, _layout(full, 5))
+    # a sensor inside a merged element measures that element's link (the nearest kept one)
+    anywhere = SensorLayout(points=(3, 5, 77, 140, 145), rate=1000.0)
+    np.testing.assert_array_equal(sensor_rows(small, anywhere), [0, 1, 9, 16, 17])
+    assert design_observer(small, _layout(full, 5)).system.n_outputs == 7
+    with pytest.raises(ModelError, match=r"contact point 146 is outside the loop \(0\.\.145\)"):
+        sensor_rows(small, SensorLayout(points=(146,), rate=1000.0))
     with pytest.raises(ValueError, match="ObserverNoise.force"):
         ObserverNoise(force=-1.0)
     # the state-space pieces agree with the system's measurement rows

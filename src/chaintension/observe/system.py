@@ -79,22 +79,28 @@ class ObserverNoise:
 def sensor_rows(model: ChainModel, layout: SensorLayout) -> np.ndarray:
     """The observer model's contact index of every tension sensor (full-model numbering).
 
+    A lumped model keeps every ``I0``-th original contact point and both ends of each
+    strand. A sensor at a point it does not keep sits inside a merged element; it is
+    mapped to the nearest kept contact point along its strand (at most ``I0 / 2`` links
+    away; both strand ends are kept, so the nearest is on the same strand), whose tension
+    the element's model carries. What that leaves out is the tension's change over those
+    links: the steady slope (the trough resistance of at most ``I0 / 2`` links) and the
+    part of the ripple that differs between neighbouring links.
+
     Raises
     ------
     ModelError
-        If a sensor is not at one of the model's contact points (a lumped model keeps every
-        ``I0``-th original contact point only).
+        If a sensor lies outside the loop.
     """
-    origin = model.table.contact_origin
-    where = {int(p): j for j, p in enumerate(origin)}
+    origin = np.asarray(model.table.contact_origin, dtype=int)
+    n_full = int(model.table.element_group.size)
     rows = []
     for p in layout.points:
-        if p not in where:
-            raise ModelError(
-                f"tension sensor at contact point {p} is not a contact point of the observer "
-                f"model (I0 = {model.table.I0} keeps points {list(origin[:4])}...); place "
-                "sensors at retained points")
-        rows.append(where[p])
+        p = int(p)
+        if not 0 <= p < n_full:
+            raise ModelError(f"tension sensor at contact point {p} is outside the loop "
+                             f"(0..{n_full - 1})")
+        rows.append(int(np.argmin(np.abs(origin - p))))
     return np.array(rows, dtype=int)
 
 
@@ -191,7 +197,8 @@ def observer_system(model: ChainModel, layout: SensorLayout, *,
     Parameters
     ----------
     model : ChainModel
-        The observer's model; may be lumped (sensors must sit at retained points).
+        The observer's model; may be lumped (a sensor at a point it does not keep is
+        mapped to the nearest kept one, :func:`sensor_rows`).
     layout : SensorLayout
         Tension sensor points (full-model numbering), sample rate and noise levels.
     noise : ObserverNoise, optional
@@ -203,8 +210,8 @@ def observer_system(model: ChainModel, layout: SensorLayout, *,
     Raises
     ------
     ModelError
-        If a sensor is not a contact point of the model, or the model is too large for the
-        dense path (``2 n + 2 > DENSE_OBSERVER_LIMIT``).
+        If a sensor is outside the loop, or the model is too large for the dense path
+        (``2 n + 2 > DENSE_OBSERVER_LIMIT``).
     """
     noise = noise or ObserverNoise()
     t = model.table
