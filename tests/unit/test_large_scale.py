@@ -108,3 +108,29 @@ def test_bench_reports_the_contract_keys_and_the_baseline_ratio():
     assert base["n_states"] == 294 and base["modes"] is None
     assert base["rms_ratio_ours_over_dense"] < 1.10
     assert "EXTRAPOLATED" in out["dense_extrapolated"]["label"]
+
+
+@pytest.mark.parametrize("I0", [2, 3, 4, 5, 6, 7, 10, 30])
+def test_automatic_reduced_observer_never_has_more_states_than_the_full_one(I0):
+    """A 200 m face (Ns = 1370): the full model is observed modally; a lumped one at any
+    I0 gets no more states (it was 774 at I0 = 5, 922 nodal at I0 = 6)."""
+    import dataclasses
+
+    from chaintension.observe import AUTO_MODAL_STATES, auto_modes
+
+    cfg = load_preset("face-300")
+    cfg = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor, centre_distance=1370 * 0.152))
+    full = build_model(cfg)
+    assert full.table.links_per_strand == 1370
+    r_full = auto_modes(full, 1000.0)
+    assert r_full is not None and 2 * full.n + 2 > AUTO_MODAL_STATES
+    red = full.lumped(I0)
+    r = auto_modes(red, 1000.0)
+    states = 2 * red.n + 2 if r is None else 2 * r + 4
+    assert states <= 2 * r_full + 4
+
+
+def test_automatic_choice_on_short_loops_stays_nodal(paper):
+    from chaintension.observe import auto_modes
+
+    assert [auto_modes(paper.lumped(i), 1000.0) for i in (1, 4, 9)] == [None, None, None]

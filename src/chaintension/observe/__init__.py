@@ -30,7 +30,13 @@ from .estimator import EstimateResult, EstimateSample, Estimator, estimate
 from .faults import FaultMonitor, FaultSettings
 from .gains import Gain, ObserverError
 from .pbh import ObservabilityReport, observability, q_min
-from .pipeline import AUTO_MODAL_STATES, ESTIMATORS, design_for_data, estimate_from_data
+from .pipeline import (
+    AUTO_MODAL_STATES,
+    ESTIMATORS,
+    auto_modes,
+    design_for_data,
+    estimate_from_data,
+)
 from .resolution import to_full_resolution
 from .streaming import estimate_blocks, estimate_to_file
 from .system import ObserverNoise, ObserverSystem
@@ -40,6 +46,6 @@ __all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "ESTIMATORS",
            "EstimateResult", "EstimateSample", "Estimator", "FaultMonitor",
            "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS", "ObservabilityReport",
            "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
-           "design_for_data", "design_observer", "estimate", "estimate_blocks",
+           "auto_modes", "design_for_data", "design_observer", "estimate", "estimate_blocks",
            "estimate_from_data", "estimate_to_file", "interpolate_estimate",
            "observability", "q_min", "to_full_resolution", "tune_force_noise"]

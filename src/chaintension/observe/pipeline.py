@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import DataError
 from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel
+from ..model.elements import element_table
 from .baseline import BASELINES, BaselineResult
 from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, estimate
@@ -27,14 +28,59 @@ from .faults import FaultSettings
 from .modal import default_modes
 from .tuning import NoiseTuning, tune_force_noise
 
-__all__ = ["AUTO_MODAL_STATES", "ESTIMATORS", "design_for_data", "estimate_from_data",
-           "record_layout"]
+__all__ = ["AUTO_MODAL_STATES", "ESTIMATORS", "auto_modes", "design_for_data",
+           "estimate_from_data", "record_layout"]
 
 #: Every estimator by name: the observers, then the model-free baselines.
 ESTIMATORS: tuple[str, ...] = (*OBSERVERS, *BASELINES)
 
-#: Above this many nodal states, :func:`estimate_from_data` uses the large-scale modal observer.
+#: Above this many nodal states, :func:`estimate_from_data` uses the large-scale modal observer
+#: (:func:`auto_modes` says how many modes, and when a lumped model's nodal observer, though
+#: under this size, would cost more than the full model's modal one).
 AUTO_MODAL_STATES = 1000
+
+
+def _modal_states(modes: int) -> int:
+    return 2 * modes + 4
+
+
+def auto_modes(model: ChainModel, rate: float) -> int | None:
+    """The observer ``modes="auto"`` designs: ``None`` (nodal) or the modes kept.
+
+    The full model (``I0 = 1``) is observed nodally up to :data:`AUTO_MODAL_STATES`
+    states (``2 n + 2``) and modally beyond, keeping the modes below a tenth of the sample
+    rate (the wave content the record carries,
+    :func:`chaintension.observe.modal.default_modes` with its long-loop rule).
+
+    A reduced observer never costs more than the full one: a lumped model (``I0 > 1``)
+    of a conveyor whose full model is observed modally with ``r`` modes (``2 r + 4``
+    states) is observed nodally only when that has no more states than ``2 r + 4``, and
+    otherwise modally with at most ``r`` modes. (Before, a lumped model just past
+    :data:`AUTO_MODAL_STATES` kept 70 % of its modes, the short-loop rule: 774 states at
+    ``I0 = 5`` on a 200 m face against about 100 at ``I0 = 1``; one just under it got a dense
+    nodal filter of up to 1000 states.)
+
+    Parameters
+    ----------
+    model : ChainModel
+    rate : float, Hz
+        The record's sample rate.
+
+    Returns
+    -------
+    int or None
+    """
+    nodal = 2 * model.n + 2
+    cap = None  # the states of the full model's own automatic observer
+    if model.table.I0 != 1 and model.config is not None:
+        full = ChainModel(table=element_table(model.config), drive=model.drive,
+                          config=model.config)
+        if 2 * full.n + 2 > AUTO_MODAL_STATES:
+            cap = default_modes(full, rate, small=0)
+    if nodal <= AUTO_MODAL_STATES and (cap is None or nodal <= _modal_states(cap)):
+        return None
+    modes = default_modes(model, rate, small=0)
+    return modes if cap is None else min(modes, cap)
 
 
 def record_layout(model: ChainModel, data: SensorData, *, sensors=None) -> SensorLayout:
@@ -92,8 +138,8 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
         A progress bar over the record.
     modes : int, "auto" or None
         Kept modes of a modal (large-scale) observer; ``None``: the nodal model as given;
-        ``"auto"``: nodal up to :data:`AUTO_MODAL_STATES` states, modal beyond
-        (:func:`chaintension.observe.modal.default_modes`).
+        ``"auto"``: nodal up to :data:`AUTO_MODAL_STATES` states, modal beyond, and never
+        more states for a lumped model than for the full one (:func:`auto_modes`).
     tune_noise : bool
         First fit the force-noise intensity to the record
         (:func:`chaintension.observe.tuning.tune_force_noise`); the result's ``tuning``
@@ -149,9 +195,7 @@ def design_for_data(model: ChainModel, data: SensorData, *, sensors=None,
     if method == "kalman" and absent_rows:
         method = "kalman-tv"
     if modes == "auto":
-        # the dense nodal observer up to AUTO_MODAL_STATES states, the modal one beyond
-        modes = None if 2 * model.n + 2 <= AUTO_MODAL_STATES else default_modes(
-            model, layout.rate)
+        modes = auto_modes(model, layout.rate)
     tuning = None
     if tune_noise:
         tuning = tune_force_noise(model, layout, data, noise=noise, modes=modes, progress=say)
