@@ -11,7 +11,10 @@ sensors sit at retained points), and runs two reduced observers of equal order p
 
 Errors are judged at every original contact point (lumped estimates are interpolated on
 the steady slope, :mod:`chaintension.observe.resolution`) and at the retained ones, over the steady
-window.
+window. Beside each observer the table gives the model-free baseline on the same sensors
+(the full model's steady profile plus interpolation between the sensors,
+:mod:`chaintension.observe.baseline`): its RMS, the observer's skill
+``1 - RMS / RMS_baseline`` and the number of contact points where the baseline is better.
 """
 
 from __future__ import annotations
@@ -28,19 +31,21 @@ from ..errors import SimulationError
 from ..io.sensors import equal_interval_layout, synthesize
 from ..model.chain import ChainModel
 from ..observe import ObserverNoise, design_observer
+from ..observe.baseline import interpolate_estimate
 from ..observe.estimator import estimate
 from ..observe.pbh import q_min as find_q_min
 from ..observe.resolution import to_full_resolution
 from ..simulation.plants import PLANTS
 from ..simulation.run import simulate
-from .evaluate import STEADY_WINDOW, rms_error
+from .evaluate import STEADY_WINDOW, compare_to_baseline, rms_error
 
 __all__ = ["StudySettings", "StudyResult", "run_study", "METHODS", "TABLE_COLUMNS"]
 
 #: Reductions compared at each order.
 METHODS = ("lumped", "modal")
 
-TABLE_COLUMNS = ["I0", "N_prime", "M0", "q", "method", "rms_N", "rms_relative", "max_error_N",
+TABLE_COLUMNS = ["I0", "N_prime", "M0", "q", "method", "rms_N", "rms_relative",
+                 "baseline_rms_N", "skill", "baseline_wins", "max_error_N",
                  "design_s", "run_s_per_sim_s", "q_min", "n_states", "rms_retained_N",
                  "coverage_2sigma", "faults_flagged"]
 
@@ -153,6 +158,7 @@ def run_study(full: ChainModel, settings: StudySettings | None = None, *,
         q = max(settings.q, qmin or settings.q)
         layout = equal_interval_layout(red, q, cfg.sensors)
         data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed))
+        base = interpolate_estimate(full, data, layout).to_xarray()
         for method in settings.methods:
             say(f"I0 = {i0}: {method} observer, N' = {red.n}, q = {q} ...")
             if method == "lumped":
@@ -162,12 +168,15 @@ def run_study(full: ChainModel, settings: StudySettings | None = None, *,
             res = estimate(design, data)
             ds = res.to_xarray()
             full_ds = to_full_resolution(ds, full)
-            err = rms_error(full_ds, truth, window=settings.window)
+            cmp = compare_to_baseline(full_ds, base, truth, window=settings.window)
+            err = cmp.estimate
             err_ret = rms_error(full_ds.sel(contact_point=list(red.table.contact_origin)),
                                 truth, window=settings.window)
             estimates[(i0, method)] = full_ds
             rows.append({"I0": i0, "N_prime": red.n, "M0": 2 * red.n, "q": q, "method": method,
                          "rms_N": err.rms_overall, "rms_relative": err.rms_relative,
+                         "baseline_rms_N": cmp.baseline.rms_overall, "skill": cmp.skill,
+                         "baseline_wins": int(cmp.baseline_wins.size),
                          "max_error_N": err.max_error, "design_s": design.design_s,
                          "run_s_per_sim_s": res.run_s / span, "q_min": qmin,
                          "n_states": design.system.n_states,
