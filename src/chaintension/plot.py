@@ -11,9 +11,11 @@ from collections.abc import Sequence
 import numpy as np
 import xarray as xr
 
+from .simulation.run import PAPER_STEADY_WINDOW, run_windows
+
 __all__ = ["default_points", "plot_tension_surface", "plot_tension_trajectories",
            "plot_drives", "plot_rms_along_loop", "simulation_figure", "estimate_figure",
-           "plot_loop"]
+           "plot_loop", "steady_window"]
 
 
 def default_points(ds: xr.Dataset, count: int = 4) -> list[int]:
@@ -142,18 +144,36 @@ def _truth_on(ds: xr.Dataset, truth: xr.Dataset) -> xr.DataArray:
     return tt.interp(time=ds["time"].values)
 
 
+def steady_window(ds: xr.Dataset) -> tuple[float, float]:
+    """The window a figure judges an estimate on by default: steady running after the
+    configured ramp (:func:`chaintension.simulation.run.run_windows`), else the paper's."""
+    return run_windows(ds).get("steady", PAPER_STEADY_WINDOW)
+
+
+def _rms_on(ds: xr.Dataset, truth: xr.Dataset, window) -> np.ndarray:
+    sel = (ds["time"] >= window[0]) & (ds["time"] <= window[1])
+    est = ds["tension"].where(sel, drop=True)
+    act = _truth_on(ds, truth).where(sel, drop=True)
+    return np.sqrt(((est.values - act.values) ** 2).mean(axis=0))
+
+
 def plot_rms_along_loop(ds: xr.Dataset, truth: xr.Dataset, ax=None, *,
-                        window: tuple[float, float] = (1.0, 4.1)):
-    """RMS estimation error (kN) against position along the loop over a time window."""
+                        window: tuple[float, float] | None = None,
+                        baseline: xr.Dataset | None = None):
+    """RMS estimation error (kN) against position along the loop over a time window
+    (default :func:`steady_window`), with a baseline estimate's RMS when given."""
     import matplotlib.pyplot as plt
 
     if ax is None:
         ax = plt.figure(figsize=(7, 3)).add_subplot()
+    window = steady_window(ds) if window is None else window
     sel = (ds["time"] >= window[0]) & (ds["time"] <= window[1])
-    est = ds["tension"].where(sel, drop=True)
-    act = _truth_on(ds, truth).where(sel, drop=True)
-    rms = np.sqrt(((est.values - act.values) ** 2).mean(axis=0)) / 1e3
-    ax.plot(ds["position"].values, rms, lw=1, label="RMS error")
+    rms = _rms_on(ds, truth, window) / 1e3
+    ax.plot(ds["position"].values, rms, lw=1,
+            label=f"RMS error ({ds.attrs.get('observer', 'estimate')})")
+    if baseline is not None:
+        ax.plot(baseline["position"].values, _rms_on(baseline, truth, window) / 1e3, lw=1,
+                color="C3", label=f"RMS error ({baseline.attrs.get('observer', 'baseline')})")
     if "tension_std" in ds:
         ax.plot(ds["position"].values, ds["tension_std"].where(sel, drop=True).mean("time") / 1e3,
                 lw=1, ls="--", label="mean 1 sigma")
@@ -169,9 +189,12 @@ def plot_rms_along_loop(ds: xr.Dataset, truth: xr.Dataset, ax=None, *,
 
 
 def estimate_figure(ds: xr.Dataset, truth: xr.Dataset | None = None,
-                    points: Sequence[int] | None = None):
+                    points: Sequence[int] | None = None, *,
+                    window: tuple[float, float] | None = None,
+                    baseline: xr.Dataset | None = None):
     """Estimated against actual tension at a few points with the +-2 sigma band (the
-    paper's Figure 14), and the RMS error along the loop when ``truth`` is given."""
+    paper's Figure 14), and the RMS error along the loop over ``window`` (default
+    :func:`steady_window`) when ``truth`` is given, beside ``baseline``'s if given."""
     import matplotlib.pyplot as plt
 
     rows = 2 if truth is not None else 1
@@ -183,7 +206,7 @@ def estimate_figure(ds: xr.Dataset, truth: xr.Dataset | None = None,
     plot_tension_trajectories(ds, points, axes[0, 0], truth=truth, band="tension_std")
     axes[0, 0].set_title("estimated (solid, +-2 sigma band) and actual (dashed) tension")
     if truth is not None:
-        plot_rms_along_loop(ds, truth, axes[1, 0])
+        plot_rms_along_loop(ds, truth, axes[1, 0], window=window, baseline=baseline)
     obs = ds.attrs.get("observer", "")
     fig.suptitle(f"chaintension estimate ({obs}, I0 = {ds.attrs.get('I0', 1)})")
     return fig

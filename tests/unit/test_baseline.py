@@ -200,3 +200,23 @@ def test_cli_estimate_interpolate_and_evaluate_with_the_baseline(tmp_path, capsy
                "--observer", "interpolate", "--tune-noise"])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "has no process noise" in err
+
+
+def test_plot_window_and_baseline(tmp_path, capsys, full, judged):
+    pytest.importorskip("matplotlib")
+    from chaintension.plot import steady_window
+
+    truth, data = judged
+    assert steady_window(truth) == (1.0, 1.3)
+    tpath, est, base = tmp_path / "truth.nc", tmp_path / "est.nc", tmp_path / "base.nc"
+    truth.to_netcdf(tpath)
+    estimate_from_data(full, data).write(est)
+    estimate_from_data(full, data, method="interpolate").write(base)
+    out = tmp_path / "fig.png"
+    assert main(["plot", str(est), "--truth", str(tpath), "--baseline", str(base),
+                 "--window", "1,1.3", "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+    capsys.readouterr()
+    assert main(["plot", str(est), "--window", "1,1.3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "give --truth RUN.nc" in err

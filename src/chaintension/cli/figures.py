@@ -8,6 +8,7 @@ from ..errors import ChaintensionError
 from ._common import (
     int_list,
     save_figure,
+    window,
 )
 
 __all__ = ["add_parsers"]
@@ -26,9 +27,14 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     if args.loop_at is not None:
         save_figure("loop", args.out, ds, time=args.loop_at)
         return 0
+    if (args.window or args.baseline) and not args.truth:
+        raise ChaintensionError("--window and --baseline judge an estimate against --truth: "
+                                "give --truth RUN.nc")
     if args.truth or "tension_std" in ds:
         truth = read_result(args.truth) if args.truth else None
-        save_figure("estimate", args.out, ds, truth, args.points)
+        base = read_result(args.baseline) if args.baseline else None
+        save_figure("estimate", args.out, ds, truth, args.points,
+                    window=tuple(args.window) if args.window else None, baseline=base)
     else:
         save_figure("simulation", args.out, ds, args.points)
     return 0
@@ -43,6 +49,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="contact points for the trajectories, e.g. 10,40,90")
     p.add_argument("--truth", default=None,
                    help="a simulation to compare an estimate against (actual tension)")
+    p.add_argument("--window", type=window, default=None,
+                   help="START,END s of the RMS along the loop (default: steady running, "
+                        "after the configured ramp)")
+    p.add_argument("--baseline", default=None,
+                   help="a baseline estimate (estimate --observer interpolate) whose RMS "
+                        "along the loop is drawn beside the estimate's")
     p.add_argument("--loop-at", type=float, default=None, metavar="T",
                    help="instead: the loop at time T (s) coloured by tension")
     p.set_defaults(handler=_cmd_plot)

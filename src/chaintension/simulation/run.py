@@ -22,14 +22,18 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ..config import config_to_toml
+from ..config import config_from_toml, config_to_toml
 from ..errors import DataError, SimulationError
 from ..model.chain import ChainModel
 from ..model.drives import DRIVES
 from .integrate import integrate
 from .plants import PlantOutputs, TorqueSchedule, make_plant
 
-__all__ = ["SimulationResult", "simulate", "read_result", "sample_times", "result_dataset"]
+__all__ = ["PAPER_STEADY_WINDOW", "SimulationResult", "simulate", "read_result", "run_windows",
+           "sample_times", "result_dataset"]
+
+#: The paper's steady window, s (its conveyor's drives end their ramp at 1 s).
+PAPER_STEADY_WINDOW = (1.0, 4.1)
 
 
 def sample_times(duration: float, sample_rate: float) -> np.ndarray:
@@ -216,3 +220,33 @@ def simulate(model: ChainModel, *, duration: float, plant: str = "lumped",
     wall = _time.perf_counter() - t0
     return SimulationResult(model=model, time=times, outputs=outputs, states=states,
                             plant=plant, solver=solver, wall_time=wall, extras=extras)
+
+
+def run_windows(result: xr.Dataset) -> dict[str, tuple[float, float]]:
+    """The start-up and steady-running windows of a result, s, from its configuration.
+
+    Start-up runs from the first sample to the end of the configured drive ramp
+    (``drive.ramp_time`` of the configuration in ``result.attrs["config"]``, the time at
+    which the drives reach their set speed); steady running from there to the last sample.
+    A result without a configuration gets the paper's steady window, 1 s to 4.1 s
+    (clipped to the record).
+
+    Returns
+    -------
+    dict
+        ``{"start-up": (t0, t_ramp), "steady": (t_ramp, t_end)}``; a window the record does
+        not cover is left out.
+    """
+    t = result["time"].values
+    t0, t1 = float(t[0]), float(t[-1])
+    text = result.attrs.get("config")
+    if not text:
+        a, b = max(PAPER_STEADY_WINDOW[0], t0), min(PAPER_STEADY_WINDOW[1], t1)
+        return {"steady": (a, b)} if b > a else {}
+    ramp = float(config_from_toml(text, source="the result's config").drive.ramp_time)
+    out = {}
+    if ramp > t0:
+        out["start-up"] = (t0, min(ramp, t1))
+    if t1 > max(ramp, t0):
+        out["steady"] = (max(ramp, t0), t1)
+    return out

@@ -26,12 +26,13 @@ from ..errors import DataError
 from ..io.sensors import SensorData
 from ..model.chain import build_model
 from ..observe.pipeline import estimate_from_data
+from ..simulation.run import PAPER_STEADY_WINDOW, run_windows
 
 __all__ = ["BaselineComparison", "ErrorSummary", "STEADY_WINDOW", "baseline_estimate",
            "compare_to_baseline", "rms_error", "run_windows"]
 
 #: The paper's steady window, s.
-STEADY_WINDOW = (1.0, 4.1)
+STEADY_WINDOW = PAPER_STEADY_WINDOW
 
 
 @dataclass(frozen=True)
@@ -116,36 +117,6 @@ def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
     return ErrorSummary(contact_point=pts, rms=rms, rms_overall=float(np.sqrt((err**2).mean())),
                         max_rms=float(rms.max()), max_error=float(np.abs(err).max()),
                         mean_tension=float(act.mean()), coverage_2sigma=cover)
-
-
-def run_windows(result: xr.Dataset) -> dict[str, tuple[float, float]]:
-    """The start-up and steady-running windows of a result, s, from its configuration.
-
-    Start-up runs from the first sample to the end of the configured drive ramp
-    (``drive.ramp_time`` of the configuration in ``result.attrs["config"]``, the time at
-    which the drives reach their set speed); steady running from there to the last sample.
-    A result without a configuration gets the paper's :data:`STEADY_WINDOW` (clipped to
-    the record) as its steady window.
-
-    Returns
-    -------
-    dict
-        ``{"start-up": (t0, t_ramp), "steady": (t_ramp, t_end)}``; a window the record does
-        not cover is left out.
-    """
-    t = result["time"].values
-    t0, t1 = float(t[0]), float(t[-1])
-    text = result.attrs.get("config")
-    if not text:
-        a, b = max(STEADY_WINDOW[0], t0), min(STEADY_WINDOW[1], t1)
-        return {"steady": (a, b)} if b > a else {}
-    ramp = float(config_from_toml(text, source="the result's config").drive.ramp_time)
-    out = {}
-    if ramp > t0:
-        out["start-up"] = (t0, min(ramp, t1))
-    if t1 > max(ramp, t0):
-        out["steady"] = (max(ramp, t0), t1)
-    return out
 
 
 def baseline_estimate(estimate: xr.Dataset, data: SensorData) -> xr.Dataset:
