@@ -36,13 +36,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     result = run_study(model, settings, progress=say)
     source = f"--preset {args.preset}" if args.preset else args.config
     cmd = (f"chaintension reproduce {source} --truth {args.truth} --q {settings.q} "
-           f"--out {args.out}")
+           f"--I0s {','.join(str(i) for i in settings.I0s)} --out {args.out}")
     path = write_report(result, args.out, command=cmd)
     from ..study.report import markdown_table
 
     print(markdown_table(result.table[["I0", "N_prime", "M0", "q", "method", "rms_N",
-                                       "rms_relative", "max_error_N", "design_s",
-                                       "run_s_per_sim_s"]]))
+                                       "rms_relative", "baseline_rms_N", "skill",
+                                       "max_error_N", "design_s", "run_s_per_sim_s"]]))
     print(f"wrote {path} (figures, table.csv, table.md, truth.nc) in {result.wall_s:.1f} s")
     return 0
 
@@ -79,8 +79,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--duration", type=positive_float, default=5.0, help="s")
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
-    p.add_argument("--I0s", type=int_list, default=[1, 2, 3, 4, 6, 8, 9],
-                   help="lumping factors, e.g. 1,2,3,4,6,8,9")
+    p.add_argument("--I0s", type=int_list, default=[1, 2, 3, 4, 5, 6, 7, 8, 9],
+                   help="lumping factors (default 1,2,...,9; the last element of a strand "
+                        "takes the remainder where one does not divide Ns)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(handler=_cmd_reproduce)
 

@@ -3,7 +3,8 @@
 :func:`run_study` simulates the truth at full link resolution (start-up with the ramp, then
 constant speed), synthesises ``q`` equal-interval tension sensors with the configured noise
 for each ``I0`` (equal intervals of the reduced model's contact points, so that the
-sensors sit at retained points), and runs two reduced observers of equal order per ``I0``:
+sensors sit at retained points; :func:`chaintension.observe.system.sensor_rows` would map
+others), and runs two reduced observers of equal order per ``I0``:
 
 - ``lumped``: the paper's dimension-minimized observer on ``model.lumped(I0)``;
 - ``modal``: the full model truncated to its ``N' - 1`` lowest flexible modes with a
@@ -57,7 +58,8 @@ class StudySettings:
     Attributes
     ----------
     I0s : tuple of int
-        Lumping factors (each must divide ``Ns``).
+        Lumping factors, each at most ``Ns`` (the last element of a strand takes the
+        remainder where one does not divide ``Ns``).
     q : int
         Equal-interval tension sensors (raised to ``q_min`` where that is larger).
     truth : str
@@ -73,7 +75,7 @@ class StudySettings:
         compiled loop is explicit, ``bdf`` otherwise).
     """
 
-    I0s: tuple[int, ...] = (1, 2, 3, 4, 6, 8, 9)
+    I0s: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8, 9)
     q: int = 8
     truth: str = "lumped"
     duration: float = 5.0

@@ -23,9 +23,17 @@ __all__ = ["write_report", "markdown_table", "findings"]
 
 _MONO = {True: "growing monotonically with I0, as the paper says",
          False: "not monotonic in I0, unlike the paper"}
-_NO_FALL = (" (the estimation cost does not fall here: where the fault monitor flags a "
-            "channel the estimator leaves its vectorised path for the sample-by-sample one; "
-            "see faults_flagged)")
+
+#: Below this 2-sigma coverage a row's band is called too narrow (a Gaussian error: 0.954).
+COVERAGE_LOW = 0.9
+
+
+def _trend(a: float, b: float) -> str:
+    return "falls" if b < a else "rises" if b > a else "stays"
+
+
+def _i0_list(values) -> str:
+    return ", ".join(str(int(v)) for v in values)
 
 
 def markdown_table(df: pd.DataFrame, *, floatfmt: str = ".4g") -> str:
@@ -53,9 +61,10 @@ def _strand_slopes(result: StudyResult) -> dict[str, float]:
 
 
 def findings(result: StudyResult) -> list[str]:
-    """Statements the numbers support, each checked against the paper's claim."""
+    """Statements the numbers support, each checked against the paper's claim; every
+    number and every direction in a sentence comes from :attr:`StudyResult.table`."""
     tab = result.table
-    lines = []
+    lines = [f"Lumping factors studied: I0 = {_i0_list(sorted(tab['I0'].unique()))}."]
     slopes = _strand_slopes(result)
     rising = all(v > 0 for v in slopes.values())
     lines.append(
@@ -75,11 +84,47 @@ def findings(result: StudyResult) -> list[str]:
             f"; largest {rms.max():.0f} N at I0 = {i0[int(np.argmax(rms))]}).")
         cost = t["run_s_per_sim_s"].to_numpy()
         design = t["design_s"].to_numpy()
+        flagged = t[t["faults_flagged"] > 0]
+        why = ""
+        if cost[-1] >= cost[0] and len(flagged):
+            why = (f"; the fault monitor flagged channels at I0 = {_i0_list(flagged['I0'])}, "
+                   "where the estimator leaves its vectorised path for the sample-by-sample "
+                   "one")
         lines.append(
-            f"{method}: estimation cost falls from {cost[0]:.3f} to {cost[-1]:.3f} s per "
-            f"simulated second and design time from {design[0]:.2f} s to {design[-1]:.3f} s "
-            f"from I0 = {i0[0]} to {i0[-1]}"
-            f"{'' if cost[-1] < cost[0] else _NO_FALL}.")
+            f"{method}: estimation cost {_trend(*np.round(cost[[0, -1]], 3))} from "
+            f"{cost[0]:.3f} to {cost[-1]:.3f} s per simulated second and design time "
+            f"{_trend(*np.round(design[[0, -1]], 3))} from {design[0]:.3f} s to "
+            f"{design[-1]:.3f} s "
+            f"from I0 = {i0[0]} to {i0[-1]} (one timing per row, not repeated: differences of "
+            f"a few ms are not a trend){why}.")
+        cover = t["coverage_2sigma"].to_numpy()
+        low = t[t["coverage_2sigma"] < COVERAGE_LOW]
+        text = (f"{method}: 2-sigma coverage {np.nanmin(cover):.2f} to {np.nanmax(cover):.2f} "
+                "over all links and times")
+        if len(low):
+            text += (f"; below {COVERAGE_LOW:.2f} (the band too narrow for the error) at "
+                     f"I0 = {_i0_list(low['I0'])}: "
+                     + ", ".join(f"{c:.2f}" for c in low["coverage_2sigma"]))
+        lines.append(text + ".")
+        if "skill" in t:
+            skill = t["skill"].to_numpy()
+            better = t[t["skill"] > 0]
+            worse = t[t["skill"] <= 0]
+            text = (f"{method} against the model-free baseline (steady profile plus "
+                    f"interpolation between the same sensors): skill 1 - RMS/RMS_baseline "
+                    f"{skill.min():.2f} to {skill.max():.2f}; ")
+            if len(worse) == 0:
+                text += "the observer beats the baseline at every I0"
+            elif len(better) == 0:
+                text += ("the baseline beats the observer at every I0: the model adds no "
+                         "information here")
+            else:
+                text += (f"the observer beats it at I0 = {_i0_list(better['I0'])} and not at "
+                         f"I0 = {_i0_list(worse['I0'])}")
+            n_pts = int(result.truth.sizes["contact_point"])
+            wins = t["baseline_wins"].to_numpy()
+            lines.append(text + f"; the baseline is better at {wins.min()} to {wins.max()} "
+                         f"of {n_pts} contact points.")
     if {"lumped", "modal"} <= set(tab["method"]):
         wins = []
         for i0, grp in tab.groupby("I0"):
@@ -202,7 +247,8 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         f"constant speed, {s.duration:g} s. Sensors: q equal-interval tension sensors at the "
         "reduced model's contact points (1 % noise as configured), both sprocket encoders, "
         "drive torques as inputs. Error: RMS over "
-        f"{s.window[0]:g}-{s.window[1]:g} s at every original contact point (lumped estimates "
+        f"{s.window[0]:g}-{s.window[1]:g} s at every original contact point, for "
+        f"I0 = {_i0_list(s.I0s)} (lumped estimates "
         "interpolated on the steady slope); `rms_retained_N` at the retained points only.",
         "",
         "## What the numbers say",
@@ -214,7 +260,11 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         md_tab,
         "",
         "`M0 = 2 N'` is the paper's observer order; `n_states` adds the two resistance states; "
-        "`faults_flagged` counts channels the fault monitor dropped.",
+        "`faults_flagged` counts channels the fault monitor dropped; `baseline_rms_N` is the "
+        "model-free baseline on the same sensors (the steady profile plus straight-line "
+        "interpolation between them), `skill = 1 - rms_N / baseline_rms_N` (> 0: the model "
+        "adds information) and `baseline_wins` the contact points where the baseline is "
+        "better.",
         "",
         "## Figures",
         "",
