@@ -220,3 +220,27 @@ def test_plot_window_and_baseline(tmp_path, capsys, full, judged):
     assert main(["plot", str(est), "--window", "1,1.3", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "give --truth RUN.nc" in err
+
+
+def test_structured_noise_on_the_lumped_truth_and_its_errors(cfg, full, judged):
+    """Regression on the observer's own model family: the per-strand uniform noise
+    (opt-in, for the multibody prototype) costs accuracy on the lumped truth but keeps
+    it well under 1 % and ahead of the baseline; the default is unchanged."""
+    from chaintension.errors import ModelError
+    from chaintension.observe import ObserverNoise, design_observer
+
+    truth, data = judged
+    base = estimate_from_data(full, data, method="interpolate").to_xarray()
+    win = (1.0, 1.3)
+    default = compare_to_baseline(estimate_from_data(full, data).to_xarray(), base, truth,
+                                  window=win)
+    noise = ObserverNoise(pretension=2e4, strand=1e5)
+    structured = compare_to_baseline(estimate_from_data(full, data, noise=noise).to_xarray(),
+                                     base, truth, window=win)
+    assert default.estimate.rms_relative < 0.007 and default.skill > 0.2
+    assert structured.estimate.rms_relative < 0.009 and structured.skill > 0.05
+    assert structured.estimate.coverage_2sigma > 0.95
+    with pytest.raises(ModelError, match="ObserverNoise.strand"):
+        ObserverNoise(strand=-1.0)
+    with pytest.raises(ModelError, match="per-strand uniform noise is for nodal observers"):
+        design_observer(full, layout_from_config(cfg, q=8), noise=noise, modes=20)

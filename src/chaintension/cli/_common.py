@@ -8,8 +8,8 @@ from pathlib import Path
 from ..config import PRESETS, ConveyorConfig, load_config, load_preset
 from ..errors import ChaintensionError
 
-__all__ = ["Parser", "add_source", "conveyor_config", "int_list", "positive_float", "positive_int",
-           "save_figure", "window"]
+__all__ = ["Parser", "add_source", "conveyor_config", "int_list", "non_negative_float",
+           "positive_float", "positive_int", "save_figure", "window"]
 
 
 def add_source(p: argparse.ArgumentParser) -> None:
@@ -45,6 +45,16 @@ def positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not v > 0:
         raise argparse.ArgumentTypeError(f"expected a number > 0, got {v:g}")
+    return v
+
+
+def non_negative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {v:g}")
     return v
 
 

@@ -17,6 +17,7 @@ from ._common import (
     add_source,
     conveyor_config,
     int_list,
+    non_negative_float,
     positive_float,
     positive_int,
     save_figure,
@@ -46,10 +47,13 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     if args.observer in BASELINES:
         return _baseline_estimate(args, cfg, model, data)
     noise = None
-    if args.force_noise is not None:
+    given = {k: v for k, v in (("force", args.force_noise),
+                               ("pretension", args.pretension_noise),
+                               ("strand", args.strand_noise)) if v is not None}
+    if given:
         from ..observe import ObserverNoise
 
-        noise = ObserverNoise(force=args.force_noise)
+        noise = ObserverNoise(**given)
     design, tn = design_for_data(
         model, data, sensors=cfg.sensors, method=args.observer, noise=noise,
         modes="auto" if args.modes is None else (args.modes or None),
@@ -104,9 +108,11 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data) -> int:
     from ..observe.pipeline import estimate_from_data
     from ..observe.resolution import to_full_resolution
 
-    if args.tune_noise or args.force_noise is not None or args.modes is not None:
+    if (args.tune_noise or args.modes is not None
+            or any(v is not None for v in (args.force_noise, args.pretension_noise,
+                                           args.strand_noise))):
         raise ChaintensionError(f"--observer {args.observer} has no process noise or modes: "
-                                "drop --tune-noise, --force-noise and --modes")
+                                "drop --tune-noise, the --*-noise options and --modes")
     res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer)
     ds = res.to_xarray()
     if model.table.I0 != 1:
@@ -216,6 +222,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--tune-noise", action="store_true",
                    help="fit the force noise to the record first (innovations consistent: "
                         "mean NIS 1); about 10 observer designs")
+    p.add_argument("--pretension-noise", type=non_negative_float, default=None, metavar="P",
+                   help="random walk of the pretension (a uniform tension change of the "
+                        "whole loop), N/sqrt(s) (default 200)")
+    p.add_argument("--strand-noise", type=non_negative_float, default=None, metavar="S",
+                   help="random walk of a uniform tension change along each strand, "
+                        "N/sqrt(s), nodal observers (default 0; against the multibody "
+                        "prototype --pretension-noise 2e4 --strand-noise 1e5 halves the "
+                        "error, see docs/MODEL.md)")
     p.add_argument("--tuning-plot", default=None, metavar="PNG",
                    help="with --tune-noise: the NIS against the force noise (PNG)")
     p.add_argument("--I0", type=positive_int, default=1,

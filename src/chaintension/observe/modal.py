@@ -100,6 +100,10 @@ def modal_observer_system(model: ChainModel, layout: SensorLayout, *, modes: int
     if np.ptp(beta) > 1e-12 * max(beta.max(), 1e-300):
         raise ModelError("modal observer needs stiffness-proportional damping (c = beta k)")
     beta = float(beta[0])
+    if noise.strand > 0:
+        raise ModelError(f"ObserverNoise.strand = {noise.strand:g}: the per-strand uniform "
+                         "noise is for nodal observers; the modal one takes force and "
+                         "pretension noise")
     layout.check_loop(t.element_group.size)
     rows = sensor_rows(model, layout)
     sigma = _measurement_sigma(model, layout, rows)

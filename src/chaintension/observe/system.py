@@ -63,14 +63,18 @@ class ObserverNoise:
         Random-walk intensity of the pretension (take-up drift, wear).
     resistance : float, 1 / sqrt(s)
         Random-walk intensity of each strand's resistance multiplier.
+    strand : float, N / sqrt(s)
+        Random-walk intensity of a uniform change of the elongation tension along each
+        strand, independently per strand (nodal observers only).
     """
 
     force: float = 20.0
     pretension: float = 200.0
     resistance: float = 0.05
+    strand: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("force", "pretension", "resistance"):
+        for name in ("force", "pretension", "resistance", "strand"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ModelError(f"ObserverNoise.{name} = {v!r}: expected a number >= 0")
@@ -242,6 +246,11 @@ def observer_system(model: ChainModel, layout: SensorLayout, *,
     g_p = np.zeros(big_n)
     g_p[:n] = 1.0 / scale[:n]
     qc += noise.pretension**2 * np.outer(g_p, g_p)
+    if noise.strand > 0:
+        for sel_s in (t.contact_strand == "return", t.contact_strand == "carrying"):
+            g_s = np.zeros(big_n)
+            g_s[:n][sel_s] = 1.0 / scale[:n][sel_s]
+            qc += noise.strand**2 * np.outer(g_s, g_s)
     qc[-2, -2] = qc[-1, -1] = noise.resistance**2
 
     sel = sp.eye_array(n, format="csr")
