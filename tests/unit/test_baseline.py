@@ -151,10 +151,17 @@ def judged(cfg, full):
     return truth, data
 
 
-def test_compare_to_baseline_skill_and_wins(full, judged):
-    truth, data = judged
-    base = estimate_from_data(full, data, method="interpolate").to_xarray()
-    obs = estimate_from_data(full, data).to_xarray()
+@pytest.fixture(scope="module")
+def observed(full, judged):
+    """The baseline and the default observer on ``judged``'s record (designed once)."""
+    _, data = judged
+    return (estimate_from_data(full, data, method="interpolate").to_xarray(),
+            estimate_from_data(full, data).to_xarray())
+
+
+def test_compare_to_baseline_skill_and_wins(full, judged, observed):
+    truth, _ = judged
+    base, obs = observed
     same = compare_to_baseline(base, base, truth, window=(1.0, 1.3))
     assert same.skill == 0.0 and same.baseline_wins.size == 0
     c = compare_to_baseline(obs, base, truth, window=(1.0, 1.3))
@@ -163,6 +170,12 @@ def test_compare_to_baseline_skill_and_wins(full, judged):
     assert set(c.baseline_wins) == set(np.flatnonzero(b.rms < e.rms))
     # the model's own truth: the observer knows more than interpolation
     assert c.skill > 0.3
+    # coverage per contact point: equal weights, so its mean is the overall coverage
+    assert e.coverage_points.shape == (full.n,)
+    assert e.coverage_points.mean() == pytest.approx(e.coverage_2sigma)
+    d = e.as_dict()
+    assert d["coverage_2sigma_min"] == e.coverage_points.min()
+    assert e.coverage_points[d["coverage_2sigma_min_point"]] == e.coverage_points.min()
     with pytest.raises(DataError, match="estimate both at full link resolution"):
         compare_to_baseline(obs, base.isel(contact_point=slice(0, 10)), truth,
                             window=(1.0, 1.3))
@@ -202,16 +215,16 @@ def test_cli_estimate_interpolate_and_evaluate_with_the_baseline(tmp_path, capsy
     assert rc == 2 and err.count("\n") == 1 and "has no process noise" in err
 
 
-def test_plot_window_and_baseline(tmp_path, capsys, full, judged):
+def test_plot_window_and_baseline(tmp_path, capsys, judged, observed):
     pytest.importorskip("matplotlib")
     from chaintension.plot import steady_window
 
-    truth, data = judged
+    truth, _ = judged
     assert steady_window(truth) == (1.0, 1.3)
     tpath, est, base = tmp_path / "truth.nc", tmp_path / "est.nc", tmp_path / "base.nc"
     truth.to_netcdf(tpath)
-    estimate_from_data(full, data).write(est)
-    estimate_from_data(full, data, method="interpolate").write(base)
+    observed[1].to_netcdf(est)
+    observed[0].to_netcdf(base)
     out = tmp_path / "fig.png"
     assert main(["plot", str(est), "--truth", str(tpath), "--baseline", str(base),
                  "--window", "1,1.3", "--out", str(out)]) == 0
@@ -222,7 +235,7 @@ def test_plot_window_and_baseline(tmp_path, capsys, full, judged):
     assert err.count("\n") == 1 and "give --truth RUN.nc" in err
 
 
-def test_structured_noise_on_the_lumped_truth_and_its_errors(cfg, full, judged):
+def test_structured_noise_on_the_lumped_truth_and_its_errors(cfg, full, judged, observed):
     """Regression on the observer's own model family: the per-strand uniform noise
     (opt-in, for the multibody prototype) costs accuracy on the lumped truth but keeps
     it well under 1 % and ahead of the baseline; the default is unchanged."""
@@ -230,10 +243,9 @@ def test_structured_noise_on_the_lumped_truth_and_its_errors(cfg, full, judged):
     from chaintension.observe import ObserverNoise, design_observer
 
     truth, data = judged
-    base = estimate_from_data(full, data, method="interpolate").to_xarray()
+    base, obs = observed
     win = (1.0, 1.3)
-    default = compare_to_baseline(estimate_from_data(full, data).to_xarray(), base, truth,
-                                  window=win)
+    default = compare_to_baseline(obs, base, truth, window=win)
     noise = ObserverNoise(pretension=2e4, strand=1e5)
     structured = compare_to_baseline(estimate_from_data(full, data, noise=noise).to_xarray(),
                                      base, truth, window=win)

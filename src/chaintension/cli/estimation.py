@@ -163,7 +163,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"  RMS error overall {d['rms_N']:.1f} N ({100 * d['rms_relative']:.3f} %), "
               f"worst point {d['max_rms_point']}: {d['max_rms_N']:.1f} N "
               f"({100 * d['max_rms_relative']:.3f} %), max |error| {d['max_error_N']:.1f} N, "
-              f"within 2 sigma {100 * d['coverage_2sigma']:.1f} %")
+              f"within 2 sigma {100 * d['coverage_2sigma']:.1f} %"
+              + (f" (least at point {d['coverage_2sigma_min_point']}: "
+                 f"{100 * d['coverage_2sigma_min']:.1f} %)" if "coverage_2sigma_min" in d
+                 else ""))
         if base is not None:
             print(f"  baseline (interpolation) RMS {d['baseline_rms_N']:.1f} N "
                   f"({100 * d['baseline_rms_relative']:.3f} %), skill 1 - RMS/RMS_baseline "

@@ -54,6 +54,9 @@ class ErrorSummary:
         Mean actual tension in the window.
     coverage_2sigma : float
         Fraction of errors within the estimate's +-2 sigma (nan without ``tension_std``).
+    coverage_points : ndarray, (m,), optional
+        The same fraction at each contact point (a band calibrated overall can still be
+        too narrow at some points); ``None`` without ``tension_std``.
     """
 
     contact_point: np.ndarray
@@ -63,6 +66,7 @@ class ErrorSummary:
     max_error: float
     mean_tension: float
     coverage_2sigma: float
+    coverage_points: np.ndarray | None = None
 
     @property
     def max_rms_relative(self) -> float:
@@ -80,11 +84,16 @@ class ErrorSummary:
                 f"{d['max_error_N']:.1f} N, within 2 sigma {100 * d['coverage_2sigma']:.1f} %)")
 
     def as_dict(self) -> dict:
-        return {"rms_N": self.rms_overall, "rms_relative": self.rms_relative,
-                "max_rms_N": self.max_rms, "max_rms_relative": self.max_rms_relative,
-                "max_rms_point": int(self.contact_point[int(np.argmax(self.rms))]),
-                "max_error_N": self.max_error, "mean_tension_N": self.mean_tension,
-                "coverage_2sigma": self.coverage_2sigma}
+        d = {"rms_N": self.rms_overall, "rms_relative": self.rms_relative,
+             "max_rms_N": self.max_rms, "max_rms_relative": self.max_rms_relative,
+             "max_rms_point": int(self.contact_point[int(np.argmax(self.rms))]),
+             "max_error_N": self.max_error, "mean_tension_N": self.mean_tension,
+             "coverage_2sigma": self.coverage_2sigma}
+        if self.coverage_points is not None:
+            j = int(np.argmin(self.coverage_points))
+            d["coverage_2sigma_min"] = float(self.coverage_points[j])
+            d["coverage_2sigma_min_point"] = int(self.contact_point[j])
+        return d
 
 
 def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
@@ -111,12 +120,14 @@ def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
     est = estimate["tension"].values[sel]
     err = est - act
     rms = np.sqrt((err**2).mean(axis=0))
-    cover = float("nan")
+    cover, cover_pts = float("nan"), None
     if "tension_std" in estimate:
-        cover = float((np.abs(err) <= 2 * estimate["tension_std"].values[sel]).mean())
+        inside = np.abs(err) <= 2 * estimate["tension_std"].values[sel]
+        cover, cover_pts = float(inside.mean()), inside.mean(axis=0)
     return ErrorSummary(contact_point=pts, rms=rms, rms_overall=float(np.sqrt((err**2).mean())),
                         max_rms=float(rms.max()), max_error=float(np.abs(err).max()),
-                        mean_tension=float(act.mean()), coverage_2sigma=cover)
+                        mean_tension=float(act.mean()), coverage_2sigma=cover,
+                        coverage_points=cover_pts)
 
 
 def baseline_estimate(estimate: xr.Dataset, data: SensorData) -> xr.Dataset:
