@@ -256,3 +256,17 @@ def test_structured_noise_on_the_lumped_truth_and_its_errors(cfg, full, judged, 
         ObserverNoise(strand=-1.0)
     with pytest.raises(ModelError, match="per-strand uniform noise is for nodal observers"):
         design_observer(full, layout_from_config(cfg, q=8), noise=noise, modes=20)
+
+
+def test_cli_baseline_refuses_a_record_beyond_memory(tmp_path, capsys, monkeypatch, judged):
+    from chaintension.observe import streaming
+
+    _, data = judged
+    dpath = tmp_path / "s.csv"
+    data.to_frame().to_csv(dpath, index=False)
+    monkeypatch.setattr(streaming, "STREAM_ABOVE_BYTES", 1000)
+    rc = main(["estimate", "--preset", "paper", "--data", str(dpath), "--out",
+               str(tmp_path / "b.nc"), "--observer", "interpolate"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "give it a shorter stretch" in err
+    assert not (tmp_path / "b.nc").exists()

@@ -113,6 +113,13 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data) -> int:
                                            args.strand_noise))):
         raise ChaintensionError(f"--observer {args.observer} has no process noise or modes: "
                                 "drop --tune-noise, the --*-noise options and --modes")
+    from ..observe import streaming as estimate_stream
+
+    size = 16 * data.time.size * cfg.n_elements  # tension and its 1-sigma, float64
+    if size > estimate_stream.STREAM_ABOVE_BYTES:
+        raise ChaintensionError(f"--observer {args.observer} keeps the whole estimate in "
+                                f"memory ({size / 1e9:.1f} GB here): give it a shorter "
+                                "stretch of the record")
     res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer)
     ds = res.to_xarray()
     if model.table.I0 != 1:
