@@ -3,6 +3,15 @@
 ``RMS_j = sqrt(mean_t (T_hat_j - T_j)**2)`` over a time window (MODEL.md section 8; the
 paper's steady window is 1 s to 4.1 s), with the truth taken at the estimate's contact
 points (full-model numbering) and interpolated to its times.
+
+Windows: :func:`run_windows` splits a record into the start-up (until the configured drive
+ramp ends) and steady running (after it), from the configuration an estimate carries, so
+that a conveyor with a long soft start is not judged inside it.
+
+Whether the model adds information: :func:`compare_to_baseline` judges an estimate beside
+the model-free baseline (:mod:`chaintension.observe.baseline`) on the same window: both
+RMS, the skill ``1 - RMS / RMS_baseline`` (> 0: the model helps) and the contact points
+where the baseline is better.
 """
 
 from __future__ import annotations
@@ -12,12 +21,18 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
+from ..config import config_from_toml
 from ..errors import DataError
+from ..io.sensors import SensorData
+from ..model.chain import build_model
+from ..observe.pipeline import estimate_from_data
+from ..simulation.run import PAPER_STEADY_WINDOW, run_windows
 
-__all__ = ["ErrorSummary", "rms_error", "STEADY_WINDOW"]
+__all__ = ["BaselineComparison", "ErrorSummary", "STEADY_WINDOW", "baseline_estimate",
+           "compare_to_baseline", "rms_error", "run_windows"]
 
 #: The paper's steady window, s.
-STEADY_WINDOW = (1.0, 4.1)
+STEADY_WINDOW = PAPER_STEADY_WINDOW
 
 
 @dataclass(frozen=True)
@@ -39,6 +54,9 @@ class ErrorSummary:
         Mean actual tension in the window.
     coverage_2sigma : float
         Fraction of errors within the estimate's +-2 sigma (nan without ``tension_std``).
+    coverage_points : ndarray, (m,), optional
+        The same fraction at each contact point (a band calibrated overall can still be
+        too narrow at some points); ``None`` without ``tension_std``.
     """
 
     contact_point: np.ndarray
@@ -48,6 +66,7 @@ class ErrorSummary:
     max_error: float
     mean_tension: float
     coverage_2sigma: float
+    coverage_points: np.ndarray | None = None
 
     @property
     def max_rms_relative(self) -> float:
@@ -65,11 +84,16 @@ class ErrorSummary:
                 f"{d['max_error_N']:.1f} N, within 2 sigma {100 * d['coverage_2sigma']:.1f} %)")
 
     def as_dict(self) -> dict:
-        return {"rms_N": self.rms_overall, "rms_relative": self.rms_relative,
-                "max_rms_N": self.max_rms, "max_rms_relative": self.max_rms_relative,
-                "max_rms_point": int(self.contact_point[int(np.argmax(self.rms))]),
-                "max_error_N": self.max_error, "mean_tension_N": self.mean_tension,
-                "coverage_2sigma": self.coverage_2sigma}
+        d = {"rms_N": self.rms_overall, "rms_relative": self.rms_relative,
+             "max_rms_N": self.max_rms, "max_rms_relative": self.max_rms_relative,
+             "max_rms_point": int(self.contact_point[int(np.argmax(self.rms))]),
+             "max_error_N": self.max_error, "mean_tension_N": self.mean_tension,
+             "coverage_2sigma": self.coverage_2sigma}
+        if self.coverage_points is not None:
+            j = int(np.argmin(self.coverage_points))
+            d["coverage_2sigma_min"] = float(self.coverage_points[j])
+            d["coverage_2sigma_min_point"] = int(self.contact_point[j])
+        return d
 
 
 def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
@@ -96,9 +120,76 @@ def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
     est = estimate["tension"].values[sel]
     err = est - act
     rms = np.sqrt((err**2).mean(axis=0))
-    cover = float("nan")
+    cover, cover_pts = float("nan"), None
     if "tension_std" in estimate:
-        cover = float((np.abs(err) <= 2 * estimate["tension_std"].values[sel]).mean())
+        inside = np.abs(err) <= 2 * estimate["tension_std"].values[sel]
+        cover, cover_pts = float(inside.mean()), inside.mean(axis=0)
     return ErrorSummary(contact_point=pts, rms=rms, rms_overall=float(np.sqrt((err**2).mean())),
                         max_rms=float(rms.max()), max_error=float(np.abs(err).max()),
-                        mean_tension=float(act.mean()), coverage_2sigma=cover)
+                        mean_tension=float(act.mean()), coverage_2sigma=cover,
+                        coverage_points=cover_pts)
+
+
+def baseline_estimate(estimate: xr.Dataset, data: SensorData) -> xr.Dataset:
+    """The interpolation baseline (:mod:`chaintension.observe.baseline`) of a record, at
+    full link resolution, for the conveyor in an estimate's configuration.
+
+    Raises
+    ------
+    DataError
+        If the estimate carries no configuration.
+    """
+    text = estimate.attrs.get("config")
+    if not text:
+        raise DataError("the estimate carries no conveyor configuration: give the baseline "
+                        "as an estimate file (estimate --observer interpolate)")
+    cfg = config_from_toml(text, source="the estimate's config")
+    return estimate_from_data(build_model(cfg), data, sensors=cfg.sensors,
+                              method="interpolate").to_xarray()
+
+
+@dataclass(frozen=True)
+class BaselineComparison:
+    """An estimate judged beside the model-free baseline on the same window.
+
+    Attributes
+    ----------
+    estimate, baseline : ErrorSummary
+    baseline_wins : ndarray of int
+        Contact points where the baseline's RMS is lower than the estimate's.
+    """
+
+    estimate: ErrorSummary
+    baseline: ErrorSummary
+    baseline_wins: np.ndarray
+
+    @property
+    def skill(self) -> float:
+        """``1 - RMS / RMS_baseline``: > 0 where the model adds information, 1 at no error."""
+        return 1.0 - self.estimate.rms_overall / self.baseline.rms_overall
+
+    def as_dict(self) -> dict:
+        return {"baseline_rms_N": self.baseline.rms_overall,
+                "baseline_rms_relative": self.baseline.rms_relative,
+                "baseline_max_rms_N": self.baseline.max_rms,
+                "skill": self.skill, "baseline_wins": int(self.baseline_wins.size),
+                "baseline_wins_points": [int(p) for p in self.baseline_wins]}
+
+
+def compare_to_baseline(estimate: xr.Dataset, baseline: xr.Dataset, truth: xr.Dataset, *,
+                        window: tuple[float, float] = STEADY_WINDOW) -> BaselineComparison:
+    """Judge ``estimate`` and ``baseline`` against ``truth`` on ``window`` (s).
+
+    Raises
+    ------
+    DataError
+        If the two estimates are not at the same contact points (or as :func:`rms_error`).
+    """
+    pe = estimate["contact_point"].values.astype(int)
+    pb = baseline["contact_point"].values.astype(int)
+    if not np.array_equal(pe, pb):
+        raise DataError(f"the baseline has {pb.size} contact points, the estimate {pe.size}: "
+                        "estimate both at full link resolution")
+    e = rms_error(estimate, truth, window=window)
+    b = rms_error(baseline, truth, window=window)
+    return BaselineComparison(estimate=e, baseline=b, baseline_wins=pe[b.rms < e.rms])
