@@ -17,7 +17,14 @@ Layers, bottom up (``docs/ARCHITECTURE.md``): ground floor (:mod:`.config`, :mod
 
 from ._version import __version__
 from .config import ConveyorConfig, load_config, load_preset
-from .errors import ChaintensionError, ConfigError, DataError, ModelError, SimulationError
+from .errors import (
+    ChaintensionError,
+    ConfigError,
+    DataError,
+    ModelError,
+    OutputError,
+    SimulationError,
+)
 from .io import (
     SensorData,
     SensorLayout,
@@ -48,6 +55,7 @@ __all__ = [
     "EstimateResult",
     "ModelError",
     "ObserverNoise",
+    "OutputError",
     "SensorData",
     "SensorLayout",
     "SimulationError",

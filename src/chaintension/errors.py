@@ -6,7 +6,8 @@ can turn it into one line on stderr and exit code 2 without a traceback.
 
 from __future__ import annotations
 
-__all__ = ["ChaintensionError", "ConfigError", "ModelError", "SimulationError", "DataError"]
+__all__ = ["ChaintensionError", "ConfigError", "ModelError", "SimulationError", "DataError",
+           "OutputError"]
 
 
 class ChaintensionError(Exception):
@@ -27,3 +28,8 @@ class SimulationError(ChaintensionError, ValueError):
 
 class DataError(ChaintensionError, ValueError):
     """Sensor or result data are malformed."""
+
+
+class OutputError(ChaintensionError, OSError):
+    """An output file cannot be written where asked (a folder, read-only, full disk, an
+    input of the same command, a path another run is writing)."""

@@ -80,7 +80,7 @@ def test_file_equals_the_in_memory_estimate_at_full_resolution(design, truth, la
     whole = to_full_resolution(estimate(design, data).to_xarray(), full)
     out = estimate_to_file(design, data, tmp_path / "e.nc", full=full, block=300)
     assert out.samples == data.time.size and out.n_contact_points == full.n
-    assert not (tmp_path / "e.nc.partial").exists()
+    assert not list(tmp_path.glob("e.nc.*"))
     with xr.open_dataset(out.path) as ds:
         assert set(ds.variables) == set(whole.variables)
         assert set(ds.attrs) == set(whole.attrs)
@@ -151,7 +151,8 @@ def test_failure_leaves_only_a_partial_file(design, truth, layout, tmp_path, mon
         estimate_to_file(design, _data(truth, layout), tmp_path / "e.nc", block=200)
     assert not (tmp_path / "e.nc").exists()
     import netCDF4
-    with netCDF4.Dataset(tmp_path / "e.nc.partial") as nc:
+    (partial,) = tmp_path.glob("e.nc.*.partial")
+    with netCDF4.Dataset(partial) as nc:
         assert nc.dimensions["time"].size == 400
 
 

@@ -62,7 +62,7 @@ def test_streamed_file_equals_the_in_memory_file(paper, tmp_path):
     summary = simulate_to_file(paper, tmp_path / "streamed.nc", duration=0.2,
                                plant="lumped", solver="rk4", block=23)
     a, b = read_result(tmp_path / "whole.nc"), read_result(summary.path)
-    assert not (tmp_path / "streamed.nc.partial").exists()
+    assert not list(tmp_path.glob("streamed.nc.*"))
     assert set(a.variables) == set(b.variables)
     assert set(a.attrs) == set(b.attrs)
     for name in a.variables:
@@ -133,8 +133,8 @@ def test_unknown_solver_fails_at_the_call(paper):
 
 
 def test_failed_run_leaves_only_a_partial_file(paper, tmp_path, monkeypatch):
-    """A solve that fails mid-run keeps the samples so far in ``.partial``, never a file
-    under the final name."""
+    """A solve that fails mid-run keeps the samples so far in its unique ``.partial``
+    file, never a file under the final name."""
     plant_outputs = []
 
     def failing_blocks(*args, **kwargs):
@@ -153,8 +153,8 @@ def test_failed_run_leaves_only_a_partial_file(paper, tmp_path, monkeypatch):
     with pytest.raises(SimulationError, match="blew up"):
         simulate_to_file(paper, path, duration=0.1, plant="linear", solver="rk4", block=20)
     assert not path.exists()
-    partial = tmp_path / "run.nc.partial"
-    assert partial.exists()
+    (partial,) = tmp_path.glob("run.nc.*.partial")
+    assert not list(tmp_path.glob("run.nc.lock"))
     import netCDF4
     with netCDF4.Dataset(partial) as nc:
         assert nc.dimensions["time"].size == sum(plant_outputs) == 40

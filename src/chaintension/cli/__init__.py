@@ -9,7 +9,9 @@ module listed in :data:`GROUPS`.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from .._version import __version__
@@ -46,11 +48,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed its one-line usage error
         return int(exc.code or 0)
     avoid_hugepage_stalls()  # process-wide: see chaintension.memory
+    # SIGTERM (kill, a service manager stopping us) unwinds like Ctrl-C, so outputs being
+    # written are cleaned up (chaintension.io.output) instead of the process just dying
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.handler(args)
     except ChaintensionError as exc:
         print(f"chaintension: error: {exc}", file=sys.stderr)
         return 2
+    except _Terminated:
+        print("chaintension: terminated (SIGTERM): files not finished were not put in place",
+              file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("chaintension: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class _Terminated(BaseException):
+    """Raised in the main thread by SIGTERM."""
+
+
+def _terminate(signum, frame):
+    raise _Terminated()

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from ..config import PRESETS, ConveyorConfig, load_config, load_preset
 from ..errors import ChaintensionError
+from ..io.output import write_figure
 
-__all__ = ["Parser", "add_source", "conveyor_config", "int_list", "positive_float", "positive_int",
-           "save_figure", "window"]
+__all__ = ["Parser", "add_source", "conveyor_config", "int_list", "nonnegative_int",
+           "positive_float", "positive_int", "save_figure", "window"]
 
 
 def add_source(p: argparse.ArgumentParser) -> None:
@@ -35,6 +35,16 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def nonnegative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
     return v
 
 
@@ -67,7 +77,8 @@ def window(text: str) -> list[float]:
 
 
 def save_figure(kind: str, out: str, *args, **kwargs) -> None:
-    """Draw with :mod:`chaintension.plot` (``simulation``, ``estimate`` or ``loop``) and save."""
+    """Draw with :mod:`chaintension.plot` (``simulation``, ``estimate`` or ``loop``) and save
+    (atomically: :func:`chaintension.io.output.write_figure`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,8 +86,7 @@ def save_figure(kind: str, out: str, *args, **kwargs) -> None:
 
     drawn = getattr(plot, "plot_loop" if kind == "loop" else f"{kind}_figure")(*args, **kwargs)
     fig = getattr(drawn, "figure", drawn)  # plot_loop returns its axes
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
+    write_figure(fig, out, dpi=120)
     print(f"wrote {out}")
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from ..errors import ChaintensionError
 from ..observe.design import OBSERVERS
@@ -33,13 +32,31 @@ def _observer_model(args: argparse.Namespace):
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
+    from ..io.output import AtomicOutput, check_output
+
+    if args.tuning_plot is not None and not args.tune_noise:
+        raise ChaintensionError("--tuning-plot needs --tune-noise")
+    inputs = [args.data, args.config]
+    if args.tuning_plot is not None:
+        check_output(args.tuning_plot, inputs=[*inputs, args.out], what="--tuning-plot",
+                     probe=True)
+    # checked, locked and moved aside before the work; renamed into place at the end
+    with AtomicOutput(args.out, inputs=inputs, what="--out") as out:
+        wrote, faults = _estimate_into(args, out)
+    print(wrote)
+    if faults:
+        print(f"flagged sensor faults: {', '.join(faults)}", file=sys.stderr)
+    return 0
+
+
+def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
+    """Estimate into ``out.partial``; the lines to print once the file is in place."""
+    from ..io.ncappend import nc_encoding
     from ..io.sensors import read_sensor_table
     from ..observe import streaming as estimate_stream
     from ..observe.estimator import estimate
     from ..observe.pipeline import design_for_data
 
-    if args.tuning_plot and not args.tune_noise:
-        raise ChaintensionError("--tuning-plot needs --tune-noise")
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
     noise = None
@@ -59,7 +76,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
         edge = f" (the grid's {tn.bounded} end: NIS does not cross 1)" if tn.bounded else ""
         print(f"tuned process noise: force {tn.noise.force:.3g} N/sqrt(Hz) per element{edge}, "
               f"mean NIS {tn.nis_tuned:.3g}")
-        if args.tuning_plot:
+        if args.tuning_plot is not None:
             save_figure("tuning", args.tuning_plot, tn)
     full = None
     if model.table.I0 != 1:  # every link, interpolated on the full model's steady slope
@@ -71,7 +88,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     how = ""
     if size > estimate_stream.STREAM_ABOVE_BYTES:
         how = f" (block by block: {size / 1e9:.1f} GB would not be kept in memory)"
-        res = estimate_stream.estimate_to_file(design, data, args.out, full=full,
+        res = estimate_stream.estimate_to_file(design, data, out, full=full,
                                                progress=not args.quiet)
         samples, run_s, rt, fault = res.samples, res.run_s, res.realtime_factor, \
             res.sensor_fault
@@ -82,18 +99,15 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
         ds = res.to_xarray()
         if full is not None:
             ds = to_full_resolution(ds, full)
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        ds.to_netcdf(args.out, engine="netcdf4")
+        ds.to_netcdf(out.partial, engine="netcdf4", encoding=nc_encoding(ds))
         samples, run_s, rt, fault = res.time.size, res.run_s, res.realtime_factor, \
             res.sensor_fault
     faults = [n for n, f in zip(design.system.names, fault, strict=True) if f]
-    print(f"wrote {args.out}: {samples} samples x {n_out} contact points{how}, observer "
-          f"{design.name} ({design.system.kind}, {design.system.n_states} states, "
-          f"I0 = {args.I0}); design {design.design_s:.2f} s, estimation {run_s:.2f} s = "
-          f"{rt:.3g}x real time")
-    if faults:
-        print(f"flagged sensor faults: {', '.join(faults)}", file=sys.stderr)
-    return 0
+    wrote = (f"wrote {args.out}: {samples} samples x {n_out} contact points{how}, observer "
+             f"{design.name} ({design.system.kind}, {design.system.n_states} states, "
+             f"I0 = {args.I0}); design {design.design_s:.2f} s, estimation {run_s:.2f} s = "
+             f"{rt:.3g}x real time")
+    return wrote, faults
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:

@@ -14,8 +14,10 @@ __all__ = ["add_parsers"]
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
+    from ..io.output import check_output
     from ..simulation.run import read_result
 
+    check_output(args.out, inputs=[args.file, args.truth], what="--out", probe=True)
     ds = read_result(args.file)
     valid = set(int(p) for p in ds["contact_point"].values)
     if args.points:

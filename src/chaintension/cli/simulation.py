@@ -12,6 +12,7 @@ from ._common import (
     add_source,
     conveyor_config,
     int_list,
+    nonnegative_int,
     positive_float,
     positive_int,
     save_figure,
@@ -21,20 +22,25 @@ __all__ = ["add_parsers"]
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from ..io.output import check_output
     from ..model.chain import build_model
     from ..simulation.blocks import simulate_to_file
     from ..simulation.run import read_result
 
+    inputs = [args.config]
+    check_output(args.out, inputs=inputs, what="--out")
+    if args.plot is not None:
+        check_output(args.plot, inputs=[*inputs, args.out], what="--plot", probe=True)
     cfg = conveyor_config(args)
     model = build_model(cfg, I0=args.I0)
     res = simulate_to_file(model, args.out, duration=args.duration, plant=args.plant,
                            solver=args.solver, sample_rate=args.sample_rate, step=args.step,
-                           progress=not args.quiet, precision=args.precision)
+                           progress=not args.quiet, precision=args.precision, inputs=inputs)
     print(f"wrote {res.path}: {res.samples} samples x {res.n_contact_points} contact points, "
           f"{args.plant}/{res.solver}, {res.wall_time:.2f} s wall "
           f"({res.wall_time / args.duration:.3g} s per simulated s, writing included); "
           f"tension {res.tension_min.min() / 1e3:.1f} to {res.tension_max.max() / 1e3:.1f} kN")
-    if args.plot:
+    if args.plot is not None:
         save_figure("simulation", args.plot, read_result(res.path), None)
     return 0
 
@@ -43,25 +49,23 @@ def _cmd_sensors(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..config import config_from_toml
-    from ..io.sensors import layout_from_config, synthesize, write_sensor_table
-    from ..simulation.run import read_result
+    from ..io.sensors import SensorTableWriter, layout_from_config, synthesize_blocks
+    from ..simulation.run import open_result
 
-    ds = read_result(args.run)
-    if "config" not in ds.attrs:
-        raise ChaintensionError(f"{args.run}: the result has no stored configuration")
-    cfg = config_from_toml(ds.attrs["config"], source=f"{args.run} (config attribute)")
-    layout = layout_from_config(cfg, q=args.q, points=args.points, rate=args.rate)
-    data = synthesize(ds, layout, rng=np.random.default_rng(args.seed),
-                      torque_noise=args.torque_noise)
-    if args.drop > 0:
-        rng = np.random.default_rng(None if args.seed is None else args.seed + 1)
-        drop = rng.random(data.tension.shape) < args.drop
-        data.tension[drop] = np.nan
-        sdrop = rng.random(data.speed.shape) < args.drop
-        data.speed[sdrop] = np.nan
-    path = write_sensor_table(data, args.out)
-    print(f"wrote {path}: {data.time.size} samples at {layout.rate:g} Hz, tension sensors at "
-          f"contact points {', '.join(str(p) for p in layout.points)}")
+    # checked, locked and moved aside before the run is read; renamed into place at the end
+    with SensorTableWriter(args.out, inputs=[args.run],
+                           metadata={"seed": args.seed, "run": str(args.run)}) as out, \
+            open_result(args.run) as ds:
+        if "config" not in ds.attrs:
+            raise ChaintensionError(f"{args.run}: the result has no stored configuration")
+        cfg = config_from_toml(ds.attrs["config"], source=f"{args.run} (config attribute)")
+        layout = layout_from_config(cfg, q=args.q, points=args.points, rate=args.rate)
+        for block in synthesize_blocks(ds, layout, rng=np.random.default_rng(args.seed),
+                                       torque_noise=args.torque_noise, drop=args.drop):
+            out.append(block)
+    print(f"wrote {out.path}: {out.rows} samples at {layout.rate:g} Hz, tension sensors at "
+          f"contact points {', '.join(str(p) for p in layout.points)}; noise seed "
+          f"{args.seed} (--seed N for another draw)")
     return 0
 
 
@@ -91,7 +95,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="that many tension sensors at equal intervals")
     g.add_argument("--points", type=int_list, default=None, help="contact points, e.g. 0,18")
     p.add_argument("--rate", type=positive_float, default=None, help="Hz (default: config)")
-    p.add_argument("--seed", type=int, default=None, help="noise seed (default: random)")
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="noise seed (default 0: the same table on every run)")
     p.add_argument("--torque-noise", type=float, default=0.0,
                    help="1-sigma torque noise as a fraction of the reading")
     p.add_argument("--drop", type=float, default=0.0,

@@ -18,12 +18,14 @@ __all__ = ["add_parsers"]
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from ..io.output import check_folder
     from ..model.chain import build_model
     from ..study.paper import StudySettings, run_study
     from ..study.report import write_report
 
     if args.config is None and args.preset is None:
         args.preset = "paper"
+    check_folder(args.out, what="--out")
     cfg = conveyor_config(args)
     settings = StudySettings(truth=args.truth, q=args.q or 8, duration=args.duration,
                              seed=args.seed, I0s=tuple(args.I0s))

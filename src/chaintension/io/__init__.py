@@ -1,27 +1,35 @@
-"""Data in and out: sensor layouts and tables, and appending to netCDF along time.
+"""Data in and out: sensor layouts and tables, safe output files, netCDF writing.
 
-Layer 2. :mod:`.sensors` reads and writes sensor tables (CSV or Parquet) and lays sensors
-out on the loop; :mod:`.ncappend` appends blocks of samples to a netCDF file (behind the
-block-wise simulation and estimate writers). The result layouts stay with their producers
-(:mod:`chaintension.simulation.run`, :mod:`chaintension.observe.estimator`), which know
-their variables.
+Layer 2. :mod:`.sensors` reads and writes sensor tables (CSV or Parquet, whole or block by
+block) and lays sensors out on the loop; :mod:`.output` makes every output file safe
+(checked before the work, written under a unique partial name, renamed when complete, one
+writer per path); :mod:`.ncappend` writes results as compressed, chunked netCDF, whole or
+appending blocks of samples (behind the block-wise simulation and estimate writers). The
+result layouts stay with their producers (:mod:`chaintension.simulation.run`,
+:mod:`chaintension.observe.estimator`), which know their variables.
 """
 
-from .ncappend import TimeAppender
+from .ncappend import TimeAppender, nc_encoding, write_netcdf
+from .output import AtomicOutput, check_folder, check_output, write_atomic, write_figure
 from .sensors import (
     SPEED_COLUMNS,
     TORQUE_COLUMNS,
     SensorData,
     SensorLayout,
+    SensorTableWriter,
     equal_interval_layout,
     equal_interval_points,
     layout_from_config,
     read_sensor_table,
     sensor_data_from_frame,
     synthesize,
+    synthesize_blocks,
     write_sensor_table,
 )
 
-__all__ = ["SPEED_COLUMNS", "TORQUE_COLUMNS", "SensorData", "SensorLayout", "TimeAppender",
+__all__ = ["SPEED_COLUMNS", "TORQUE_COLUMNS", "AtomicOutput", "SensorData", "SensorLayout",
+           "SensorTableWriter", "TimeAppender", "check_folder", "check_output",
            "equal_interval_layout", "equal_interval_points", "layout_from_config",
-           "read_sensor_table", "sensor_data_from_frame", "synthesize", "write_sensor_table"]
+           "nc_encoding", "read_sensor_table", "sensor_data_from_frame", "synthesize",
+           "synthesize_blocks", "write_atomic", "write_figure", "write_netcdf",
+           "write_sensor_table"]

@@ -5,14 +5,19 @@ this writes the first block with xarray (the layout, coordinates and attributes 
 the same code as an in-memory result) with ``time`` unlimited, then appends every later
 block's time-dependent variables with netCDF4. Variables without ``time`` are written
 with the first block and may be replaced by :meth:`TimeAppender.close` (state at the end:
-fault flags, envelopes). Data go to ``<path>.partial`` and the file is renamed to ``path``
-when closed: a run that fails leaves what was written in the ``.partial`` file and no file
-that looks complete.
+fault flags, envelopes). The file is an :class:`chaintension.io.output.AtomicOutput`:
+checked and locked when the appender is made, written to a unique ``<path>.<id>.partial``
+and renamed to ``path`` when closed; a run that fails leaves what was written in the
+partial file (removed after a full disk) and no file that looks complete.
+
+:func:`nc_encoding` is the storage of every result file (this module's and the in-memory
+writers'): lossless zlib with byte shuffle, and chunks of about :data:`CHUNK_BYTES` that
+hold :data:`CHUNK_POINTS` contact points by a few hundred samples, so that one link over
+the whole run and the whole face at one time each read a small part of the file.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import netCDF4
@@ -20,8 +25,73 @@ import numpy as np
 import xarray as xr
 
 from ..errors import DataError
+from .output import AtomicOutput, write_atomic
 
-__all__ = ["TimeAppender"]
+__all__ = ["TimeAppender", "nc_encoding", "write_netcdf", "CHUNK_BYTES", "CHUNK_POINTS",
+           "COMPLEVEL"]
+
+#: zlib level of result files: 1 is nearly as small as 9 on these series (the shuffle
+#: filter does most of the work) and several times faster to write.
+COMPLEVEL = 1
+#: Aimed-at bytes of one chunk of a time series (uncompressed).
+CHUNK_BYTES = 1 << 20
+#: Contact points (or elements) per chunk across the face.
+CHUNK_POINTS = 512
+
+
+def nc_encoding(ds: xr.Dataset, *, dtypes: dict | None = None,
+                unlimited: bool = False) -> dict:
+    """The netCDF encoding of a result dataset: compression, chunks, storage dtypes.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+    dtypes : dict, optional
+        Storage dtype by variable name (``float32`` for single precision).
+    unlimited : bool
+        ``time`` will be unlimited (appended to): chunks may be longer than ``ds``.
+
+    Returns
+    -------
+    dict
+        ``name -> encoding`` for :meth:`xarray.Dataset.to_netcdf` (``engine="netcdf4"``):
+        every numeric variable zlib (:data:`COMPLEVEL`) with byte shuffle; a time series
+        ``(time, p)`` in chunks of ``min(p, CHUNK_POINTS)`` columns by as many samples as
+        make about :data:`CHUNK_BYTES` (``time`` itself 4096 samples a chunk).
+    """
+    dtypes = dtypes or {}
+    enc: dict = {}
+    n_t = ds.sizes.get("time", 0)
+    for name, var in ds.variables.items():
+        if var.dtype.kind not in "fiub" or var.size == 0:
+            continue
+        e: dict = {"zlib": True, "complevel": COMPLEVEL, "shuffle": True}
+        if name in dtypes:
+            e["dtype"] = dtypes[name]
+        if var.dims and var.dims[0] == "time":
+            cols = [min(s, CHUNK_POINTS) for s in var.shape[1:]]
+            rows = 4096 if not cols else max(1, CHUNK_BYTES // (8 * int(np.prod(cols))))
+            if not unlimited:
+                rows = min(rows, max(n_t, 1))
+            e["chunksizes"] = (rows, *cols)
+        enc[name] = e
+    return enc
+
+
+def write_netcdf(ds: xr.Dataset, path: str | Path, *, inputs=(),
+                 dtypes: dict | None = None) -> Path:
+    """Write a whole dataset as one netCDF-4 file, compressed (:func:`nc_encoding`) and
+    atomically (:func:`chaintension.io.output.write_atomic`); returns ``path``.
+
+    Raises
+    ------
+    OutputError
+        ``path`` cannot be written (checked before anything is written), or the disk
+        fills up (nothing is left under ``path``).
+    """
+    enc = nc_encoding(ds, dtypes=dtypes)
+    return write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=enc),
+                        inputs=inputs)
 
 
 class TimeAppender:
@@ -29,45 +99,84 @@ class TimeAppender:
 
     Parameters
     ----------
-    path : str or Path
-    dtypes : dict, optional
-        Storage dtype by variable name (e.g. ``float32`` for the large time series).
+    path : str, Path or AtomicOutput
+        The file, or an output already opened (checked and locked) by the caller.
+    series_dtype : str, optional
+        Storage dtype of every time-dependent data variable (``float32`` halves the file);
+        default: as given.
+    inputs : iterable of path-like
+        Files the caller reads, refused as ``path``.
+
+    Raises
+    ------
+    OutputError
+        At construction, before any work: ``path`` cannot be written (see
+        :class:`chaintension.io.output.AtomicOutput`).
     """
 
-    def __init__(self, path: str | Path, *, dtypes: dict | None = None) -> None:
-        self.path = Path(path)
-        self.partial = self.path.with_name(self.path.name + ".partial")
+    def __init__(self, path: str | Path | AtomicOutput, *, series_dtype: str | None = None,
+                 inputs=()) -> None:
+        self._out = path if isinstance(path, AtomicOutput) else AtomicOutput(
+            path, inputs=inputs, keep_partial=True)
+        self.path = self._out.path
+        self.partial = self._out.partial
         self.samples = 0
-        self._dtypes = dtypes or {}
+        self._series_dtype = series_dtype
         self._nc = None
         self._timed: list[str] = []
 
     def _create(self, ds: xr.Dataset) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.partial.exists():
-            self.partial.unlink()
-        rows = max(1, ds.sizes.get("time", 1))
-        encoding = {"time": {"chunksizes": (max(rows, 512),)}}
-        for name, var in ds.variables.items():
-            if var.dims and var.dims[0] == "time" and name != "time":
-                enc = {"chunksizes": (rows, *(min(s, 2048) for s in var.shape[1:]))}
-                if name in self._dtypes:
-                    enc["dtype"] = self._dtypes[name]
-                encoding[name] = enc
+        dtypes = {} if self._series_dtype is None else {
+            name: self._series_dtype for name, v in ds.data_vars.items()
+            if v.dims[:1] == ("time",)}
+        encoding = nc_encoding(ds, dtypes=dtypes, unlimited=True)
         ds.to_netcdf(self.partial, engine="netcdf4", unlimited_dims=["time"],
                      encoding=encoding)
         self._timed = [n for n, v in ds.variables.items() if v.dims and v.dims[0] == "time"]
         self._nc = netCDF4.Dataset(self.partial, "a")
         self._nc.set_auto_mask(False)
+        for name in self._timed:  # hold a whole row of chunks: appends fill them in place
+            v = self._nc.variables[name]
+            chunks = v.chunking()
+            if isinstance(chunks, list):
+                row = int(np.prod(chunks)) * v.dtype.itemsize
+                across = int(np.prod([-(-s // c) for s, c in zip(v.shape[1:], chunks[1:],
+                                                                   strict=True)]))
+                v.set_var_chunk_cache(size=min(256 << 20, 2 * row * max(1, across)),
+                                      nelems=max(521, 4 * across + 1))
 
     def append(self, ds: xr.Dataset) -> None:
         """Write ``ds``'s samples after those already written (the first call creates the
-        file from ``ds``)."""
+        file from ``ds``).
+
+        Raises
+        ------
+        OutputError
+            The disk is full or the file cannot be written (the appender is abandoned).
+        """
         if self._nc is None:
-            self._create(ds)
+            self._guarded(self._create, ds)
             self.samples += ds.sizes["time"]
         else:
             self.append_values({name: ds[name].values for name in self._timed})
+
+    def _guarded(self, fn, *args):
+        try:
+            return fn(*args)
+        except (OSError, RuntimeError) as exc:
+            err = self._fail(exc)
+            if err is not None:
+                raise err from None
+            raise
+
+    def _fail(self, exc: BaseException | None):
+        if self._nc is not None:
+            try:
+                self._nc.close()
+            except (OSError, RuntimeError):
+                pass
+            self._nc = None
+        return self._out.abort(exc)
 
     def append_values(self, values: dict) -> None:
         """Append raw arrays, ``name -> (b, ...)``, one for every time-dependent variable
@@ -79,15 +188,18 @@ class TimeAppender:
             raise DataError(f"{str(self.path)!r}: block lacks {sorted(missing)}")
         count = len(values["time"])
         a, b = self.samples, self.samples + count
-        for name in self._timed:
-            self._nc.variables[name][a:b] = np.asarray(values[name])
+
+        def write():
+            for name in self._timed:
+                self._nc.variables[name][a:b] = np.asarray(values[name])
+
+        self._guarded(write)
         self.samples = b
 
     def abandon(self) -> None:
-        """Stop after a failure: what was written stays in ``<path>.partial``."""
-        if self._nc is not None:
-            self._nc.close()
-            self._nc = None
+        """Stop after a failure: what was written stays in :attr:`partial` (an existing
+        file at ``path`` is put back)."""
+        self._fail(None)
 
     def close(self, final: dict | None = None, attrs: dict | None = None) -> Path:
         """Replace the time-independent variables in ``final`` (name -> values), set
@@ -99,12 +211,16 @@ class TimeAppender:
             If nothing was written.
         """
         if self._nc is None:
+            self._fail(None)
             raise DataError(f"{str(self.path)!r}: no samples were written")
-        for name, values in (final or {}).items():
-            self._nc.variables[name][:] = np.asarray(values)
-        for key, value in (attrs or {}).items():
-            self._nc.setncattr(key, value)
-        self._nc.close()
-        self._nc = None
-        os.replace(self.partial, self.path)
-        return self.path
+
+        def finish():
+            for name, values in (final or {}).items():
+                self._nc.variables[name][:] = np.asarray(values)
+            for key, value in (attrs or {}).items():
+                self._nc.setncattr(key, value)
+            self._nc.close()
+            self._nc = None
+
+        self._guarded(finish)
+        return self._out.commit()

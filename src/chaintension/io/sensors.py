@@ -21,7 +21,9 @@ skipped by the filter's update.
 from __future__ import annotations
 
 import difflib
+import os
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,8 +35,8 @@ from ..errors import DataError
 
 __all__ = ["SensorLayout", "SensorData", "equal_interval_points", "equal_interval_layout",
            "layout_from_config",
-           "read_sensor_table", "write_sensor_table", "synthesize", "SPEED_COLUMNS",
-           "TORQUE_COLUMNS"]
+           "read_sensor_table", "write_sensor_table", "synthesize", "synthesize_blocks",
+           "SensorTableWriter", "SYNTH_BLOCK_ROWS", "SPEED_COLUMNS", "TORQUE_COLUMNS"]
 
 SPEED_COLUMNS = ("speed_head", "speed_tail")
 TORQUE_COLUMNS = ("torque_head", "torque_tail")
@@ -295,23 +297,154 @@ def sensor_data_from_frame(frame: pd.DataFrame, *, n_contacts: int | None = None
     return SensorData(time=t, points=points, tension=tension, speed=speed, torque=torque)
 
 
-def write_sensor_table(data: SensorData, path: str | Path) -> Path:
-    """Write a sensor table as CSV or Parquet (by suffix); NaN is written as an empty cell."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    frame = data.to_frame()
-    if p.suffix.lower() == ".csv":
-        frame.to_csv(p, index=False, float_format="%.10g")
-    elif p.suffix.lower() in (".parquet", ".pq"):
-        frame.to_parquet(p, index=False)
-    else:
-        raise DataError(f"{str(p)!r}: unknown sensor file format; expected .csv or .parquet")
-    return p
+#: Output rows per block of :func:`synthesize_blocks` (and of the ``sensors`` command).
+SYNTH_BLOCK_ROWS = 65_536
 
 
-def synthesize(ds, layout: SensorLayout, *, rng: np.random.Generator | None = None,
-               torque_noise: float = 0.0) -> SensorData:
-    """Sensor data from a simulation result, with the layout's noise.
+class SensorTableWriter:
+    """Write a sensor table (CSV or Parquet, by suffix) block after block, atomically.
+
+    The path is checked and locked when the writer is made, before any work
+    (:class:`chaintension.io.output.AtomicOutput`); blocks are appended to a unique partial
+    file, renamed to ``path`` by :meth:`close`. A run that fails or is killed leaves no
+    table under ``path`` (a truncated CSV that reads as a shorter record is the danger).
+    NaN is written as an empty cell; floats are written exactly (the shortest text that
+    reads back to the same number), so a table round-trips unchanged.
+
+    Parameters
+    ----------
+    path : path-like
+        ``.csv``, ``.parquet`` or ``.pq``.
+    inputs : iterable of path-like
+        Files the caller read (refused as ``path``).
+    metadata : dict of str, optional
+        Stored in a Parquet file's schema metadata (key ``chaintension``, JSON); for CSV
+        the caller should say it (there is no place for it that every reader skips).
+
+    Raises
+    ------
+    DataError
+        An unknown suffix.
+    OutputError
+        ``path`` cannot be written (at construction), or the disk fills up.
+    """
+
+    def __init__(self, path: str | Path, *, inputs=(), metadata: dict | None = None) -> None:
+        from .output import AtomicOutput, check_output
+
+        suffix = check_output(path, inputs=inputs).suffix.lower()
+        if suffix not in (".csv", ".parquet", ".pq"):
+            raise DataError(f"{str(path)!r}: unknown sensor file format {suffix or '(none)'!r}; "
+                            "expected .csv or .parquet")
+        self._csv = suffix == ".csv"
+        self._meta = dict(metadata or {})
+        self._out = AtomicOutput(path, inputs=inputs)
+        self.path = self._out.path
+        self.rows = 0
+        self._fh = None
+        self._pq = None
+        self._columns: list[str] | None = None
+
+    @property
+    def partial(self) -> Path:
+        return self._out.partial
+
+    def append(self, data: SensorData) -> None:
+        """Write ``data``'s rows after those already written (same columns each block)."""
+        frame = data.to_frame()
+        if self._columns is None:
+            self._columns = list(frame.columns)
+        elif list(frame.columns) != self._columns:
+            raise DataError(f"{str(self.path)!r}: a block has columns {list(frame.columns)}, "
+                            f"expected {self._columns}")
+        try:
+            if self._csv:
+                if self._fh is None:
+                    self._fh = open(self.partial, "w", newline="", encoding="utf-8")
+                frame.to_csv(self._fh, index=False, header=self.rows == 0)
+            else:
+                import json
+
+                import pyarrow as pa
+                import pyarrow.parquet as pq
+
+                table = pa.Table.from_pandas(frame, preserve_index=False)
+                if self._pq is None:
+                    schema = table.schema
+                    if self._meta:
+                        schema = schema.with_metadata({**(schema.metadata or {}),
+                                                       b"chaintension":
+                                                       json.dumps(self._meta).encode()})
+                    self._pq = pq.ParquetWriter(self.partial, schema)
+                self._pq.write_table(table.cast(self._pq.schema))
+        except OSError as exc:
+            raise self._fail(exc) from None
+        self.rows += frame.shape[0]
+
+    def _release(self) -> None:
+        for h in (self._fh, self._pq):
+            if h is not None:
+                try:
+                    h.close()
+                except OSError:
+                    pass
+        self._fh = self._pq = None
+
+    def _fail(self, exc: BaseException | None):
+        self._release()
+        return self._out.abort(exc) or exc
+
+    def abandon(self) -> None:
+        """Stop after a failure: nothing is left under ``path`` (an old file is put back)."""
+        self._fail(None)
+
+    def close(self) -> Path:
+        """Finish the table and move it to ``path``; returns ``path``.
+
+        Raises
+        ------
+        DataError
+            If no row was written.
+        """
+        if self.rows == 0:
+            self.abandon()
+            raise DataError(f"{str(self.path)!r}: no samples were written")
+        try:
+            for h in (self._fh, self._pq):
+                if h is not None:
+                    h.close()
+        except OSError as exc:
+            raise self._fail(exc) from None
+        self._fh = self._pq = None
+        return self._out.commit()
+
+    def __enter__(self) -> SensorTableWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abandon()
+
+
+def write_sensor_table(data: SensorData, path: str | Path, *, inputs=()) -> Path:
+    """Write a sensor table as CSV or Parquet (by suffix), atomically and exactly
+    (:class:`SensorTableWriter`); NaN is written as an empty cell. Returns ``path``."""
+    with SensorTableWriter(path, inputs=inputs) as w:
+        w.append(data)
+    return w.path
+
+
+def synthesize_blocks(ds, layout: SensorLayout, *, rng: np.random.Generator | None = None,
+                      torque_noise: float = 0.0, drop: float = 0.0,
+                      block: int = SYNTH_BLOCK_ROWS) -> Iterator[SensorData]:
+    """Sensor data from a simulation result, a block of rows at a time.
+
+    Memory is one block's whatever the run's length when ``ds`` is opened lazily
+    (:func:`chaintension.simulation.run.open_result`): only the sensors' columns of the
+    samples a block needs are read. The concatenated blocks do not depend on ``block``
+    (each noise has its own stream, spawned from ``rng``) and equal :func:`synthesize`.
 
     Parameters
     ----------
@@ -321,34 +454,99 @@ def synthesize(ds, layout: SensorLayout, *, rng: np.random.Generator | None = No
         Points in the simulation's contact-point numbering; sampled at ``layout.rate``
         (linear interpolation when the simulation's grid differs).
     rng : numpy.random.Generator, optional
-        The noise's generator; default ``numpy.random.default_rng(0)`` (the same data on
+        Source of the noise; default ``numpy.random.default_rng(0)`` (the same data on
         every call).
     torque_noise : float
-        1-sigma noise of the torque readings as a fraction of the reading.
+        1-sigma noise of the torque readings as a fraction of the reading (>= 0).
+    drop : float
+        Fraction of tension and speed samples made missing (NaN) at random, in [0, 1).
+    block : int
+        Output rows per block (>= 1).
 
-    Returns
-    -------
+    Yields
+    ------
     SensorData
+        Consecutive blocks of rows.
+
+    Raises
+    ------
+    DataError
+        A negative noise, ``drop`` outside [0, 1), ``block < 1`` or a sensor outside the
+        loop (at the call).
     """
     if rng is None:
         rng = np.random.default_rng(0)
+    if not (np.isfinite(torque_noise) and torque_noise >= 0):
+        raise DataError(f"torque noise = {float(torque_noise):g}: expected a fraction >= 0")
+    if not (np.isfinite(drop) and 0 <= drop < 1):
+        raise DataError(f"drop = {float(drop):g}: expected a fraction in [0, 1)")
+    if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
+        raise DataError(f"block = {block!r}: expected a number of rows >= 1")
     n = ds.sizes["contact_point"]
     layout.check_loop(n)
-    t_sim = ds["time"].values
+    t_sim = np.asarray(ds["time"].values, dtype=float)
+    if t_sim.size == 0:
+        raise DataError("the simulation has no samples")
     duration = t_sim[-1] - t_sim[0]
     count = int(np.floor(duration * layout.rate + 1e-9)) + 1
     t = t_sim[0] + np.arange(count) / layout.rate
-
-    def resample(a: np.ndarray) -> np.ndarray:
-        if t.size == t_sim.size and np.allclose(t, t_sim):
-            return np.array(a, dtype=float)
-        return np.column_stack([np.interp(t, t_sim, a[:, j]) for j in range(a.shape[1])])
-
+    same = t.size == t_sim.size and np.allclose(t, t_sim)
     pts = list(layout.points)
-    tension = resample(ds["tension"].values[:, pts])
-    speed = resample(ds["speed"].values)
-    torque = resample(ds["torque"].values)
-    tension = tension * (1 + layout.tension_noise * rng.standard_normal(tension.shape))
-    speed = speed + layout.speed_noise * rng.standard_normal(speed.shape)
-    torque = torque * (1 + torque_noise * rng.standard_normal(torque.shape))
-    return SensorData(time=t, points=np.array(pts), tension=tension, speed=speed, torque=torque)
+    g_tension, g_speed, g_torque, g_drop_t, g_drop_s = rng.spawn(5)
+
+    def read(name, i0, i1, cols=None):
+        v = ds[name].isel(time=slice(i0, i1))
+        if cols is not None:
+            v = v.isel(contact_point=cols)
+        return np.asarray(v.values, dtype=float)
+
+    def blocks():
+        for a in range(0, count, block):
+            b = min(count, a + block)
+            tb = t[a:b]
+            if same:
+                i0, i1 = a, b
+            else:
+                i0 = max(int(np.searchsorted(t_sim, tb[0], side="right")) - 1, 0)
+                i1 = min(int(np.searchsorted(t_sim, tb[-1], side="left")) + 1, t_sim.size)
+            ts = t_sim[i0:i1]
+
+            def resample(x: np.ndarray) -> np.ndarray:
+                if same:
+                    return x
+                return np.column_stack([np.interp(tb, ts, x[:, j]) for j in range(x.shape[1])])
+
+            tension = resample(read("tension", i0, i1, pts))
+            speed = resample(read("speed", i0, i1))
+            torque = resample(read("torque", i0, i1))
+            tension = tension * (1 + layout.tension_noise
+                                 * g_tension.standard_normal(tension.shape))
+            speed = speed + layout.speed_noise * g_speed.standard_normal(speed.shape)
+            torque = torque * (1 + torque_noise * g_torque.standard_normal(torque.shape))
+            if drop > 0:
+                tension[g_drop_t.random(tension.shape) < drop] = np.nan
+                speed[g_drop_s.random(speed.shape) < drop] = np.nan
+            yield SensorData(time=tb.copy(), points=np.array(pts), tension=tension,
+                             speed=speed, torque=torque)
+
+    return blocks()
+
+
+def synthesize(ds, layout: SensorLayout, *, rng: np.random.Generator | None = None,
+               torque_noise: float = 0.0, drop: float = 0.0) -> SensorData:
+    """Sensor data from a simulation result, with the layout's noise: the whole record of
+    :func:`synthesize_blocks` (same arguments) in one :class:`SensorData`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import chaintension as ct
+    >>> cfg = ct.load_preset("paper")
+    >>> truth = ct.simulate(ct.build_model(cfg), duration=0.01).to_xarray()
+    >>> data = ct.synthesize(truth, ct.layout_from_config(cfg), rng=np.random.default_rng(1))
+    >>> data.tension.shape
+    (11, 8)
+    """
+    parts = list(synthesize_blocks(ds, layout, rng=rng, torque_noise=torque_noise, drop=drop,
+                                   block=max(1, 1 << 62)))
+    return parts[0]

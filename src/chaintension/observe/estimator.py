@@ -326,12 +326,12 @@ class EstimateResult:
             attrs["config"] = config_to_toml(sysm.model.config)
         return xr.Dataset(data, coords=coords, attrs=attrs)
 
-    def write(self, path) -> None:
-        from pathlib import Path
+    def write(self, path):
+        """Write :meth:`to_xarray` as netCDF-4 (compressed, atomically:
+        :func:`chaintension.io.ncappend.write_netcdf`); returns the path."""
+        from ..io.ncappend import write_netcdf
 
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        self.to_xarray().to_netcdf(p, engine="netcdf4")
+        return write_netcdf(self.to_xarray(), path)
 
 
 def _check_data(design: ObserverDesign, data: SensorData) -> None:

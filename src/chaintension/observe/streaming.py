@@ -107,7 +107,8 @@ class EstimateSummary:
 
 def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path, *,
                      faults: FaultSettings | None = None, block: int | None = None,
-                     full: ChainModel | None = None, progress: bool = False) -> EstimateSummary:
+                     full: ChainModel | None = None, progress: bool = False,
+                     inputs=()) -> EstimateSummary:
     """Estimate block by block straight into a netCDF estimate file.
 
     Parameters
@@ -118,16 +119,23 @@ def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path,
     full : ChainModel, optional
         Carry a lumped observer's estimate to every link of this model
         (:func:`chaintension.observe.resolution.to_full_resolution`) before writing.
+    inputs : iterable of path-like
+        Files the caller read (the sensor table), refused as ``path``.
 
     Returns
     -------
     EstimateSummary
+
+    Raises
+    ------
+    OutputError
+        ``path`` cannot be written: at the call (before any estimation) or on a full disk.
     """
     from .resolution import to_full_resolution
 
     t0 = _time.perf_counter()
     blocks = estimate_blocks(design, data, faults=faults, block=block, progress=progress)
-    out = TimeAppender(path)
+    out = TimeAppender(path, inputs=inputs)
     last = None
     try:
         for res in blocks:

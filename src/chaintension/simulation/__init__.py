@@ -17,9 +17,16 @@ from .blocks import (
 )
 from .integrate import INTEGRATORS, integrate_blocks
 from .plants import PLANTS, Plant, PlantOutputs, make_plant
-from .run import SimulationResult, read_result, result_dataset, sample_times, simulate
+from .run import (
+    SimulationResult,
+    open_result,
+    read_result,
+    result_dataset,
+    sample_times,
+    simulate,
+)
 
 __all__ = ["INTEGRATORS", "PLANTS", "PRECISIONS", "Plant", "PlantOutputs", "ResultWriter",
            "SimulationBlock", "SimulationResult", "StreamSummary", "integrate_blocks",
-           "make_plant", "read_result", "result_dataset", "sample_times", "simulate",
+           "make_plant", "open_result", "read_result", "result_dataset", "sample_times", "simulate",
            "simulate_blocks", "simulate_to_file"]

@@ -126,23 +126,26 @@ class ResultWriter:
     The file has the layout of :meth:`chaintension.simulation.run.SimulationResult.write` (the
     first block is written through the same :func:`~chaintension.simulation.run.result_dataset`,
     the time dimension unlimited; :class:`chaintension.io.ncappend.TimeAppender`) and reads
-    back with :func:`~chaintension.simulation.run.read_result`. Data go to ``<path>.partial`` and
-    the file is renamed to ``path`` by :meth:`close`: a run that fails leaves the samples
-    written so far in the ``.partial`` file and no file that looks complete.
+    back with :func:`~chaintension.simulation.run.read_result`. The path is checked and
+    locked when the writer is made (:class:`chaintension.io.output.AtomicOutput`), before
+    any work; data go to a unique ``<path>.<id>.partial`` (:attr:`partial`) and the file
+    is renamed to ``path`` by :meth:`close`: a run that fails leaves the samples written
+    so far in the partial file and no file that looks complete.
 
     Use as a context manager, or call :meth:`close`.
     """
 
     def __init__(self, path: str | Path, model: ChainModel, *, plant: str, solver: str,
-                 precision: str = "double"):
+                 precision: str = "double", inputs=()):
         if precision not in PRECISIONS:
             raise DataError(f"precision = {precision!r}: expected one of "
                             f"{', '.join(PRECISIONS)}")
         self.precision = precision
         self.model = model
         self.plant, self.solver = plant, solver
-        self._out: TimeAppender | None = None
-        self._path = Path(path)
+        self._out = TimeAppender(path, series_dtype=PRECISIONS[precision], inputs=inputs)
+        self._path = self._out.path
+        self._started = False
         self._tmax = self._tmin = None
         self._t0 = _time.perf_counter()
 
@@ -152,11 +155,12 @@ class ResultWriter:
 
     @property
     def partial(self) -> Path:
-        return self._path.with_name(self._path.name + ".partial")
+        """Where the samples go until :meth:`close`."""
+        return self._out.partial
 
     @property
     def samples(self) -> int:
-        return 0 if self._out is None else self._out.samples
+        return self._out.samples
 
     def __enter__(self) -> ResultWriter:
         return self
@@ -168,20 +172,17 @@ class ResultWriter:
             self.abandon()
 
     def abandon(self) -> None:
-        """Stop writing after a failure: the samples so far stay in ``<path>.partial``."""
-        if self._out is not None:
-            self._out.abandon()
+        """Stop writing after a failure: the samples so far stay in :attr:`partial`."""
+        self._out.abandon()
 
     def append(self, blk: SimulationBlock) -> None:
         """Write one block's samples after those already written."""
         o = blk.outputs
-        if self._out is None:
+        if not self._started:
             ds = result_dataset(self.model, blk.time, o, blk.extras, plant=self.plant,
                                 solver=self.solver, wall_time=np.nan)
-            dt = PRECISIONS[self.precision]
-            self._out = TimeAppender(self._path, dtypes={
-                name: dt for name, v in ds.data_vars.items() if v.dims[:1] == ("time",)})
             self._out.append(ds)
+            self._started = True
         else:
             values = {"time": blk.time, "tension": o.tension, "velocity": o.velocity,
                       "speed": o.speed, "torque": o.torque}
@@ -213,7 +214,8 @@ class ResultWriter:
         DataError
             If no block was written.
         """
-        if self._out is None:
+        if not self._started:
+            self._out.abandon()
             raise DataError(f"{str(self._path)!r}: no samples were written")
         if wall_time is None:
             wall_time = _time.perf_counter() - self._t0
@@ -251,11 +253,13 @@ def simulate_to_file(model: ChainModel, path: str | Path, *, duration: float,
                      sample_rate: float = 1000.0, step: float | None = None,
                      torque: TorqueSchedule | None = None, z0: np.ndarray | None = None,
                      rtol: float = 1e-6, progress: bool = False,
-                     block: int | None = None, precision: str = "double") -> StreamSummary:
+                     block: int | None = None, precision: str = "double",
+                     inputs=()) -> StreamSummary:
     """Simulate block by block straight into a netCDF result file.
 
-    Arguments as :func:`simulate_blocks`, and ``precision`` (a key of
-    :data:`PRECISIONS`) for the stored time series. Memory stays about that of one block
+    Arguments as :func:`simulate_blocks`, ``precision`` (a key of :data:`PRECISIONS`)
+    for the stored time series, and ``inputs`` (files the caller read, refused as
+    ``path``). Memory stays about that of one block
     whatever the duration; the file holds every sample.
 
     Returns
@@ -266,18 +270,25 @@ def simulate_to_file(model: ChainModel, path: str | Path, *, duration: float,
     ------
     SimulationError
         On bad arguments (no file is written) or a failed solve (the samples so far are
-        left in ``<path>.partial``).
+        left in the writer's partial file).
+    OutputError
+        When ``path`` cannot be written: before the run (a folder, read-only, being
+        written by another run) or during it (a full disk).
     DataError
         On an unknown ``precision``.
     """
     solver = solver or "rk4"
     t0 = _time.perf_counter()
-    # the writer checks the precision and touches no file before the first block
-    writer = ResultWriter(path, model, plant=plant, solver=solver, precision=precision)
-    blocks = simulate_blocks(model, duration=duration, plant=plant, solver=solver,
-                             sample_rate=sample_rate, step=step, torque=torque, z0=z0,
-                             rtol=rtol, progress=progress, block=block)
+    if precision not in PRECISIONS:
+        raise DataError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
+    # the output first (a read-only folder is known in a millisecond; setting up the
+    # integrator can take seconds); a bad argument then leaves no file
+    writer = ResultWriter(path, model, plant=plant, solver=solver, precision=precision,
+                          inputs=inputs)
     try:
+        blocks = simulate_blocks(model, duration=duration, plant=plant, solver=solver,
+                                 sample_rate=sample_rate, step=step, torque=torque, z0=z0,
+                                 rtol=rtol, progress=progress, block=block)
         for blk in blocks:
             writer.append(blk)
     except BaseException:

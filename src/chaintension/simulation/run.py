@@ -24,12 +24,14 @@ import xarray as xr
 
 from ..config import config_to_toml
 from ..errors import DataError, SimulationError
+from ..io.ncappend import write_netcdf
 from ..model.chain import ChainModel
 from ..model.drives import DRIVES
 from .integrate import integrate
 from .plants import PlantOutputs, TorqueSchedule, make_plant
 
-__all__ = ["SimulationResult", "simulate", "read_result", "sample_times", "result_dataset"]
+__all__ = ["SimulationResult", "simulate", "read_result", "open_result", "sample_times",
+           "result_dataset"]
 
 
 def sample_times(duration: float, sample_rate: float) -> np.ndarray:
@@ -81,12 +83,9 @@ class SimulationResult:
                               wall_time=self.wall_time)
 
     def write(self, path: str | Path) -> Path:
-        """Write the result as netCDF-4 and return the path."""
-        path = Path(path)
-        if path.parent and not path.parent.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-        self.to_xarray().to_netcdf(path, engine="netcdf4")
-        return path
+        """Write the result as netCDF-4 (compressed, atomically:
+        :func:`chaintension.io.ncappend.write_netcdf`) and return the path."""
+        return write_netcdf(self.to_xarray(), path)
 
 
 def result_dataset(model: ChainModel, time: np.ndarray, outputs: PlantOutputs,
@@ -165,6 +164,30 @@ def read_result(path: str | Path) -> xr.Dataset:
     except (OSError, ValueError) as exc:
         raise DataError(f"cannot read {str(p)!r} as netCDF: {exc}") from None
     if "tension" not in ds or "contact_point" not in ds.dims:
+        raise DataError(f"{str(p)!r} is not a chaintension result: no tension(time, contact_point)")
+    return ds
+
+
+def open_result(path: str | Path) -> xr.Dataset:
+    """Open a result file without reading its data (close it after use, or use ``with``).
+
+    Values are read when indexed (``ds["tension"][a:b, cols].values``): memory is what the
+    caller takes, not the file's size.
+
+    Raises
+    ------
+    DataError
+        If the file is missing or not a chaintension result.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise DataError(f"result file not found: {str(p)!r}")
+    try:
+        ds = xr.open_dataset(p, engine="netcdf4", cache=False)
+    except (OSError, ValueError) as exc:
+        raise DataError(f"cannot read {str(p)!r} as netCDF: {exc}".splitlines()[0]) from None
+    if "tension" not in ds or "contact_point" not in ds.dims:
+        ds.close()
         raise DataError(f"{str(p)!r} is not a chaintension result: no tension(time, contact_point)")
     return ds
 

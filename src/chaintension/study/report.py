@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..io.ncappend import write_netcdf
+from ..io.output import check_folder, write_atomic, write_figure
 from .paper import StudyResult
 
 __all__ = ["write_report", "markdown_table", "findings"]
@@ -120,7 +122,7 @@ def _figures(result: StudyResult, out: Path) -> dict[str, str]:
         ax = fig.add_subplot(rows, cols, k, projection="3d")
         plot_tension_surface(result.estimates[(i0, method)], ax, max_times=120, max_points=146,
                              title=f"estimated, I0 = {i0} ({method})")
-    fig.savefig(out / "surfaces.png", dpi=90)
+    write_figure(fig, out / "surfaces.png", dpi=90)
     plt.close(fig)
     files["surfaces"] = "surfaces.png"
 
@@ -146,7 +148,7 @@ def _figures(result: StudyResult, out: Path) -> dict[str, str]:
     for ax in axes.flat[len(i0s):]:
         ax.axis("off")
     fig.suptitle("estimated (colour) and actual (dashed) tension")
-    fig.savefig(out / "trajectories.png", dpi=90)
+    write_figure(fig, out / "trajectories.png", dpi=90)
     plt.close(fig)
     files["trajectories"] = "trajectories.png"
 
@@ -168,14 +170,14 @@ def _figures(result: StudyResult, out: Path) -> dict[str, str]:
         ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize="small")
     axes[2].set_yscale("log")
-    fig.savefig(out / "rms_cost.png", dpi=100)
+    write_figure(fig, out / "rms_cost.png", dpi=100)
     plt.close(fig)
     files["rms_cost"] = "rms_cost.png"
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True, layout="constrained")
     plot_drives(truth, axes)
     fig.suptitle(f"truth ({result.settings.truth} plant): drive torque and sprocket speed")
-    fig.savefig(out / "drives.png", dpi=100)
+    write_figure(fig, out / "drives.png", dpi=100)
     plt.close(fig)
     files["drives"] = "drives.png"
     return files
@@ -183,13 +185,15 @@ def _figures(result: StudyResult, out: Path) -> dict[str, str]:
 
 def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> Path:
     """Write the study's table, figures, truth and ``report.md`` into ``out``; return it."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_folder(out)
+    # report.md last and the old one out of the way first: a folder whose report.md is
+    # missing is an unfinished study, never a finished one mixing old and new files
+    (out / "report.md").unlink(missing_ok=True)
     tab = result.table
-    tab.to_csv(out / "table.csv", index=False)
+    write_atomic(out / "table.csv", lambda p: tab.to_csv(p, index=False))
     md_tab = markdown_table(tab)
-    (out / "table.md").write_text(md_tab + "\n", encoding="utf-8")
-    result.truth.to_netcdf(out / "truth.nc", engine="netcdf4")
+    write_atomic(out / "table.md", lambda p: p.write_text(md_tab + "\n", encoding="utf-8"))
+    write_netcdf(result.truth, out / "truth.nc")
     files = _figures(result, out)
     s = result.settings
     lines = [
@@ -229,5 +233,5 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         f"Study wall time: {result.wall_s:.1f} s.",
         "",
     ]
-    (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
-    return out / "report.md"
+    return write_atomic(out / "report.md",
+                        lambda p: p.write_text("\n".join(lines), encoding="utf-8"))
