@@ -7,7 +7,7 @@ can turn it into one line on stderr and exit code 2 without a traceback.
 from __future__ import annotations
 
 __all__ = ["ChaintensionError", "ConfigError", "ModelError", "SimulationError", "DataError",
-           "OutputError"]
+           "OutputError", "DataWarning"]
 
 
 class ChaintensionError(Exception):
@@ -33,3 +33,9 @@ class DataError(ChaintensionError, ValueError):
 class OutputError(ChaintensionError, OSError):
     """An output file cannot be written where asked (a folder, read-only, full disk, an
     input of the same command, a path another run is writing)."""
+
+
+class DataWarning(UserWarning):
+    """Data were read or used with a correction the user should know of (a cut-off last
+    line dropped, impossible readings treated as missing, a sample rate other than the
+    configured one). The command line prints each as one ``warning:`` line."""

@@ -12,10 +12,11 @@ import argparse
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Sequence
 
 from .._version import __version__
-from ..errors import ChaintensionError
+from ..errors import ChaintensionError, DataWarning
 from ..memory import avoid_hugepage_stalls
 from . import conveyor, estimation, figures, simulation, studies
 from ._common import Parser
@@ -54,7 +55,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return args.handler(args)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", DataWarning)
+            rc = args.handler(args)
+        # one line each, once the command has succeeded (a failed one prints its error
+        # alone: a library's numerical warnings would bury it)
+        _print_warnings(caught)
+        return rc
     except ChaintensionError as exc:
         print(f"chaintension: error: {exc}", file=sys.stderr)
         return 2
@@ -68,6 +75,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _print_warnings(caught) -> None:
+    seen = set()
+    for w in caught:
+        is_data = issubclass(w.category, DataWarning)
+        text = str(w.message).splitlines()[0] if str(w.message) else w.category.__name__
+        if not is_data:
+            text = f"{w.category.__name__} from {w.filename.rsplit('/', 1)[-1]}: {text}"
+        if text not in seen:
+            seen.add(text)
+            print(f"chaintension: warning: {text}", file=sys.stderr)
 
 
 class _Terminated(BaseException):

@@ -52,6 +52,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
     """Estimate into ``out.partial``; the lines to print once the file is in place."""
     from ..io.ncappend import nc_encoding
+    from ..io.plausibility import check_readings
     from ..io.sensors import read_sensor_table
     from ..observe import streaming as estimate_stream
     from ..observe.estimator import estimate
@@ -59,6 +60,7 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
 
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
+    data, _ = check_readings(data, cfg, strict=not args.no_reading_check)
     noise = None
     if args.force_noise is not None:
         from ..observe import ObserverNoise
@@ -96,6 +98,7 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
         from ..observe.resolution import to_full_resolution
 
         res = estimate(design, data, progress=not args.quiet)
+        _check_estimate(res.tension, cfg)
         ds = res.to_xarray()
         if full is not None:
             ds = to_full_resolution(ds, full)
@@ -108,6 +111,22 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
              f"I0 = {args.I0}); design {design.design_s:.2f} s, estimation {run_s:.2f} s = "
              f"{rt:.3g}x real time")
     return wrote, faults
+
+
+def _check_estimate(tension, cfg) -> None:
+    """Say so when an estimate leaves what the chain can carry (it should not, once the
+    readings are checked; if it does, the readings or the configuration are wrong)."""
+    import warnings
+
+    import numpy as np
+
+    from ..errors import DataWarning
+
+    peak = float(np.nanmax(np.abs(tension))) if np.size(tension) else 0.0
+    if not np.isfinite(peak) or peak > cfg.chain.breaking_force:
+        warnings.warn(f"the estimate reaches {peak:.4g} N, beyond the breaking force "
+                      f"{cfg.chain.breaking_force:.4g} N: the readings do not fit this "
+                      "conveyor's model", DataWarning, stacklevel=2)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -184,6 +203,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--modes", type=int, default=None,
                    help="large-scale modal observer keeping this many modes (0: the nodal "
                         "observer; default: nodal up to 1000 states, modal beyond)")
+    p.add_argument("--no-reading-check", action="store_true",
+                   help="estimate even when readings do not fit the configured conveyor "
+                        "(units, another conveyor): warn instead of refusing; readings "
+                        "beyond physics are still treated as missing")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_estimate)
 

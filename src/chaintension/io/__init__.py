@@ -1,7 +1,8 @@
 """Data in and out: sensor layouts and tables, safe output files, netCDF writing.
 
 Layer 2. :mod:`.sensors` reads and writes sensor tables (CSV or Parquet, whole or block by
-block) and lays sensors out on the loop; :mod:`.output` makes every output file safe
+block; :mod:`.csvscan` checks a CSV file's lines first) and lays sensors out on the loop;
+:mod:`.plausibility` checks readings against the configured conveyor; :mod:`.output` makes every output file safe
 (checked before the work, written under a unique partial name, renamed when complete, one
 writer per path); :mod:`.ncappend` writes results as compressed, chunked netCDF, whole or
 appending blocks of samples (behind the block-wise simulation and estimate writers). The
@@ -10,7 +11,9 @@ result layouts stay with their producers (:mod:`chaintension.simulation.run`,
 """
 
 from .ncappend import TimeAppender, nc_encoding, write_netcdf
+from .csvscan import CsvLayout, scan_csv
 from .output import AtomicOutput, check_folder, check_output, write_atomic, write_figure
+from .plausibility import ReadingLimits, check_readings, reading_limits, screen_readings
 from .sensors import (
     SPEED_COLUMNS,
     TORQUE_COLUMNS,
@@ -27,9 +30,10 @@ from .sensors import (
     write_sensor_table,
 )
 
-__all__ = ["SPEED_COLUMNS", "TORQUE_COLUMNS", "AtomicOutput", "SensorData", "SensorLayout",
-           "SensorTableWriter", "TimeAppender", "check_folder", "check_output",
-           "equal_interval_layout", "equal_interval_points", "layout_from_config",
-           "nc_encoding", "read_sensor_table", "sensor_data_from_frame", "synthesize",
-           "synthesize_blocks", "write_atomic", "write_figure", "write_netcdf",
-           "write_sensor_table"]
+__all__ = ["SPEED_COLUMNS", "TORQUE_COLUMNS", "AtomicOutput", "CsvLayout", "ReadingLimits",
+           "SensorData", "SensorLayout", "SensorTableWriter", "TimeAppender",
+           "check_folder", "check_output", "check_readings", "equal_interval_layout",
+           "equal_interval_points", "layout_from_config", "nc_encoding", "reading_limits",
+           "read_sensor_table", "scan_csv", "screen_readings", "sensor_data_from_frame",
+           "synthesize", "synthesize_blocks", "write_atomic", "write_figure",
+           "write_netcdf", "write_sensor_table"]

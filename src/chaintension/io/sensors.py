@@ -23,6 +23,7 @@ from __future__ import annotations
 import difflib
 import os
 import re
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +32,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import ConveyorConfig
-from ..errors import DataError
+from ..errors import DataError, DataWarning
 
 __all__ = ["SensorLayout", "SensorData", "equal_interval_points", "equal_interval_layout",
            "layout_from_config",
@@ -186,6 +187,12 @@ def _known_columns(points) -> list[str]:
 def read_sensor_table(path: str | Path, *, n_contacts: int | None = None) -> SensorData:
     """Read and validate a sensor table (``.csv`` or ``.parquet``).
 
+    A CSV file may be separated by commas, semicolons or tabs (with a decimal comma after
+    a semicolon or a tab); every line is checked to have the header's number of fields
+    (:func:`chaintension.io.csvscan.scan_csv`). A last line without a line end (a write
+    cut off) is dropped with a :class:`~chaintension.errors.DataWarning`. A Parquet time
+    column of datetimes or durations is read as seconds from the first row.
+
     Parameters
     ----------
     path : path-like
@@ -199,27 +206,71 @@ def read_sensor_table(path: str | Path, *, n_contacts: int | None = None) -> Sen
     Raises
     ------
     DataError
-        Missing file, unknown format or column, no tension column, a non-numeric cell,
-        a time that is missing, not increasing or duplicated (with the row number), a time
-        step off the regular grid, or a contact point outside the loop.
+        Missing file, unknown format or column (with the likely one), no tension column, a
+        line with a wrong number of fields, a non-numeric or true/false cell, a time that
+        is missing, not increasing or duplicated (with the row number), a time step off the
+        regular grid, or a contact point outside the loop.
     """
+    from .csvscan import scan_csv
+
     p = Path(path)
     if not p.exists():
         raise DataError(f"sensor file not found: {str(p)!r}")
+    if p.is_dir():
+        raise DataError(f"sensor file {str(p)!r} is a directory")
     suffix = p.suffix.lower()
     try:
         if suffix == ".csv":
-            frame = pd.read_csv(p)
+            lay = scan_csv(p, source=repr(str(p)))
+            frame = pd.read_csv(p, sep=lay.sep, decimal=lay.decimal, skip_blank_lines=True)
+            if lay.unterminated and frame.shape[0]:
+                frame = frame.iloc[:-1]
+                warnings.warn(f"{str(p)!r}: the last line has no line end (a write was cut "
+                              "off): dropped", DataWarning, stacklevel=2)
         elif suffix in (".parquet", ".pq"):
             frame = pd.read_parquet(p)
         else:
             raise DataError(f"{str(p)!r}: unknown sensor file format {suffix!r}; expected .csv "
                             "or .parquet")
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError, ValueError) as exc:
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError, ValueError,
+            ImportError) as exc:
         if isinstance(exc, DataError):
             raise
         raise DataError(f"cannot read sensor file {str(p)!r}: {exc}".splitlines()[0]) from None
-    return sensor_data_from_frame(frame, n_contacts=n_contacts, source=str(p))
+    return sensor_data_from_frame(frame, n_contacts=n_contacts, source=repr(str(p)))
+
+
+_INDEX = re.compile(r"^(unnamed: ?\d+|index|level_\d+|)$", re.IGNORECASE)
+_NUMBERED = re.compile(r"^(.*?)_?(\d+)$")
+
+
+def _unknown_column(c: str, known: list[str], source: str) -> DataError:
+    expected = ("expected time, tension_<contact point>, speed_head, speed_tail, "
+                "torque_head, torque_tail")
+    if _INDEX.match(c):
+        return DataError(f"{source}: column {c!r} looks like a row index (pandas writes one "
+                         "unless to_csv(index=False)): remove it; " + expected)
+    m = _NUMBERED.match(c)
+    if m and difflib.SequenceMatcher(None, m.group(1).lower(), "tension").ratio() >= 0.6:
+        return DataError(f"{source}: unknown column {c!r} (did you mean "
+                         f"'tension_{int(m.group(2))}'?); " + expected)
+    fixed = [k for k in known if not _TENSION.match(k)] + ["tension_<i>"]
+    close = difflib.get_close_matches(c.lower(), fixed, n=1, cutoff=0.6)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return DataError(f"{source}: unknown column {c!r}{hint}; " + expected)
+
+
+def _time_seconds(col: pd.Series, source: str) -> pd.Series:
+    """A datetime or duration time column as seconds from its first row."""
+    kind = col.dtype.kind
+    if isinstance(col.dtype, pd.DatetimeTZDtype) or kind in "mM":
+        if col.isna().any():
+            raise DataError(f"{source}: the time column has missing "
+                            f"{'durations' if kind == 'm' else 'datetimes'}")
+        if kind == "m":
+            return col.dt.total_seconds()
+        return (col - col.iloc[0]).dt.total_seconds()
+    return col
 
 
 def sensor_data_from_frame(frame: pd.DataFrame, *, n_contacts: int | None = None,
@@ -233,15 +284,15 @@ def sensor_data_from_frame(frame: pd.DataFrame, *, n_contacts: int | None = None
         if m:
             points.append(int(m.group(1)))
     known = _known_columns(points)
+    if len(cols) == 1 and any(s in cols[0] for s in (";", "\t")):
+        raise DataError(f"{source}: one column {cols[0][:40]!r}: the separator is not a comma;"
+                        " write the table with commas (or read it with its separator)")
     for c in cols:
         if c not in known:
-            close = difflib.get_close_matches(c, [*known, "tension_<i>"], n=1, cutoff=0.6)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise DataError(f"{source}: unknown column {c!r}{hint}; expected time, "
-                            "tension_<contact point>, speed_head, speed_tail, torque_head, "
-                            "torque_tail")
+            raise _unknown_column(c, known, source)
     if len(set(cols)) != len(cols):
-        raise DataError(f"{source}: a column appears twice")
+        dup = next(c for c in cols if cols.count(c) > 1)
+        raise DataError(f"{source}: column {dup!r} appears twice")
     if not points:
         raise DataError(f"{source}: no tension column (tension_<contact point>)")
     for c in ["time", *SPEED_COLUMNS, *TORQUE_COLUMNS]:
@@ -256,12 +307,20 @@ def sensor_data_from_frame(frame: pd.DataFrame, *, n_contacts: int | None = None
         raise DataError(f"{source}: expected at least 2 rows of samples, got {frame.shape[0]}")
     values = {}
     for c in cols:
-        v = pd.to_numeric(frame[c], errors="coerce")
-        bad = v.isna() & frame[c].notna() & (frame[c].astype(str).str.strip() != "")
+        col = frame[c]
+        if c == "time":
+            col = _time_seconds(col, source)
+        if col.dtype.kind == "b" or str(col.dtype) == "boolean":
+            raise DataError(f"{source}: column {c!r} holds true/false values, not numbers "
+                            f"({'N' if c.startswith('tension') else 'the channel units'})")
+        if col.dtype.kind in "mM":
+            raise DataError(f"{source}: column {c!r} holds dates or durations, not numbers")
+        v = pd.to_numeric(col, errors="coerce")
+        bad = v.isna() & col.notna() & (col.astype(str).str.strip() != "")
         if bad.any():
             row = int(np.flatnonzero(bad.to_numpy())[0])
             raise DataError(f"{source}: column {c!r}, data row {row + 1}: "
-                            f"{frame[c].iloc[row]!r} is not a number")
+                            f"{str(col.iloc[row])!r} is not a number")
         values[c] = v.to_numpy(dtype=float)
     t = values["time"]
     if np.isnan(t).any():
@@ -273,15 +332,15 @@ def sensor_data_from_frame(frame: pd.DataFrame, *, n_contacts: int | None = None
     if np.any(dtime <= 0):
         row = int(np.flatnonzero(dtime <= 0)[0]) + 1
         what = "duplicated" if dtime[row - 1] == 0 else "not increasing"
-        raise DataError(f"{source}: data row {row + 1}: time {t[row]!r} s is {what} "
-                        f"(previous row {t[row - 1]!r} s)")
+        raise DataError(f"{source}: data row {row + 1}: time {float(t[row]):.12g} s is {what} "
+                        f"(previous row {float(t[row - 1]):.12g} s)")
     dt = float(np.min(dtime))
     steps = dtime / dt
     off = np.abs(steps - np.round(steps)) > 1e-3
     if off.any():
         row = int(np.flatnonzero(off)[0]) + 1
-        raise DataError(f"{source}: data row {row + 1}: time {t[row]!r} s is off the regular "
-                        f"grid of step {dt:g} s")
+        raise DataError(f"{source}: data row {row + 1}: time {float(t[row]):.12g} s is off the "
+                        f"regular grid of step {dt:g} s")
     for c in cols:
         if c != "time" and np.isinf(values[c]).any():
             row = int(np.flatnonzero(np.isinf(values[c]))[0])
