@@ -7,7 +7,7 @@ can turn it into one line on stderr and exit code 2 without a traceback.
 from __future__ import annotations
 
 __all__ = ["ChaintensionError", "ConfigError", "ModelError", "SimulationError", "DataError",
-           "OutputError", "DataWarning"]
+           "OutputError", "DataWarning", "plain"]
 
 
 class ChaintensionError(Exception):
@@ -39,3 +39,17 @@ class DataWarning(UserWarning):
     """Data were read or used with a correction the user should know of (a cut-off last
     line dropped, impossible readings treated as missing, a sample rate other than the
     configured one). The command line prints each as one ``warning:`` line."""
+
+
+def plain(value) -> str:
+    """``repr`` of a value for a message, NumPy scalars and arrays as plain Python numbers
+    and lists (``3`` and ``[1.5, 2.0]``, never ``np.int64(3)`` or ``array([1.5, 2.])``)."""
+
+    def py(v):
+        if hasattr(v, "tolist") and not isinstance(v, (str, bytes)):
+            return v.tolist()
+        if isinstance(v, (list, tuple)):
+            return type(v)(py(x) for x in v)
+        return v
+
+    return repr(py(value))

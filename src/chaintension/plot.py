@@ -262,7 +262,7 @@ def plot_loop(data, ax=None, *, time: float | None = None, cmap: str = "viridis"
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
 
-    from .errors import DataError
+    from .errors import DataError, plain
 
     if ax is None:
         ax = plt.figure(figsize=(11, 3.2), layout="constrained").add_subplot()
@@ -277,7 +277,7 @@ def plot_loop(data, ax=None, *, time: float | None = None, cmap: str = "viridis"
         t = data["time"].values
         ti = t.size - 1 if time is None else int(np.argmin(np.abs(t - time)))
         if time is not None and not (t[0] - 1e-9 <= time <= t[-1] + 1e-9):
-            raise DataError(f"plot_loop: time = {time!r} s is outside the result "
+            raise DataError(f"plot_loop: time = {plain(time)} s is outside the result "
                             f"({t[0]:g}..{t[-1]:g} s)")
         radius = cfg.sprocket_head.pockets * cfg.chain.pitch / np.pi
         length = cfg.links_per_strand * cfg.chain.pitch

@@ -10,6 +10,7 @@ import json
 import sys
 
 from ..errors import ChaintensionError
+from ..io.ncappend import COMPRESSIONS, DEFAULT_COMPRESSION
 from ..observe.design import OBSERVERS
 from ._common import (
     add_source,
@@ -91,7 +92,8 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
     if size > estimate_stream.STREAM_ABOVE_BYTES:
         how = f" (block by block: {size / 1e9:.1f} GB would not be kept in memory)"
         res = estimate_stream.estimate_to_file(design, data, out, full=full,
-                                               progress=not args.quiet)
+                                               progress=not args.quiet,
+                                               compression=args.compression)
         samples, run_s, rt, fault = res.samples, res.run_s, res.realtime_factor, \
             res.sensor_fault
     else:
@@ -102,7 +104,8 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
         ds = res.to_xarray()
         if full is not None:
             ds = to_full_resolution(ds, full)
-        ds.to_netcdf(out.partial, engine="netcdf4", encoding=nc_encoding(ds))
+        ds.to_netcdf(out.partial, engine="netcdf4",
+                     encoding=nc_encoding(ds, compression=args.compression))
         samples, run_s, rt, fault = res.time.size, res.run_s, res.realtime_factor, \
             res.sensor_fault
     faults = [n for n, f in zip(design.system.names, fault, strict=True) if f]
@@ -203,6 +206,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--modes", type=int, default=None,
                    help="large-scale modal observer keeping this many modes (0: the nodal "
                         "observer; default: nodal up to 1000 states, modal beyond)")
+    p.add_argument("--compression", choices=list(COMPRESSIONS), default=DEFAULT_COMPRESSION,
+                   help="lossless storage filter of the estimate (see simulate --help)")
     p.add_argument("--no-reading-check", action="store_true",
                    help="estimate even when readings do not fit the configured conveyor "
                         "(units, another conveyor): warn instead of refusing; readings "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..errors import ChaintensionError
+from ..io.ncappend import COMPRESSIONS, DEFAULT_COMPRESSION
 from ..simulation.blocks import PRECISIONS
 from ..simulation.integrate import INTEGRATORS
 from ..simulation.plants import PLANTS
@@ -35,7 +36,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     model = build_model(cfg, I0=args.I0)
     res = simulate_to_file(model, args.out, duration=args.duration, plant=args.plant,
                            solver=args.solver, sample_rate=args.sample_rate, step=args.step,
-                           progress=not args.quiet, precision=args.precision, inputs=inputs)
+                           progress=not args.quiet, precision=args.precision, inputs=inputs,
+                           compression=args.compression)
     print(f"wrote {res.path}: {res.samples} samples x {res.n_contact_points} contact points, "
           f"{args.plant}/{res.solver}, {res.wall_time:.2f} s wall "
           f"({res.wall_time / args.duration:.3g} s per simulated s, writing included); "
@@ -84,6 +86,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", default=None, help="also write a figure (PNG)")
     p.add_argument("--precision", choices=list(PRECISIONS), default="double",
                    help="storage of the time series (single: float32, half the file)")
+    p.add_argument("--compression", choices=list(COMPRESSIONS), default=DEFAULT_COMPRESSION,
+                   help="lossless storage filter (default zlib: every netCDF-4 reader; lz4: "
+                        "as small, 4x faster to write, needs HDF5's Blosc filter to read)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_simulate)
 

@@ -2,16 +2,17 @@
 
 Layer 2. :mod:`.sensors` reads and writes sensor tables (CSV or Parquet, whole or block by
 block; :mod:`.csvscan` checks a CSV file's lines first) and lays sensors out on the loop;
-:mod:`.plausibility` checks readings against the configured conveyor; :mod:`.output` makes every output file safe
-(checked before the work, written under a unique partial name, renamed when complete, one
-writer per path); :mod:`.ncappend` writes results as compressed, chunked netCDF, whole or
-appending blocks of samples (behind the block-wise simulation and estimate writers). The
+:mod:`.plausibility` checks readings against the configured conveyor; :mod:`.output`
+makes every output file safe (checked before the work, written under a unique partial
+name, renamed when complete, one writer per path); :mod:`.ncappend` writes results as
+compressed, chunked netCDF, whole or appending blocks of samples (behind the block-wise
+simulation and estimate writers). The
 result layouts stay with their producers (:mod:`chaintension.simulation.run`,
 :mod:`chaintension.observe.estimator`), which know their variables.
 """
 
-from .ncappend import TimeAppender, nc_encoding, write_netcdf
 from .csvscan import CsvLayout, scan_csv
+from .ncappend import TimeAppender, nc_encoding, write_netcdf
 from .output import AtomicOutput, check_folder, check_output, write_atomic, write_figure
 from .plausibility import ReadingLimits, check_readings, reading_limits, screen_readings
 from .sensors import (

@@ -11,9 +11,14 @@ and renamed to ``path`` when closed; a run that fails leaves what was written in
 partial file (removed after a full disk) and no file that looks complete.
 
 :func:`nc_encoding` is the storage of every result file (this module's and the in-memory
-writers'): lossless zlib with byte shuffle, and chunks of about :data:`CHUNK_BYTES` that
-hold :data:`CHUNK_POINTS` contact points by a few hundred samples, so that one link over
-the whole run and the whole face at one time each read a small part of the file.
+writers'): lossless compression (:data:`COMPRESSIONS`; default zlib with byte shuffle,
+which every netCDF-4 reader decodes), and chunks of about :data:`CHUNK_BYTES` that hold
+:data:`CHUNK_POINTS` contact points by a few hundred samples, so that one link over the
+whole run and the whole face at one time each read a small part of the file. Measured on
+face-300 (``benchmarks/file_size.py``): zlib makes the file 0.58x the uncompressed size
+and its writing about 4x slower; ``lz4`` (Blosc LZ4, byte shuffle) the same size at the
+uncompressed write speed, for readers whose HDF5 has the Blosc filter (the netCDF4 and
+h5py+hdf5plugin wheels do; not every tool does).
 """
 
 from __future__ import annotations
@@ -28,19 +33,24 @@ from ..errors import DataError
 from .output import AtomicOutput, write_atomic
 
 __all__ = ["TimeAppender", "nc_encoding", "write_netcdf", "CHUNK_BYTES", "CHUNK_POINTS",
-           "COMPLEVEL"]
+           "COMPRESSIONS", "DEFAULT_COMPRESSION"]
 
-#: zlib level of result files: 1 is nearly as small as 9 on these series (the shuffle
-#: filter does most of the work) and several times faster to write.
-COMPLEVEL = 1
+#: Lossless storage filters of result files, by name. zlib level 1 is as small as level 4
+#: on these series within 2 % (the byte shuffle does most of the work) and faster.
+COMPRESSIONS = {
+    "zlib": {"zlib": True, "complevel": 1, "shuffle": True},
+    "lz4": {"compression": "blosc_lz4", "complevel": 5, "blosc_shuffle": 1},
+    "none": {},
+}
+DEFAULT_COMPRESSION = "zlib"
 #: Aimed-at bytes of one chunk of a time series (uncompressed).
 CHUNK_BYTES = 1 << 20
 #: Contact points (or elements) per chunk across the face.
 CHUNK_POINTS = 512
 
 
-def nc_encoding(ds: xr.Dataset, *, dtypes: dict | None = None,
-                unlimited: bool = False) -> dict:
+def nc_encoding(ds: xr.Dataset, *, dtypes: dict | None = None, unlimited: bool = False,
+                compression: str = DEFAULT_COMPRESSION) -> dict:
     """The netCDF encoding of a result dataset: compression, chunks, storage dtypes.
 
     Parameters
@@ -50,22 +60,32 @@ def nc_encoding(ds: xr.Dataset, *, dtypes: dict | None = None,
         Storage dtype by variable name (``float32`` for single precision).
     unlimited : bool
         ``time`` will be unlimited (appended to): chunks may be longer than ``ds``.
+    compression : str
+        A key of :data:`COMPRESSIONS`.
 
     Returns
     -------
     dict
         ``name -> encoding`` for :meth:`xarray.Dataset.to_netcdf` (``engine="netcdf4"``):
-        every numeric variable zlib (:data:`COMPLEVEL`) with byte shuffle; a time series
+        every numeric variable compressed; a time series
         ``(time, p)`` in chunks of ``min(p, CHUNK_POINTS)`` columns by as many samples as
         make about :data:`CHUNK_BYTES` (``time`` itself 4096 samples a chunk).
+
+    Raises
+    ------
+    DataError
+        An unknown ``compression``.
     """
+    if compression not in COMPRESSIONS:
+        raise DataError(f"compression = {compression!r}: expected one of "
+                        f"{', '.join(COMPRESSIONS)}")
     dtypes = dtypes or {}
     enc: dict = {}
     n_t = ds.sizes.get("time", 0)
     for name, var in ds.variables.items():
         if var.dtype.kind not in "fiub" or var.size == 0:
             continue
-        e: dict = {"zlib": True, "complevel": COMPLEVEL, "shuffle": True}
+        e: dict = dict(COMPRESSIONS[compression])
         if name in dtypes:
             e["dtype"] = dtypes[name]
         if var.dims and var.dims[0] == "time":
@@ -78,8 +98,8 @@ def nc_encoding(ds: xr.Dataset, *, dtypes: dict | None = None,
     return enc
 
 
-def write_netcdf(ds: xr.Dataset, path: str | Path, *, inputs=(),
-                 dtypes: dict | None = None) -> Path:
+def write_netcdf(ds: xr.Dataset, path: str | Path, *, inputs=(), dtypes: dict | None = None,
+                 compression: str = DEFAULT_COMPRESSION) -> Path:
     """Write a whole dataset as one netCDF-4 file, compressed (:func:`nc_encoding`) and
     atomically (:func:`chaintension.io.output.write_atomic`); returns ``path``.
 
@@ -89,7 +109,7 @@ def write_netcdf(ds: xr.Dataset, path: str | Path, *, inputs=(),
         ``path`` cannot be written (checked before anything is written), or the disk
         fills up (nothing is left under ``path``).
     """
-    enc = nc_encoding(ds, dtypes=dtypes)
+    enc = nc_encoding(ds, dtypes=dtypes, compression=compression)
     return write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=enc),
                         inputs=inputs)
 
@@ -106,6 +126,8 @@ class TimeAppender:
         default: as given.
     inputs : iterable of path-like
         Files the caller reads, refused as ``path``.
+    compression : str
+        A key of :data:`COMPRESSIONS`.
 
     Raises
     ------
@@ -115,7 +137,11 @@ class TimeAppender:
     """
 
     def __init__(self, path: str | Path | AtomicOutput, *, series_dtype: str | None = None,
-                 inputs=()) -> None:
+                 inputs=(), compression: str = DEFAULT_COMPRESSION) -> None:
+        if compression not in COMPRESSIONS:
+            raise DataError(f"compression = {compression!r}: expected one of "
+                            f"{', '.join(COMPRESSIONS)}")
+        self._compression = compression
         self._out = path if isinstance(path, AtomicOutput) else AtomicOutput(
             path, inputs=inputs, keep_partial=True)
         self.path = self._out.path
@@ -129,7 +155,8 @@ class TimeAppender:
         dtypes = {} if self._series_dtype is None else {
             name: self._series_dtype for name, v in ds.data_vars.items()
             if v.dims[:1] == ("time",)}
-        encoding = nc_encoding(ds, dtypes=dtypes, unlimited=True)
+        encoding = nc_encoding(ds, dtypes=dtypes, unlimited=True,
+                               compression=self._compression)
         ds.to_netcdf(self.partial, engine="netcdf4", unlimited_dims=["time"],
                      encoding=encoding)
         self._timed = [n for n, v in ds.variables.items() if v.dims and v.dims[0] == "time"]

@@ -21,7 +21,6 @@ skipped by the filter's update.
 from __future__ import annotations
 
 import difflib
-import os
 import re
 import warnings
 from collections.abc import Iterator
@@ -32,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import ConveyorConfig
-from ..errors import DataError, DataWarning
+from ..errors import DataError, DataWarning, plain
 
 __all__ = ["SensorLayout", "SensorData", "equal_interval_points", "equal_interval_layout",
            "layout_from_config",
@@ -53,7 +52,7 @@ def equal_interval_points(n: int, q: int) -> np.ndarray:
         If ``q`` is not in ``1..n``.
     """
     if isinstance(q, bool) or not isinstance(q, (int, np.integer)) or not 1 <= q <= n:
-        raise DataError(f"q = {q!r}: expected an integer number of sensors in 1..{n}")
+        raise DataError(f"q = {plain(q)}: expected an integer number of sensors in 1..{n}")
     return (np.arange(q) * n) // q
 
 
@@ -86,7 +85,8 @@ class SensorLayout:
         if min(pts) < 0:
             raise DataError(f"sensor layout: contact point {min(pts)} is negative")
         if not self.rate > 0:
-            raise DataError(f"sensor layout: rate = {self.rate!r}: expected a number of Hz > 0")
+            raise DataError(f"sensor layout: rate = {plain(self.rate)}: expected a number of "
+                            "Hz > 0")
         if self.tension_noise < 0 or self.speed_noise < 0:
             raise DataError("sensor layout: noise levels must be >= 0")
         object.__setattr__(self, "points", tuple(sorted(pts)))
@@ -540,7 +540,7 @@ def synthesize_blocks(ds, layout: SensorLayout, *, rng: np.random.Generator | No
     if not (np.isfinite(drop) and 0 <= drop < 1):
         raise DataError(f"drop = {float(drop):g}: expected a fraction in [0, 1)")
     if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
-        raise DataError(f"block = {block!r}: expected a number of rows >= 1")
+        raise DataError(f"block = {plain(block)}: expected a number of rows >= 1")
     n = ds.sizes["contact_point"]
     layout.check_loop(n)
     t_sim = np.asarray(ds["time"].values, dtype=float)
@@ -570,7 +570,7 @@ def synthesize_blocks(ds, layout: SensorLayout, *, rng: np.random.Generator | No
                 i1 = min(int(np.searchsorted(t_sim, tb[-1], side="left")) + 1, t_sim.size)
             ts = t_sim[i0:i1]
 
-            def resample(x: np.ndarray) -> np.ndarray:
+            def resample(x: np.ndarray, tb=tb, ts=ts) -> np.ndarray:
                 if same:
                     return x
                 return np.column_stack([np.interp(tb, ts, x[:, j]) for j in range(x.shape[1])])

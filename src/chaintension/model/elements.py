@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import ConveyorConfig
-from ..errors import ModelError
+from ..errors import ModelError, plain
 
 __all__ = ["ElementTable", "STANDARD_GRAVITY", "element_table", "lump", "KINDS"]
 
@@ -123,12 +123,13 @@ class ElementTable:
         if n < 4:
             raise ModelError(f"ElementTable needs at least 4 elements, got {n}")
         if np.any(self.mass <= 0):
-            raise ModelError(f"ElementTable.mass must be > 0, got min {self.mass.min()!r}")
+            raise ModelError(f"ElementTable.mass must be > 0, got min {plain(self.mass.min())}")
         if np.any(self.stiffness <= 0):
             raise ModelError(
-                f"ElementTable.stiffness must be > 0, got min {self.stiffness.min()!r}")
+                f"ElementTable.stiffness must be > 0, got min {plain(self.stiffness.min())}")
         if np.any(self.damping < 0):
-            raise ModelError(f"ElementTable.damping must be >= 0, got min {self.damping.min()!r}")
+            raise ModelError(
+                f"ElementTable.damping must be >= 0, got min {plain(self.damping.min())}")
         if (self.kind == "tail").sum() != 1 or self.kind[0] != "head":
             raise ModelError("ElementTable.kind must have 'head' at element 0 and one 'tail'")
 
@@ -273,7 +274,7 @@ def lump(table: ElementTable, I0: int) -> ElementTable:
         If ``I0 < 1``, ``I0`` does not divide ``Ns``, or ``table`` is already lumped.
     """
     if isinstance(I0, bool) or not isinstance(I0, (int, np.integer)) or I0 < 1:
-        raise ModelError(f"I0 = {I0!r}: expected an integer >= 1")
+        raise ModelError(f"I0 = {plain(I0)}: expected an integer >= 1")
     I0 = int(I0)
     if I0 == 1:
         return table

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import ModelError
+from ..errors import ModelError, plain
 from .chain import ChainModel
 
 __all__ = ["natural_frequencies", "max_angular_frequency", "damped_spectrum_bound",
@@ -24,7 +24,7 @@ def check_count(name: str, value, largest: int) -> int:
     """Validate a number of modes: an integer in ``1 .. largest``, else :class:`ModelError`."""
     if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
             or not 1 <= value <= largest):
-        raise ModelError(f"{name} = {value!r}: expected an integer in 1..{largest}")
+        raise ModelError(f"{name} = {plain(value)}: expected an integer in 1..{largest}")
     return int(value)
 
 

@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import ModelError
+from ..errors import ModelError, plain
 from .chain import ChainModel
 
 __all__ = ["StateSpace", "state_space", "INPUT_FORMS"]
@@ -118,7 +118,7 @@ def _as_points(points, n: int) -> np.ndarray:
     if p.size == 0:
         return np.zeros(0, dtype=int)
     if p.ndim != 1 or not np.issubdtype(p.dtype, np.integer):
-        raise ModelError(f"contact points = {points!r}: expected a 1-D sequence of integers")
+        raise ModelError(f"contact points = {plain(points)}: expected a 1-D sequence of integers")
     bad = p[(p < 0) | (p >= n)]
     if bad.size:
         raise ModelError(f"contact point {int(bad[0])} is outside the loop (0..{n - 1})")

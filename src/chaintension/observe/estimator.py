@@ -19,7 +19,7 @@ import xarray as xr
 from tqdm.auto import tqdm
 
 from ..config import config_to_toml
-from ..errors import DataError
+from ..errors import DataError, plain
 from ..io.sensors import SensorData
 from ..model.drives import DRIVES
 from .availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
@@ -158,7 +158,7 @@ class Estimator:
         try:
             t = float(t)
         except (TypeError, ValueError):
-            raise DataError(f"Estimator.step: time {t!r} is not a number") from None
+            raise DataError(f"Estimator.step: time {plain(t)} is not a number") from None
         if not np.isfinite(t):
             raise DataError(f"Estimator.step: time {t!r} s is not finite")
         y = np.asarray(y, dtype=float)

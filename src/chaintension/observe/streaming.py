@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError
+from ..errors import DataError, plain
 from ..io.ncappend import TimeAppender
 from ..io.sensors import SensorData
 from ..model.chain import ChainModel
@@ -65,7 +65,7 @@ def estimate_blocks(design: ObserverDesign, data: SensorData, *,
     n = data.time.size
     block = block_rows(design.system.model.n) if block is None else block
     if not (isinstance(block, (int, np.integer)) and block >= 1):
-        raise DataError(f"block = {block!r}: expected a number of rows >= 1")
+        raise DataError(f"block = {plain(block)}: expected a number of rows >= 1")
     est = Estimator(design, faults=faults)
 
     def blocks():
@@ -108,7 +108,7 @@ class EstimateSummary:
 def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path, *,
                      faults: FaultSettings | None = None, block: int | None = None,
                      full: ChainModel | None = None, progress: bool = False,
-                     inputs=()) -> EstimateSummary:
+                     inputs=(), compression: str = "zlib") -> EstimateSummary:
     """Estimate block by block straight into a netCDF estimate file.
 
     Parameters
@@ -121,6 +121,8 @@ def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path,
         (:func:`chaintension.observe.resolution.to_full_resolution`) before writing.
     inputs : iterable of path-like
         Files the caller read (the sensor table), refused as ``path``.
+    compression : str
+        A key of :data:`chaintension.io.ncappend.COMPRESSIONS`.
 
     Returns
     -------
@@ -135,7 +137,7 @@ def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path,
 
     t0 = _time.perf_counter()
     blocks = estimate_blocks(design, data, faults=faults, block=block, progress=progress)
-    out = TimeAppender(path, inputs=inputs)
+    out = TimeAppender(path, inputs=inputs, compression=compression)
     last = None
     try:
         for res in blocks:

@@ -37,7 +37,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from ..errors import ModelError
+from ..errors import ModelError, plain
 from ..io.sensors import SensorLayout
 from ..model.chain import ChainModel
 from ..model.statespace import state_space
@@ -73,7 +73,7 @@ class ObserverNoise:
         for name in ("force", "pretension", "resistance"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
-                raise ModelError(f"ObserverNoise.{name} = {v!r}: expected a number >= 0")
+                raise ModelError(f"ObserverNoise.{name} = {plain(v)}: expected a number >= 0")
 
 
 def sensor_rows(model: ChainModel, layout: SensorLayout) -> np.ndarray:
@@ -92,7 +92,7 @@ def sensor_rows(model: ChainModel, layout: SensorLayout) -> np.ndarray:
         if p not in where:
             raise ModelError(
                 f"tension sensor at contact point {p} is not a contact point of the observer "
-                f"model (I0 = {model.table.I0} keeps points {list(origin[:4])}...); place "
+                f"model (I0 = {model.table.I0} keeps points {origin[:4].tolist()}...); place "
                 "sensors at retained points")
         rows.append(where[p])
     return np.array(rows, dtype=int)

@@ -136,14 +136,15 @@ class ResultWriter:
     """
 
     def __init__(self, path: str | Path, model: ChainModel, *, plant: str, solver: str,
-                 precision: str = "double", inputs=()):
+                 precision: str = "double", inputs=(), compression: str = "zlib"):
         if precision not in PRECISIONS:
             raise DataError(f"precision = {precision!r}: expected one of "
                             f"{', '.join(PRECISIONS)}")
         self.precision = precision
         self.model = model
         self.plant, self.solver = plant, solver
-        self._out = TimeAppender(path, series_dtype=PRECISIONS[precision], inputs=inputs)
+        self._out = TimeAppender(path, series_dtype=PRECISIONS[precision], inputs=inputs,
+                                 compression=compression)
         self._path = self._out.path
         self._started = False
         self._tmax = self._tmin = None
@@ -254,13 +255,13 @@ def simulate_to_file(model: ChainModel, path: str | Path, *, duration: float,
                      torque: TorqueSchedule | None = None, z0: np.ndarray | None = None,
                      rtol: float = 1e-6, progress: bool = False,
                      block: int | None = None, precision: str = "double",
-                     inputs=()) -> StreamSummary:
+                     inputs=(), compression: str = "zlib") -> StreamSummary:
     """Simulate block by block straight into a netCDF result file.
 
     Arguments as :func:`simulate_blocks`, ``precision`` (a key of :data:`PRECISIONS`)
-    for the stored time series, and ``inputs`` (files the caller read, refused as
-    ``path``). Memory stays about that of one block
-    whatever the duration; the file holds every sample.
+    for the stored time series, ``inputs`` (files the caller read, refused as ``path``)
+    and ``compression`` (a key of :data:`chaintension.io.ncappend.COMPRESSIONS`). Memory
+    stays about that of one block whatever the duration; the file holds every sample.
 
     Returns
     -------
@@ -284,7 +285,7 @@ def simulate_to_file(model: ChainModel, path: str | Path, *, duration: float,
     # the output first (a read-only folder is known in a millisecond; setting up the
     # integrator can take seconds); a bad argument then leaves no file
     writer = ResultWriter(path, model, plant=plant, solver=solver, precision=precision,
-                          inputs=inputs)
+                          inputs=inputs, compression=compression)
     try:
         blocks = simulate_blocks(model, duration=duration, plant=plant, solver=solver,
                                  sample_rate=sample_rate, step=step, torque=torque, z0=z0,
