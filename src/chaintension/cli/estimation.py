@@ -8,9 +8,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from ..errors import ChaintensionError
+from ..io.ncappend import COMPRESSIONS, DEFAULT_COMPRESSION
 from ..observe.baseline import BASELINES
 from ..observe.design import OBSERVERS
 from ._common import (
@@ -35,17 +35,37 @@ def _observer_model(args: argparse.Namespace):
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
+    from ..io.output import AtomicOutput, check_output
+
+    if args.tuning_plot is not None and not args.tune_noise:
+        raise ChaintensionError("--tuning-plot needs --tune-noise")
+    inputs = [args.data, args.config]
+    if args.tuning_plot is not None:
+        check_output(args.tuning_plot, inputs=[*inputs, args.out], what="--tuning-plot",
+                     probe=True)
+    # checked, locked and moved aside before the work; renamed into place at the end
+    with AtomicOutput(args.out, inputs=inputs, what="--out") as out:
+        wrote, faults = _estimate_into(args, out)
+    print(wrote)
+    if faults:
+        print(f"flagged sensor faults: {', '.join(faults)}", file=sys.stderr)
+    return 0
+
+
+def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
+    """Estimate into ``out.partial``; the lines to print once the file is in place."""
+    from ..io.ncappend import nc_encoding
+    from ..io.plausibility import check_readings
     from ..io.sensors import read_sensor_table
     from ..observe import streaming as estimate_stream
     from ..observe.estimator import estimate
     from ..observe.pipeline import design_for_data
 
-    if args.tuning_plot and not args.tune_noise:
-        raise ChaintensionError("--tuning-plot needs --tune-noise")
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
+    data, _ = check_readings(data, cfg, strict=not args.no_reading_check)
     if args.observer in BASELINES:
-        return _baseline_estimate(args, cfg, model, data)
+        return _baseline_estimate(args, cfg, model, data, out)
     noise = None
     given = {k: v for k, v in (("force", args.force_noise),
                                ("pretension", args.pretension_noise),
@@ -66,7 +86,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
         edge = f" (the grid's {tn.bounded} end: NIS does not cross 1)" if tn.bounded else ""
         print(f"tuned process noise: force {tn.noise.force:.3g} N/sqrt(Hz) per element{edge}, "
               f"mean NIS {tn.nis_tuned:.3g}")
-        if args.tuning_plot:
+        if args.tuning_plot is not None:
             save_figure("tuning", args.tuning_plot, tn)
     full = None
     if model.table.I0 != 1:  # every link, interpolated on the full model's steady slope
@@ -78,33 +98,52 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     how = ""
     if size > estimate_stream.STREAM_ABOVE_BYTES:
         how = f" (block by block: {size / 1e9:.1f} GB would not be kept in memory)"
-        res = estimate_stream.estimate_to_file(design, data, args.out, full=full,
-                                               progress=not args.quiet)
+        res = estimate_stream.estimate_to_file(design, data, out, full=full,
+                                               progress=not args.quiet,
+                                               compression=args.compression)
         samples, run_s, rt, fault = res.samples, res.run_s, res.realtime_factor, \
             res.sensor_fault
     else:
         from ..observe.resolution import to_full_resolution
 
         res = estimate(design, data, progress=not args.quiet)
+        _check_estimate(res.tension, cfg)
         ds = res.to_xarray()
         if full is not None:
             ds = to_full_resolution(ds, full)
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        ds.to_netcdf(args.out, engine="netcdf4")
+        ds.to_netcdf(out.partial, engine="netcdf4",
+                     encoding=nc_encoding(ds, compression=args.compression))
         samples, run_s, rt, fault = res.time.size, res.run_s, res.realtime_factor, \
             res.sensor_fault
     faults = [n for n, f in zip(design.system.names, fault, strict=True) if f]
-    print(f"wrote {args.out}: {samples} samples x {n_out} contact points{how}, observer "
-          f"{design.name} ({design.system.kind}, {design.system.n_states} states, "
-          f"I0 = {args.I0}); design {design.design_s:.2f} s, estimation {run_s:.2f} s = "
-          f"{rt:.3g}x real time")
-    if faults:
-        print(f"flagged sensor faults: {', '.join(faults)}", file=sys.stderr)
-    return 0
+    wrote = (f"wrote {args.out}: {samples} samples x {n_out} contact points{how}, observer "
+             f"{design.name} ({design.system.kind}, {design.system.n_states} states, "
+             f"I0 = {args.I0}); design {design.design_s:.2f} s, estimation {run_s:.2f} s = "
+             f"{rt:.3g}x real time")
+    return wrote, faults
 
 
-def _baseline_estimate(args: argparse.Namespace, cfg, model, data) -> int:
+def _check_estimate(tension, cfg) -> None:
+    """Say so when an estimate leaves what the chain can carry (it should not, once the
+    readings are checked; if it does, the readings or the configuration are wrong)."""
+    import warnings
+
+    import numpy as np
+
+    from ..errors import DataWarning
+
+    peak = float(np.nanmax(np.abs(tension))) if np.size(tension) else 0.0
+    if not np.isfinite(peak) or peak > cfg.chain.breaking_force:
+        warnings.warn(f"the estimate reaches {peak:.4g} N, beyond the breaking force "
+                      f"{cfg.chain.breaking_force:.4g} N: the readings do not fit this "
+                      "conveyor's model", DataWarning, stacklevel=2)
+
+
+def _baseline_estimate(args: argparse.Namespace, cfg, model, data, out) -> tuple[str, list]:
+    """A baseline estimate into ``out.partial``; the lines to print once it is in place."""
+    from ..io.ncappend import nc_encoding
     from ..model.chain import build_model
+    from ..observe import streaming as estimate_stream
     from ..observe.pipeline import estimate_from_data
     from ..observe.resolution import to_full_resolution
 
@@ -113,8 +152,6 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data) -> int:
                                            args.strand_noise))):
         raise ChaintensionError(f"--observer {args.observer} has no process noise or modes: "
                                 "drop --tune-noise, the --*-noise options and --modes")
-    from ..observe import streaming as estimate_stream
-
     size = 16 * data.time.size * cfg.n_elements  # tension and its 1-sigma, float64
     if size > estimate_stream.STREAM_ABOVE_BYTES:
         raise ChaintensionError(f"--observer {args.observer} keeps the whole estimate in "
@@ -124,12 +161,12 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data) -> int:
     ds = res.to_xarray()
     if model.table.I0 != 1:
         ds = to_full_resolution(ds, build_model(cfg))
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(args.out, engine="netcdf4")
-    print(f"wrote {args.out}: {res.time.size} samples x {cfg.n_elements} contact points, "
-          f"baseline {args.observer} (no model states, I0 = {args.I0}); estimation "
-          f"{res.run_s:.2f} s = {res.realtime_factor:.3g}x real time")
-    return 0
+    ds.to_netcdf(out.partial, engine="netcdf4",
+                 encoding=nc_encoding(ds, compression=args.compression))
+    wrote = (f"wrote {args.out}: {res.time.size} samples x {cfg.n_elements} contact points, "
+             f"baseline {args.observer} (no model states, I0 = {args.I0}); estimation "
+             f"{res.run_s:.2f} s = {res.realtime_factor:.3g}x real time")
+    return wrote, []
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -247,6 +284,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--modes", type=int, default=None,
                    help="large-scale modal observer keeping this many modes (0: the nodal "
                         "observer; default: nodal up to 1000 states, modal beyond)")
+    p.add_argument("--compression", choices=list(COMPRESSIONS), default=DEFAULT_COMPRESSION,
+                   help="lossless storage filter of the estimate (see simulate --help)")
+    p.add_argument("--no-reading-check", action="store_true",
+                   help="estimate even when readings do not fit the configured conveyor "
+                        "(units, another conveyor): warn instead of refusing; readings "
+                        "beyond physics are still treated as missing")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_estimate)
 

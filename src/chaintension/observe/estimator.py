@@ -19,7 +19,7 @@ import xarray as xr
 from tqdm.auto import tqdm
 
 from ..config import config_to_toml
-from ..errors import DataError
+from ..errors import DataError, plain
 from ..io.sensors import SensorData
 from ..model.drives import DRIVES
 from .availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
@@ -158,7 +158,7 @@ class Estimator:
         try:
             t = float(t)
         except (TypeError, ValueError):
-            raise DataError(f"Estimator.step: time {t!r} is not a number") from None
+            raise DataError(f"Estimator.step: time {plain(t)} is not a number") from None
         if not np.isfinite(t):
             raise DataError(f"Estimator.step: time {t!r} s is not finite")
         y = np.asarray(y, dtype=float)
@@ -326,12 +326,12 @@ class EstimateResult:
             attrs["config"] = config_to_toml(sysm.model.config)
         return xr.Dataset(data, coords=coords, attrs=attrs)
 
-    def write(self, path) -> None:
-        from pathlib import Path
+    def write(self, path):
+        """Write :meth:`to_xarray` as netCDF-4 (compressed, atomically:
+        :func:`chaintension.io.ncappend.write_netcdf`); returns the path."""
+        from ..io.ncappend import write_netcdf
 
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        self.to_xarray().to_netcdf(p, engine="netcdf4")
+        return write_netcdf(self.to_xarray(), path)
 
 
 def _check_data(design: ObserverDesign, data: SensorData) -> None:

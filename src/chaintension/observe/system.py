@@ -37,7 +37,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from ..errors import ModelError
+from ..errors import ModelError, plain
 from ..io.sensors import SensorLayout
 from ..model.chain import ChainModel
 from ..model.statespace import state_space
@@ -77,7 +77,7 @@ class ObserverNoise:
         for name in ("force", "pretension", "resistance", "strand"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
-                raise ModelError(f"ObserverNoise.{name} = {v!r}: expected a number >= 0")
+                raise ModelError(f"ObserverNoise.{name} = {plain(v)}: expected a number >= 0")
 
 
 def sensor_rows(model: ChainModel, layout: SensorLayout) -> np.ndarray:

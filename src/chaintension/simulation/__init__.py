@@ -20,6 +20,7 @@ from .plants import PLANTS, Plant, PlantOutputs, make_plant
 from .run import (
     PAPER_STEADY_WINDOW,
     SimulationResult,
+    open_result,
     read_result,
     result_dataset,
     run_windows,
@@ -29,7 +30,6 @@ from .run import (
 
 __all__ = ["INTEGRATORS", "PAPER_STEADY_WINDOW", "PLANTS", "PRECISIONS", "Plant",
            "PlantOutputs", "ResultWriter", "SimulationBlock", "SimulationResult",
-           "StreamSummary", "integrate_blocks",
-           "make_plant", "read_result", "result_dataset", "run_windows", "sample_times",
-           "simulate",
-           "simulate_blocks", "simulate_to_file"]
+           "StreamSummary", "integrate_blocks", "make_plant", "open_result", "read_result",
+           "result_dataset", "run_windows", "sample_times", "simulate", "simulate_blocks",
+           "simulate_to_file"]
