@@ -40,6 +40,7 @@ __all__ = [
     "SCHEMA",
     "PRESETS",
     "MIN_LINKS_PER_STRAND",
+    "MAX_LINKS_PER_STRAND",
     "load_config",
     "load_preset",
     "config_from_dict",
@@ -55,11 +56,14 @@ MIN_LINKS_PER_STRAND = 4
 # --------------------------------------------------------------------------- constraints
 @dataclass(frozen=True)
 class _Real:
-    """A real number with optional bounds (``gt``, ``ge``, ``lt``)."""
+    """A real number with optional hard bounds (``gt``, ``ge``, ``lt``) and a plausible
+    range ``plausible = (lo, hi)`` in ``unit`` (see :func:`_check_plausible`)."""
 
     gt: float | None = None
     ge: float | None = None
     lt: float | None = None
+    plausible: tuple[float, float] | None = None
+    unit: str = ""
 
     def check(self, where: str, value: Any) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -85,9 +89,11 @@ class _Real:
 
 @dataclass(frozen=True)
 class _Int:
-    """An integer with an optional lower bound."""
+    """An integer with an optional lower bound and a plausible range (see :class:`_Real`)."""
 
     ge: int | None = None
+    plausible: tuple[int, int] | None = None
+    unit: str = ""
 
     def check(self, where: str, value: Any) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -193,58 +199,130 @@ def _as_float(value: int | float) -> float:
         return math.inf if value > 0 else -math.inf
 
 
+def _num(x: float) -> str:
+    """A number as a person writes it (``0.152``, ``1e+07``), never ``np.float64(...)``."""
+    return f"{float(x):g}"
+
+
+def _check_plausible(key: str, where: str, value: float, constraint: Any,
+                     allowed: frozenset[str]) -> None:
+    """Raise :class:`ConfigError` if ``value`` is outside the constraint's plausible range
+    and ``key`` (``section.key``) is not in ``allowed``; name the likely unit slip."""
+    rng = getattr(constraint, "plausible", None)
+    if rng is None or key in allowed:
+        return
+    lo, hi = rng
+    if lo <= value <= hi:
+        return
+    value_in, value = value, _as_float(value)  # an integer of any size: arithmetic in floats
+    unit = constraint.unit
+    shown = f"{_num(lo)} .. {_num(hi)}" + (f" {unit}" if unit else "")
+    # of the unit slips that bring the value into range, the one nearest the range's middle
+    centre = math.sqrt(lo * hi) if lo > 0 else hi / 100
+    fits = [(abs(math.log10(value / factor / centre)), value / factor, typed)
+            for factor, typed in _UNIT_SLIPS.get(unit, ())
+            if value > 0 and lo <= value / factor <= hi]
+    if fits:
+        _, si, typed = min(fits)
+        hint = (f"; {_num(value)} looks like {typed}, not {unit or 'a fraction'}: "
+                f"did you mean {_num(si)}?")
+    else:
+        ratio = value / hi if value > hi else (lo / value if value > 0 else math.inf)
+        hint = (f"; it is about 1000x {'above' if value > hi else 'below'} that range"
+                if 300 <= ratio <= 3000 else "")
+    raise ConfigError(
+        f"{where} = {value_in!r}: implausible for a scraper conveyor (expected {shown}){hint}; "
+        f"all values are SI; if it is meant, add {key!r} to allow_implausible")
+
+
 def _typename(value: Any) -> str:
     return {bool: "a boolean", str: "a string", list: "a list", dict: "a table",
             int: "an integer", float: "a number"}.get(type(value), type(value).__name__)
 
 
+#: Unit slips worth naming, per SI unit: ``(factor, unit typed)``, where a value typed in
+#: that unit is ``factor`` times the SI value. A value outside its plausible range whose
+#: ``value / factor`` falls inside it is reported as probably typed in that unit.
+_UNIT_SLIPS: dict[str, tuple[tuple[float, str], ...]] = {
+    "m": ((1e3, "mm"), (1e2, "cm"), (1e-3, "km")),
+    "kg/m": ((1e3, "g/m"), (1e-3, "t/m")),
+    "kg": ((1e3, "g"), (1e-3, "t")),
+    "kg m^2": ((1e6, "g m^2"),),
+    "N": ((1e-3, "kN"), (1e-6, "MN")),
+    "N m": ((1e-3, "kN m"), (1e-6, "MN m")),
+    "s": ((1e3, "ms"),),
+    "rad/s": ((60 / (2 * math.pi), "rpm"),),
+    "m/s": ((1e3, "mm/s"),),
+    "Hz": ((1e-3, "kHz"),),
+    "": ((1e2, "per cent"),),
+}
+
 #: Every section and key of a conveyor file with its constraint and default
 #: (``_REQUIRED`` where a user must give it). One generated test covers each entry.
+#:
+#: Two kinds of bound, both data here and each covered by a generated test:
+#:
+#: - the hard bounds (``gt``, ``ge``, ``lt``): outside them the value means nothing
+#:   (a negative mass) and is always an error;
+#: - ``plausible = (lo, hi)``: what a real armoured face conveyor, or a laboratory rig of
+#:   one, can have (chains 14x50 to 60x181, faces up to about 1 km, drives up to some MW).
+#:   A value outside is almost always a slip (a unit, a digit) and would otherwise run into
+#:   overflow, a stalled drive or a simulation of days; it is an error that names the range
+#:   and the likely unit slip, unless the file lists the key in ``allow_implausible``
+#:   (a deliberate extreme, kept with the file that needs it). The ranges are wide on
+#:   purpose: a value inside one can still give an absurd conveyor, which the model-level
+#:   checks (:mod:`chaintension.model.checks`) catch from the steady state.
 SCHEMA: dict[str, dict[str, _Key]] = {
     "chain": {
-        "pitch": _Key(_Real(gt=0)),
-        "wire_diameter": _Key(_Real(gt=0)),
-        "mass_per_metre": _Key(_Real(gt=0)),
-        "axial_stiffness": _Key(_Real(gt=0)),
-        "damping_time": _Key(_Real(ge=0), 1.5e-5),
-        "breaking_force": _Key(_Real(gt=0)),
-        "strands": _Key(_Int(ge=1), 2),
+        "pitch": _Key(_Real(gt=0, plausible=(0.01, 0.5), unit="m")),
+        "wire_diameter": _Key(_Real(gt=0, plausible=(0.003, 0.2), unit="m")),
+        "mass_per_metre": _Key(_Real(gt=0, plausible=(0.1, 500.0), unit="kg/m")),
+        "axial_stiffness": _Key(_Real(gt=0, plausible=(1e4, 1e10), unit="N")),
+        "damping_time": _Key(_Real(ge=0, plausible=(0.0, 1e-2), unit="s"), 1.5e-5),
+        "breaking_force": _Key(_Real(gt=0, plausible=(1e3, 1e8), unit="N")),
+        "strands": _Key(_Int(ge=1, plausible=(1, 3)), 2),
     },
     "conveyor": {
-        "centre_distance": _Key(_Real(gt=0)),
-        "pretension": _Key(_Real(gt=0)),
-        "scraper_spacing": _Key(_Real(gt=0)),
-        "scraper_mass": _Key(_Real(ge=0)),
+        "centre_distance": _Key(_Real(gt=0, plausible=(0.01, 1000.0), unit="m")),
+        "pretension": _Key(_Real(gt=0, plausible=(10.0, 1e7), unit="N")),
+        "scraper_spacing": _Key(_Real(gt=0, plausible=(0.02, 20.0), unit="m")),
+        "scraper_mass": _Key(_Real(ge=0, plausible=(0.0, 1000.0), unit="kg")),
     },
     "sprocket": {
-        "pockets": _Key(_Int(ge=3)),
-        "inertia": _Key(_Real(gt=0)),
+        "pockets": _Key(_Int(ge=3, plausible=(3, 30))),
+        "inertia": _Key(_Real(gt=0, plausible=(1e-4, 1e6), unit="kg m^2")),
     },
     "load": {
-        "coal_per_metre": _Key(_Real(ge=0)),
+        "coal_per_metre": _Key(_Real(ge=0, plausible=(0.0, 5000.0), unit="kg/m")),
         "profile": _Key(_Profile(), ()),
     },
     "friction": {
-        "chain_trough": _Key(_Real(ge=0)),
-        "coal_trough": _Key(_Real(ge=0)),
-        "regularisation_speed": _Key(_Real(gt=0), 0.01),
+        "chain_trough": _Key(_Real(ge=0, plausible=(0.0, 2.0))),
+        "coal_trough": _Key(_Real(ge=0, plausible=(0.0, 2.0))),
+        "regularisation_speed": _Key(_Real(gt=0, plausible=(1e-4, 1.0), unit="m/s"), 0.01),
     },
     "drive": {
         "mode": _Key(_OneOf(("droop", "torque", "speed")), "droop"),
         "head": _Key(_Bool(), True),
         "tail": _Key(_Bool(), True),
-        "speed": _Key(_Real(gt=0)),
-        "ramp_time": _Key(_Real(ge=0), 1.0),
-        "rated_torque": _Key(_Real(gt=0)),
-        "rated_slip": _Key(_Real(gt=0, lt=1), 0.02),
+        "speed": _Key(_Real(gt=0, plausible=(0.05, 50.0), unit="rad/s")),
+        "ramp_time": _Key(_Real(ge=0, plausible=(0.0, 600.0), unit="s"), 1.0),
+        "rated_torque": _Key(_Real(gt=0, plausible=(1.0, 1e7), unit="N m")),
+        "rated_slip": _Key(_Real(gt=0, lt=1, plausible=(1e-3, 0.3)), 0.02),
     },
     "sensors": {
         "tension_points": _Key(_Points(), 8),
-        "rate": _Key(_Real(gt=0), 1000.0),
-        "tension_noise": _Key(_Real(ge=0), 0.01),
-        "speed_noise": _Key(_Real(ge=0), 0.001),
+        "rate": _Key(_Real(gt=0, plausible=(1.0, 1e5), unit="Hz"), 1000.0),
+        "tension_noise": _Key(_Real(ge=0, plausible=(0.0, 1.0)), 0.01),
+        "speed_noise": _Key(_Real(ge=0, plausible=(0.0, 10.0), unit="rad/s"), 0.001),
     },
 }
+
+#: Most links per strand a model may have, whatever ``allow_implausible`` says: 10^6 links
+#: (a 152 km face at the paper's pitch) is 2,000,002 elements, whose element table alone
+#: is some 0.3 GB; beyond it even ``config check`` would not fit in memory.
+MAX_LINKS_PER_STRAND = 1_000_000
+
 _SPROCKET_ENDS = ("head", "tail")
 
 
@@ -347,7 +425,11 @@ class SensorSpec:
 
 @dataclass(frozen=True)
 class ConveyorConfig:
-    """A whole conveyor. Build with :func:`load_config` or :func:`config_from_dict`."""
+    """A whole conveyor. Build with :func:`load_config` or :func:`config_from_dict`.
+
+    ``allow_implausible`` lists the keys (``"section.key"``) whose values the file means
+    although they are outside the plausible ranges of :data:`SCHEMA`.
+    """
 
     name: str
     chain: ChainSpec
@@ -358,6 +440,7 @@ class ConveyorConfig:
     friction: FrictionSpec
     drive: DriveSpec
     sensors: SensorSpec = field(default_factory=SensorSpec)
+    allow_implausible: tuple[str, ...] = ()
 
     @property
     def links_per_strand(self) -> int:
@@ -405,7 +488,9 @@ def _unknown_key(section: str, key: str, value: Any, known: list[str]) -> Config
 
 
 def _parse_section(section: str, raw: Any, schema: dict[str, _Key],
-                   base: dict[str, Any] | None = None) -> dict[str, Any]:
+                   base: dict[str, Any] | None = None, *,
+                   allowed: frozenset[str] = frozenset(),
+                   schema_section: str | None = None) -> dict[str, Any]:
     if not isinstance(raw, dict):
         raise ConfigError(f"[{section}] = {raw!r}: expected a table, got {_typename(raw)}")
     for key in raw:
@@ -415,6 +500,8 @@ def _parse_section(section: str, raw: Any, schema: dict[str, _Key],
     for key, spec in schema.items():
         if key in raw:
             out[key] = spec.constraint.check(f"{section}.{key}", raw[key])
+            _check_plausible(f"{schema_section or section}.{key}", f"{section}.{key}",
+                             out[key], spec.constraint, allowed)
         elif base is not None and key in base:
             out[key] = base[key]
         elif spec.default is not _REQUIRED:
@@ -446,13 +533,14 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"configuration: expected a table, got {_typename(data)}")
-    known = ["name", *SCHEMA]
+    known = ["name", *SCHEMA, "allow_implausible"]
     for key in data:
         if key not in known:
             raise _unknown(f"section {key!r}", key, known)
     name = data.get("name", "unnamed")
     if not isinstance(name, str) or not name:
         raise ConfigError(f"name = {name!r}: expected a non-empty string")
+    allowed = _parse_allowed(data.get("allow_implausible", []))
     parsed: dict[str, Any] = {}
     for section, schema in SCHEMA.items():
         if section == "sprocket":
@@ -462,7 +550,9 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
             raise ConfigError(f"section [{section}] is missing; it needs keys: "
                               f"{', '.join(required)}")
         raw = data.get(section, {})
-        parsed[section] = _SECTION_CLASS[section](**_parse_section(section, raw, schema))
+        parsed[section] = _SECTION_CLASS[section](
+            **_parse_section(section, raw, schema, allowed=allowed))
+    _check_profile_plausible(parsed["load"].profile, allowed)
 
     sprocket_raw = data.get("sprocket")
     if sprocket_raw is None:
@@ -476,22 +566,55 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
                                [*SCHEMA["sprocket"], *_SPROCKET_ENDS])
     common = {k: v for k, v in sprocket_raw.items() if k not in _SPROCKET_ENDS}
     base = _parse_section("sprocket", {k: v for k, v in common.items()},
-                          {k: _Key(s.constraint, None) for k, s in SCHEMA["sprocket"].items()})
+                          {k: _Key(s.constraint, None) for k, s in SCHEMA["sprocket"].items()},
+                          allowed=allowed)
     base = {k: v for k, v in base.items() if v is not None}
     ends = {}
     for end in _SPROCKET_ENDS:
         raw_end = sprocket_raw.get(end, {})
         ends[end] = SprocketSpec(**_parse_section(f"sprocket.{end}", raw_end,
-                                                  SCHEMA["sprocket"], base=base))
+                                                  SCHEMA["sprocket"], base=base,
+                                                  allowed=allowed, schema_section="sprocket"))
 
     cfg = ConveyorConfig(name=name, sprocket_head=ends["head"], sprocket_tail=ends["tail"],
-                         **parsed)
+                         allow_implausible=tuple(sorted(allowed)), **parsed)
     _check_cross_fields(cfg)
     return cfg
 
 
+def _parse_allowed(value: Any) -> frozenset[str]:
+    """``allow_implausible``: a list of ``"section.key"`` names of keys with a plausible range."""
+    keys = [f"{s}.{k}" for s, keys in SCHEMA.items() for k, spec in keys.items()
+            if getattr(spec.constraint, "plausible", None) is not None] + ["load.profile"]
+    if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+        raise ConfigError(f"allow_implausible = {value!r}: expected a list of key names "
+                          f"such as ['chain.pitch']")
+    for name in value:
+        if name not in keys:
+            raise _unknown(f"key {name!r} in allow_implausible", name, keys)
+    return frozenset(value)
+
+
+def _check_profile_plausible(profile: tuple[tuple[float, float], ...],
+                             allowed: frozenset[str]) -> None:
+    """Each load of the profile within the plausible range of ``load.coal_per_metre``."""
+    constraint = SCHEMA["load"]["coal_per_metre"].constraint
+    for j, (_, load) in enumerate(profile):
+        _check_plausible("load.profile", f"load.profile[{j}] load", load, constraint, allowed)
+
+
 def _check_cross_fields(cfg: ConveyorConfig) -> None:
+    """Checks across keys. The hard ones (no override): a loop of at least
+    ``MIN_LINKS_PER_STRAND`` and at most ``MAX_LINKS_PER_STRAND`` links; a wire thinner
+    than the pitch; a driven sprocket; sensors inside the loop; a pretension below the
+    breaking force (the chain would break standing still)."""
     cd, pitch = cfg.conveyor.centre_distance, cfg.chain.pitch
+    ratio = cd / pitch
+    if not ratio <= MAX_LINKS_PER_STRAND:
+        raise ConfigError(
+            f"conveyor.centre_distance = {cd!r} with chain.pitch = {pitch!r}: "
+            f"{ratio:.3g} links per strand, expected at most {MAX_LINKS_PER_STRAND} "
+            f"(a model that large does not fit in memory)")
     min_cd = MIN_LINKS_PER_STRAND * pitch
     # the relative slack admits a centre distance written as exactly 4 pitches in decimal
     if cfg.links_per_strand < MIN_LINKS_PER_STRAND or cd < min_cd * (1 - 1e-9):
@@ -503,6 +626,11 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
         raise ConfigError(
             f"chain.wire_diameter = {cfg.chain.wire_diameter!r}: expected less than the "
             f"pitch {cfg.chain.pitch!r}")
+    if cfg.conveyor.pretension >= cfg.chain.breaking_force:
+        raise ConfigError(
+            f"conveyor.pretension = {cfg.conveyor.pretension!r}: expected less than "
+            f"chain.breaking_force = {cfg.chain.breaking_force!r} (both per strand, N): "
+            f"the chain would break at rest")
     if not (cfg.drive.head or cfg.drive.tail):
         raise ConfigError("drive.head = false and drive.tail = false: expected at least one "
                           "driven sprocket")
@@ -525,6 +653,9 @@ def config_from_toml(text: str, *, source: str = "<string>") -> ConveyorConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: malformed TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: malformed TOML: arrays or tables nested too deep "
+                          f"(a conveyor file needs at most 3 levels)") from None
     try:
         return config_from_dict(data)
     except ConfigError as exc:
@@ -570,6 +701,8 @@ def load_preset(name: str) -> ConveyorConfig:
 def config_to_dict(cfg: ConveyorConfig) -> dict[str, Any]:
     """The full configuration as a TOML-ready dict (every key, defaults included)."""
     out: dict[str, Any] = {"name": cfg.name}
+    if cfg.allow_implausible:
+        out["allow_implausible"] = list(cfg.allow_implausible)
     for section in SCHEMA:
         if section == "sprocket":
             out["sprocket"] = {"head": dataclasses.asdict(cfg.sprocket_head),

@@ -400,6 +400,7 @@ def test_centre_distance_of_a_few_pitches_is_accepted(cd: float, ns: int) -> Non
 
 def test_min_centre_distance_follows_pitch() -> None:
     doc = paper_doc()
+    doc["allow_implausible"] = ["chain.pitch"]  # a 2 m pitch is no conveyor chain
     doc["chain"]["pitch"] = 2.0
     doc["conveyor"]["centre_distance"] = 7.0  # 3.5 pitches of 2 m
     msg = error_of(doc)

@@ -28,8 +28,9 @@ def _cmd_config(args: argparse.Namespace) -> int:
         return 0
     cfg = conveyor_config(args)
     from ..model.chain import build_model
+    from ..model.checks import conveyor_warnings
 
-    model = build_model(cfg)
+    model = build_model(cfg)  # raises on a conveyor that cannot run
     ss = model.steady_state()
     shafts = zip(("head", "tail"), ss.torque)
     slip = 1 - ss.sprocket_speed / cfg.drive.speed
@@ -41,9 +42,11 @@ def _cmd_config(args: argparse.Namespace) -> int:
           f"(rated {cfg.drive.rated_slip})")
     print(f"tension {ss.tension.min() / 1e3:.1f} .. {ss.tension.max() / 1e3:.1f} kN "
           f"(breaking force {cfg.chain.breaking_force / 1e3:.0f} kN)")
-    if ss.tension.min() <= 0:
-        print("warning: the steady state has slack links (tension <= 0): raise the pretension",
+    if cfg.allow_implausible:
+        print(f"warning: implausible values allowed for {', '.join(cfg.allow_implausible)}",
               file=sys.stderr)
+    for line in conveyor_warnings(model):
+        print(f"warning: {line}", file=sys.stderr)
     return 0
 
 

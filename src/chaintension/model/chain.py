@@ -20,6 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..config import ConveyorConfig
+from .checks import check_runnable
 from .drives import DriveModel, drive_model
 from .elements import ElementTable, element_table, lump
 
@@ -179,6 +180,12 @@ def build_model(cfg: ConveyorConfig, *, I0: int = 1) -> ChainModel:
     -------
     ChainModel
 
+    Raises
+    ------
+    ConfigError
+        If the conveyor cannot run (:func:`chaintension.model.checks.check_runnable`:
+        stalled drives, a steady tension at the breaking force, non-finite values).
+
     Examples
     --------
     >>> from chaintension.config import load_preset
@@ -186,7 +193,11 @@ def build_model(cfg: ConveyorConfig, *, I0: int = 1) -> ChainModel:
     >>> model.n, model.lumped(4).n
     (146, 38)
     """
-    table = element_table(cfg)
-    drive = drive_model(cfg, total_resistance=float(table.resistance.sum()),
-                        total_mass=float(table.mass.sum()), radii=table.radii)
-    return ChainModel(table=table, drive=drive, config=cfg).lumped(I0)
+    # extreme values (allow_implausible) may overflow: check_runnable names the result
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        table = element_table(cfg)
+        drive = drive_model(cfg, total_resistance=float(table.resistance.sum()),
+                            total_mass=float(table.mass.sum()), radii=table.radii)
+        full = ChainModel(table=table, drive=drive, config=cfg)
+        check_runnable(full)
+    return full.lumped(I0)

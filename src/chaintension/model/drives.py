@@ -82,7 +82,8 @@ def drive_model(cfg: ConveyorConfig, *, total_resistance: float, total_mass: flo
     d = cfg.drive
     driven = np.array([d.head, d.tail])
     per_strand = d.rated_torque / cfg.chain.strands
-    gain = np.where(driven, per_strand / (d.rated_slip * d.speed), 0.0)
+    # numpy division: an underflowing denominator gives inf, which checks.check_runnable names
+    gain = np.where(driven, np.float64(per_strand) / (np.float64(d.rated_slip) * d.speed), 0.0)
     # torque mode: identical drives share the load equally in force, F_j = M_j / R_j
     share_force = np.where(driven, 1.0 / driven.sum(), 0.0)
     accel = 0.0 if d.ramp_time == 0 else d.speed * radii.mean() / d.ramp_time
