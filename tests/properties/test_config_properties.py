@@ -20,8 +20,17 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from chaintension.cli import main
-from chaintension.config import SCHEMA, _Bool, _Int, _OneOf, _Points, _Profile, _Real, preset_text
-from chaintension.config import config_from_toml
+from chaintension.config import (
+    SCHEMA,
+    _Bool,
+    _Int,
+    _OneOf,
+    _Points,
+    _Profile,
+    _Real,
+    config_from_toml,
+    preset_text,
+)
 from chaintension.errors import ConfigError
 from chaintension.model import build_model
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ..config import PRESETS, ConveyorConfig, load_config, load_preset
 from ..errors import ChaintensionError
 
 __all__ = ["Parser", "add_source", "conveyor_config", "int_list", "positive_float", "positive_int",
-           "save_figure", "window"]
+           "save_figure", "say_conveyor_warnings", "window"]
 
 
 def add_source(p: argparse.ArgumentParser) -> None:
@@ -26,6 +27,18 @@ def conveyor_config(args: argparse.Namespace) -> ConveyorConfig:
         return load_config(args.config)
     raise ChaintensionError(f"no conveyor given: pass a CONFIG file or --preset "
                             f"({', '.join(PRESETS)})")
+
+
+def say_conveyor_warnings(cfg: ConveyorConfig, model) -> None:
+    """Print the conveyor's warnings (:func:`chaintension.model.conveyor_warnings`) on
+    stderr, one ``warning: ...`` line each, with the keys the file allows to be implausible."""
+    from ..model.checks import conveyor_warnings
+
+    if cfg.allow_implausible:
+        print(f"warning: implausible values allowed for {', '.join(cfg.allow_implausible)}",
+              file=sys.stderr)
+    for line in conveyor_warnings(model):
+        print(f"warning: {line}", file=sys.stderr)
 
 
 def positive_int(text: str) -> int:

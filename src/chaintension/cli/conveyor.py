@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 from ..config import config_to_toml, preset_text
 from ._common import (
     add_source,
     conveyor_config,
     positive_int,
+    say_conveyor_warnings,
 )
 
 __all__ = ["add_parsers"]
@@ -28,7 +28,6 @@ def _cmd_config(args: argparse.Namespace) -> int:
         return 0
     cfg = conveyor_config(args)
     from ..model.chain import build_model
-    from ..model.checks import conveyor_warnings
 
     model = build_model(cfg)  # raises on a conveyor that cannot run
     ss = model.steady_state()
@@ -42,11 +41,7 @@ def _cmd_config(args: argparse.Namespace) -> int:
           f"(rated {cfg.drive.rated_slip})")
     print(f"tension {ss.tension.min() / 1e3:.1f} .. {ss.tension.max() / 1e3:.1f} kN "
           f"(breaking force {cfg.chain.breaking_force / 1e3:.0f} kN)")
-    if cfg.allow_implausible:
-        print(f"warning: implausible values allowed for {', '.join(cfg.allow_implausible)}",
-              file=sys.stderr)
-    for line in conveyor_warnings(model):
-        print(f"warning: {line}", file=sys.stderr)
+    say_conveyor_warnings(cfg, model)
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ..errors import ChaintensionError
 from ..simulation.blocks import PRECISIONS
@@ -15,18 +16,32 @@ from ._common import (
     positive_float,
     positive_int,
     save_figure,
+    say_conveyor_warnings,
 )
 
 __all__ = ["add_parsers"]
+
+#: Estimated wall time (s) above which ``simulate`` refuses to start without --allow-long.
+LONG_RUN_S = 3600.0
+#: Estimated wall time (s) above which ``simulate`` says what the run will cost.
+SAY_COST_ABOVE_S = 20.0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from ..model.chain import build_model
     from ..simulation.blocks import simulate_to_file
+    from ..simulation.cost import check_cost, simulation_cost
     from ..simulation.run import read_result
 
     cfg = conveyor_config(args)
     model = build_model(cfg, I0=args.I0)
+    say_conveyor_warnings(cfg, model)
+    cost = simulation_cost(model, duration=args.duration, plant=args.plant,
+                           solver=args.solver, sample_rate=args.sample_rate, step=args.step)
+    if not args.allow_long:
+        check_cost(cost, limit_s=LONG_RUN_S)
+    if cost.seconds > SAY_COST_ABOVE_S and not args.quiet:
+        print(f"simulating: {cost.describe()}", file=sys.stderr)
     res = simulate_to_file(model, args.out, duration=args.duration, plant=args.plant,
                            solver=args.solver, sample_rate=args.sample_rate, step=args.step,
                            progress=not args.quiet, precision=args.precision)
@@ -81,6 +96,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--precision", choices=list(PRECISIONS), default="double",
                    help="storage of the time series (single: float32, half the file)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--allow-long", action="store_true",
+                   help=f"start even when the run is estimated to take over "
+                        f"{LONG_RUN_S / 3600:g} h (the estimate is printed above "
+                        f"{SAY_COST_ABOVE_S:g} s)")
     p.set_defaults(handler=_cmd_simulate)
 
     p = sub.add_parser("sensors", help="synthesise sensor data from a simulation")

@@ -15,4 +15,5 @@ from .statespace import INPUT_FORMS, StateSpace, state_space
 
 __all__ = ["ChainModel", "DRIVES", "DriveModel", "ElementTable", "INPUT_FORMS", "StateSpace",
            "SteadyState", "build_model", "check_runnable", "conveyor_warnings",
-           "difference_operator", "drive_model", "element_table", "lowest_modes", "lump", "natural_frequencies", "state_space", "static_elongation"]
+           "difference_operator", "drive_model", "element_table", "lowest_modes", "lump",
+           "natural_frequencies", "state_space", "static_elongation"]

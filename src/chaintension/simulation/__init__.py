@@ -4,7 +4,8 @@ Layer 3. A plant (:mod:`.plants`: ``linear``, ``lumped``, ``prototype``) is step
 integrator (:mod:`.integrate`: ``rk4``, ``exact``, ``bdf``, ``radau``, ``modal``);
 :func:`simulate` keeps a whole run in memory (:class:`SimulationResult`, netCDF layout in
 :func:`result_dataset`), :func:`simulate_blocks` / :func:`simulate_to_file` run block by
-block with memory bounded by the block (:mod:`.blocks`).
+block with memory bounded by the block (:mod:`.blocks`); :func:`simulation_cost` counts a
+run's work before it starts (:mod:`.cost`).
 """
 
 from .blocks import (
@@ -15,11 +16,12 @@ from .blocks import (
     simulate_blocks,
     simulate_to_file,
 )
+from .cost import SimulationCost, check_cost, simulation_cost
 from .integrate import INTEGRATORS, integrate_blocks
 from .plants import PLANTS, Plant, PlantOutputs, make_plant
 from .run import SimulationResult, read_result, result_dataset, sample_times, simulate
 
 __all__ = ["INTEGRATORS", "PLANTS", "PRECISIONS", "Plant", "PlantOutputs", "ResultWriter",
-           "SimulationBlock", "SimulationResult", "StreamSummary", "integrate_blocks",
-           "make_plant", "read_result", "result_dataset", "sample_times", "simulate",
-           "simulate_blocks", "simulate_to_file"]
+           "SimulationBlock", "SimulationCost", "SimulationResult", "StreamSummary",
+           "check_cost", "integrate_blocks", "make_plant", "read_result", "result_dataset",
+           "sample_times", "simulate", "simulate_blocks", "simulate_to_file", "simulation_cost"]
