@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 from pathlib import Path
 
@@ -93,8 +94,34 @@ def save_figure(kind: str, out: str, *args, **kwargs) -> None:
     print(f"wrote {out}")
 
 
+class DefaultsFormatter(argparse.HelpFormatter):
+    """Help that shows every option's default, ``(default: X)``, also where the option has
+    no help text (argparse's ``ArgumentDefaultsHelpFormatter`` skips those); flags and
+    options whose default is ``None`` (chosen at run time, said in their help) show none."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (default is None or default is argparse.SUPPRESS or isinstance(default, bool)
+                or "%(default)" in text or "(default: " in text or not action.option_strings):
+            return text
+        shown = ",".join(str(x) for x in default) if isinstance(default, list) else "%(default)s"
+        return f"{text} (default: {shown})".lstrip()
+
+    def _format_action(self, action: argparse.Action) -> str:
+        if action.help is None and self._get_help_string(action):
+            action = copy.copy(action)  # argparse prints no help line for help=None
+            action.help = self._get_help_string(action)
+        return super()._format_action(action)
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (``chaintension: error: ...``), exit code 2."""
+    """argparse with one-line errors (``chaintension: error: ...``), exit code 2, and every
+    default in ``--help`` (:class:`DefaultsFormatter`)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", DefaultsFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D401 - argparse API
         self.exit(2, f"chaintension: error: {message} (see `{self.prog} --help`)\n")

@@ -48,7 +48,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from ..study.bench import run_bench, scaling
+    from ..study.bench import bench_table, run_bench, scaling
 
     if args.config is None and args.preset is None:
         args.preset = "face-300"
@@ -65,7 +65,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out, default=float))
     else:
-        print(json.dumps(out, indent=2, default=float))
+        print(bench_table(out))
     return 0
 
 
@@ -96,6 +96,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="loop sizes n for the dense baseline")
     p.add_argument("--scaling", type=int_list, default=None,
                    help="also time a step at these n, e.g. 500,2000,8000,16000")
-    p.add_argument("--json", action="store_true", help="one line of JSON")
+    p.add_argument("--json", action="store_true",
+                   help="one line of JSON instead of the table")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(handler=_cmd_bench)

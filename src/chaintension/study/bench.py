@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..config import ConveyorConfig
+from ..config import SCHEMA, ConveyorConfig
 from ..errors import SimulationError
 from ..io.sensors import SensorData, SensorLayout, equal_interval_layout, synthesize
 from ..model.chain import ChainModel, build_model
@@ -33,7 +33,7 @@ from ..observe.modal import default_modes
 from ..simulation.run import simulate
 from .evaluate import rms_error
 
-__all__ = ["run_bench", "scaling", "sprocket_mask", "lengthened"]
+__all__ = ["bench_table", "run_bench", "scaling", "sprocket_mask", "lengthened"]
 
 
 def sprocket_mask(model: ChainModel, distance: float) -> np.ndarray:
@@ -54,8 +54,12 @@ def lengthened(cfg: ConveyorConfig, n: int, *, scale_loads: bool = False) -> Con
     loop stays free of slack (the loop is then a plausible conveyor, not only a size).
     """
     ns = (n - 2) // 2
-    out = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor,
-                                                   centre_distance=ns * cfg.chain.pitch))
+    cd = ns * cfg.chain.pitch
+    allow = set(cfg.allow_implausible)
+    if cd > SCHEMA["conveyor"]["centre_distance"].constraint.plausible[1]:
+        allow.add("conveyor.centre_distance")  # a size for scaling, longer than any face
+    out = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor, centre_distance=cd),
+                      allow_implausible=tuple(sorted(allow)))
     if not scale_loads:
         return out
     s = ns / cfg.links_per_strand
@@ -177,6 +181,52 @@ def run_bench(cfg: ConveyorConfig, *, q: int = 16, duration: float | None = None
             "n_elements": model.n, "design_s": big["design_s"] * factor,
             "design_ratio_dense_over_ours": big["design_s"] * factor / out["design_s"]}
     return out
+
+
+def _row(label: str, r: dict) -> str:
+    def pct(x):
+        return f"{100 * x:8.3f}" if x is not None else f"{'-':>8s}"
+    rt = r.get("realtime_factor")
+    rss = r.get("peak_rss_mib")
+    return (f"{label:24s} {r['n_elements']:7d} {r.get('n_states', 0):7d} "
+            f"{r['design_s']:9.3g} {rt if rt is not None else float('nan'):9.3g} "
+            f"{pct(r.get('rms_relative'))} {pct(r.get('max_rms_relative_away'))} "
+            f"{pct(r.get('max_rms_relative_near'))} "
+            f"{rss if rss is not None else float('nan'):9.0f}")
+
+
+def bench_table(out: dict) -> str:
+    """The result of :func:`run_bench` (and ``"scaling"``, if there) as a plain-text table.
+
+    One row per measured run: ours on the configured conveyor, then per baseline size the
+    dense full-order Kalman filter and ours on the same data; the extrapolated dense design
+    time is labelled as such; then the scaling rows. Ratios as ``dense / ours``.
+    """
+    head = (f"{'run':24s} {'n':>7s} {'states':>7s} {'design s':>9s} {'x realtime':>9s} "
+            f"{'RMS %':>8s} {'max away':>8s} {'max near':>8s} {'peak MiB':>9s}")
+    lines = [f"{out.get('method', 'ours')}, window {out['window_s'][0]:g}-"
+             f"{out['window_s'][1]:g} s, {out.get('modes')} modes "
+             f"(RMS as % of the mean tension; away/near: 5 m from the sprockets)",
+             head, _row("ours", out)]
+    for b in out.get("baseline", []):
+        lines.append(_row("dense Kalman", b))
+        lines.append(_row("  ours, same data", b["ours_same_data"]))
+        lines.append(f"{'':24s} ratios: RMS ours/dense {b['rms_ratio_ours_over_dense']:.3g}, "
+                     f"design dense/ours {b['design_ratio_dense_over_ours']:.3g}"
+                     + (f", python-control dlqe {b['dlqe_design_s']:.3g} s"
+                        if b.get("dlqe_design_s") is not None else "")
+                     + (" (over budget: series stopped)" if b.get("over_budget") else ""))
+    ext = out.get("dense_extrapolated")
+    if ext:
+        lines.append(f"dense design at n = {ext['n_elements']}: {ext['design_s']:.3g} s, "
+                     f"{ext['design_ratio_dense_over_ours']:.3g}x ours ({ext['label']})")
+    sc = out.get("scaling")
+    if sc:
+        lines.append(f"scaling at {sc['modes']} modes: step cost ~ n^{sc['exponent']:.2f}")
+        lines.append(f"{'n':>7s} {'design s':>9s} {'step us':>9s}")
+        lines += [f"{r['n_elements']:7d} {r['design_s']:9.3g} {r['step_us']:9.3g}"
+                  for r in sc["rows"]]
+    return "\n".join(lines)
 
 
 def scaling(cfg: ConveyorConfig, sizes=(500, 2000, 8000, 16000), *, samples: int = 1000,
