@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 from ..config import config_to_toml, preset_text
 from ._common import (
     add_source,
     conveyor_config,
     positive_int,
+    say_conveyor_warnings,
 )
 
 __all__ = ["add_parsers"]
@@ -29,7 +29,7 @@ def _cmd_config(args: argparse.Namespace) -> int:
     cfg = conveyor_config(args)
     from ..model.chain import build_model
 
-    model = build_model(cfg)
+    model = build_model(cfg)  # raises on a conveyor that cannot run
     ss = model.steady_state()
     shafts = zip(("head", "tail"), ss.torque)
     slip = 1 - ss.sprocket_speed / cfg.drive.speed
@@ -41,9 +41,7 @@ def _cmd_config(args: argparse.Namespace) -> int:
           f"(rated {cfg.drive.rated_slip})")
     print(f"tension {ss.tension.min() / 1e3:.1f} .. {ss.tension.max() / 1e3:.1f} kN "
           f"(breaking force {cfg.chain.breaking_force / 1e3:.0f} kN)")
-    if ss.tension.min() <= 0:
-        print("warning: the steady state has slack links (tension <= 0): raise the pretension",
-              file=sys.stderr)
+    say_conveyor_warnings(cfg, model)
     return 0
 
 
