@@ -175,6 +175,29 @@ class _Points:
         return "an integer >= 1 or a list of contact points"
 
 
+@dataclass(frozen=True)
+class _Allowed:
+    """Where a tension sensor may go: a list of contact points (empty: anywhere) or a
+    spacing in metres along the loop (a sensor every so many metres from the head)."""
+
+    def check(self, where: str, value: Any) -> float | tuple[int, ...]:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            v = _as_float(value)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{where} = {value!r}: expected a spacing in metres > 0")
+            return v
+        if isinstance(value, list) and all(
+                isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in value):
+            if len(set(value)) != len(value):
+                raise ConfigError(f"{where} = {value!r}: contact points must not repeat")
+            return tuple(sorted(value))
+        raise ConfigError(f"{where} = {value!r}: expected a spacing in metres > 0 or a list "
+                          "of contact points (integers >= 0; empty: every point)")
+
+    def describe(self) -> str:
+        return "a spacing in metres or a list of contact points (empty: every point)"
+
+
 _REQUIRED = object()
 
 
@@ -243,6 +266,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "rate": _Key(_Real(gt=0), 1000.0),
         "tension_noise": _Key(_Real(ge=0), 0.01),
         "speed_noise": _Key(_Real(ge=0), 0.001),
+        "allowed": _Key(_Allowed(), ()),
     },
 }
 _SPROCKET_ENDS = ("head", "tail")
@@ -337,12 +361,17 @@ class DriveSpec:
 
 @dataclass(frozen=True)
 class SensorSpec:
-    """Tension sensor layout and sample rate (Hz); noise as fraction (tension), rad/s (speed)."""
+    """Tension sensor layout and sample rate (Hz); noise as fraction (tension), rad/s (speed).
+
+    ``allowed`` says where sensor placement (``chaintension design``) may put a tension
+    sensor: contact points (empty: every point) or a spacing in metres along the loop.
+    """
 
     tension_points: int | tuple[int, ...] = 8
     rate: float = 1000.0
     tension_noise: float = 0.01
     speed_noise: float = 0.001
+    allowed: float | tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -517,6 +546,10 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
         if bad:
             raise ConfigError(f"sensors.tension_points = {list(points)!r}: contact point "
                               f"{bad[0]} is outside the loop (0..{n - 1})")
+    allowed = cfg.sensors.allowed
+    if isinstance(allowed, tuple) and allowed and allowed[-1] >= n:
+        raise ConfigError(f"sensors.allowed = {list(allowed)!r}: contact point {allowed[-1]} "
+                          f"is outside the loop (0..{n - 1})")
 
 
 def config_from_toml(text: str, *, source: str = "<string>") -> ConveyorConfig:

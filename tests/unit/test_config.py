@@ -24,6 +24,7 @@ from chaintension.config import (
     SCHEMA,
     ConveyorConfig,
     SprocketSpec,
+    _Allowed,
     _Bool,
     _Int,
     _OneOf,
@@ -94,6 +95,8 @@ def _bad_values(constraint: Any) -> list[Any]:
         return ["flat", 5, [[1.0, 2.0], [0.5, 1.0]], [[0.0, -1.0]], [[0.0]], [["a", 1.0]]]
     if isinstance(constraint, _Points):
         return [0, -3, 1.5, True, [], [1, 1], [-1], [1.5], "8"]
+    if isinstance(constraint, _Allowed):
+        return [0, -10.0, math.inf, math.nan, True, "10", [1, 1], [-1], [1.5], [True]]
     raise TypeError(f"no bad values for constraint {constraint!r}: extend _bad_values")
 
 
@@ -595,6 +598,19 @@ def test_tension_points_outside_the_loop() -> None:
                                           rf"contact point {PAPER_N} is outside the loop "
                                           rf"\(0\.\.{PAPER_N - 1}\)"):
         load_doc(doc)
+
+
+def test_allowed_sensor_positions() -> None:
+    assert load_preset("paper").sensors.allowed == ()
+    cfg = load_doc(with_value("sensors", "allowed", [40, 0, 10]))
+    assert cfg.sensors.allowed == (0, 10, 40)
+    assert load_doc(with_value("sensors", "allowed", 2)).sensors.allowed == 2.0
+    assert config_from_toml(config_to_toml(cfg)) == cfg
+    with pytest.raises(ConfigError, match=rf"sensors\.allowed = \[0, {PAPER_N}\]: contact "
+                       rf"point {PAPER_N} is outside the loop"):
+        load_doc(with_value("sensors", "allowed", [0, PAPER_N]))
+    with pytest.raises(ConfigError, match=r"sensors\.allowed = -1: expected a spacing"):
+        load_doc(with_value("sensors", "allowed", -1))
 
 
 def test_tension_points_count() -> None:

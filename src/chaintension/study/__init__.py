@@ -3,13 +3,21 @@
 Layer 5 (over :mod:`chaintension.plot`, which the report draws with). :func:`rms_error`
 judges an estimate against a truth run (:mod:`.evaluate`); :func:`run_study` is the
 paper's dimension-minimized study (:mod:`.paper`) and :func:`write_report` its report;
-:func:`run_bench` the whole-face benchmark (:mod:`.bench`).
+:func:`run_bench` the whole-face benchmark (:mod:`.bench`); :func:`place_sensors` chooses
+tension sensor layouts (:mod:`.placement`), :func:`check_placement` sets their predicted
+1 sigma against simulated truths (:mod:`.placement_check`) and :func:`write_placement`
+writes the files of ``chaintension design`` (:mod:`.placement_report`).
 """
 
 from .bench import run_bench, scaling
 from .evaluate import STEADY_WINDOW, ErrorSummary, rms_error
 from .paper import StudyResult, StudySettings, run_study
+from .placement import PlacementError, PlacementResult, PlacementSettings, place_sensors
+from .placement_check import check_placement
+from .placement_report import write_placement
 from .report import write_report
 
-__all__ = ["STEADY_WINDOW", "ErrorSummary", "StudyResult", "StudySettings", "rms_error",
-           "run_bench", "run_study", "scaling", "write_report"]
+__all__ = ["STEADY_WINDOW", "ErrorSummary", "PlacementError", "PlacementResult",
+           "PlacementSettings", "StudyResult", "StudySettings", "check_placement",
+           "place_sensors", "rms_error", "run_bench", "run_study", "scaling", "write_placement",
+           "write_report"]
