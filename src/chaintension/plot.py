@@ -351,6 +351,9 @@ def placement_curve_figure(table, ax=None):
                 marker=marker, label=f"{name}: worst point")
         ax.plot(q, part["mean_sigma_N"].to_numpy(float)[ok] / 1e3, "--", color=color,
                 marker=marker, mfc="none", label=f"{name}: mean over the loop")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("tension sensors q")
     ax.set_ylabel("predicted 1 sigma of the tension (kN)")
     ax.grid(alpha=0.3)

@@ -184,7 +184,7 @@ def test_design_cli(short_cfg, tmp_path, capsys):
     conf.write_text(config_to_toml(short_cfg))
     out = tmp_path / "out"
     assert main(["design", str(conf), "--q-max", "3", "--out", str(out), "--allowed", "0.5",
-                 "--quiet"]) == 0
+                 "--quiet", "--no-check"]) == 0
     tab = pd.read_csv(out / "placement.csv", keep_default_na=False)
     assert tab["layout"].tolist() == ["chosen", "equal"] * 3
     capsys.readouterr()
@@ -194,3 +194,9 @@ def test_design_cli(short_cfg, tmp_path, capsys):
     assert main(["design", str(conf), "--q-max", "3", "--out", str(out), "--allowed",
                  "-1"]) == 2
     assert "expected a spacing in metres > 0" in capsys.readouterr().err
+    assert main(["design", str(conf), "--q-max", "3", "--out", str(out), "--check-q", "4",
+                 "--quiet"]) == 2
+    assert "--check-q 4: expected values in 1..3 (--q-max)" in capsys.readouterr().err
+    assert main(["design", str(conf), "--q-max", "3", "--out", str(out), "--check-plants",
+                 "lumpy", "--quiet"]) == 2
+    assert "unknown truth plant 'lumpy'" in capsys.readouterr().err

@@ -43,17 +43,28 @@ def _cmd_design(args: argparse.Namespace) -> int:
                                              exchange_moves=args.exchange_moves,
                                              modes=modes, noise=noise)
 
+    from ..simulation.plants import PLANTS
+
+    bad = [p for p in args.check_plants if p not in PLANTS]
+    if bad and not args.no_check:
+        raise ChaintensionError(f"--check-plants: unknown truth plant {bad[0]!r}; expected "
+                                f"one of: {', '.join(PLANTS)}")
+    if args.check_q and not args.no_check:
+        qs = sorted(set(args.check_q))
+        if not qs or qs[-1] > args.q_max or qs[0] < 1:
+            raise ChaintensionError(f"--check-q {','.join(map(str, qs))}: expected values "
+                                    f"in 1..{args.q_max} (--q-max)")
+
     def say(msg: str) -> None:
         if not args.quiet:
             print(msg, file=sys.stderr, flush=True)
 
     result = place_sensors(model, settings, progress=say)
     check = None
-    if args.check_q:
-        qs = [q for q in args.check_q if q <= args.q_max]
-        if not qs:
-            raise ChaintensionError(f"--check-q {args.check_q}: expected values <= --q-max "
-                                    f"{args.q_max}")
+    if not args.no_check:
+        if not args.check_q:  # three spread over the detectable layouts
+            ok = [q for q, pts in enumerate(result.chosen, start=1) if pts]
+            qs = sorted({ok[len(ok) // 3], ok[(2 * len(ok)) // 3], ok[-1]})
         check = check_placement(model, result, qs=qs, plants=args.check_plants,
                                 duration=args.check_duration,
                                 window=tuple(args.check_window), seed=args.seed,
@@ -96,7 +107,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--exchange-moves", type=int, default=4,
                    help="exchange refinement moves per q (default 4; 0: greedy only)")
     p.add_argument("--check-q", type=int_list, default=None,
-                   help="check these q against simulated truths, e.g. 4,8,12")
+                   help="check these q against simulated truths, e.g. 4,8,12 (default: "
+                        "three spread over 1..q_max)")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the check against simulated truths")
     p.add_argument("--check-plants", type=lambda s: [x for x in s.split(",") if x],
                    default=["lumped", "prototype"], help="truth plants (default "
                    "lumped,prototype)")

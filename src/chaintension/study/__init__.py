@@ -6,7 +6,9 @@ paper's dimension-minimized study (:mod:`.paper`) and :func:`write_report` its r
 :func:`run_bench` the whole-face benchmark (:mod:`.bench`); :func:`place_sensors` chooses
 tension sensor layouts (:mod:`.placement`), :func:`check_placement` sets their predicted
 1 sigma against simulated truths (:mod:`.placement_check`) and :func:`write_placement`
-writes the files of ``chaintension design`` (:mod:`.placement_report`).
+writes the files of ``chaintension design`` (:mod:`.placement_report`); :func:`run_sweep`
+runs a sweep file (:func:`load_sweep`, :mod:`.sweep_spec`) cell by cell
+(:mod:`.sweep_cell`) on Dask, resumably (:mod:`.sweep`).
 """
 
 from .bench import run_bench, scaling
@@ -16,8 +18,11 @@ from .placement import PlacementError, PlacementResult, PlacementSettings, place
 from .placement_check import check_placement
 from .placement_report import write_placement
 from .report import write_report
+from .sweep import run_sweep, sweep_dataset
+from .sweep_spec import SweepError, SweepSpec, load_sweep, sweep_from_toml
 
 __all__ = ["STEADY_WINDOW", "ErrorSummary", "PlacementError", "PlacementResult",
            "PlacementSettings", "StudyResult", "StudySettings", "check_placement",
-           "place_sensors", "rms_error", "run_bench", "run_study", "scaling", "write_placement",
-           "write_report"]
+           "place_sensors", "rms_error", "run_bench", "run_study", "run_sweep", "scaling",
+           "SweepError", "SweepSpec", "load_sweep", "sweep_dataset", "sweep_from_toml",
+           "write_placement", "write_report"]

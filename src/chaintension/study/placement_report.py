@@ -69,8 +69,12 @@ def write_placement(result: PlacementResult, out: str | Path, *,
     wide.columns = [f"{v.removesuffix('_sigma_N')}_{k}" for v, k in wide.columns]
     wide = wide.reset_index()
     wide["worst_gain"] = 1 - wide["worst_chosen"] / wide["worst_equal"]
-    lines += [markdown_table(wide.replace([np.inf], np.nan)), "",
-              "![accuracy](accuracy.png)", "", "![layout](layout.png)", ""]
+    lines += [markdown_table(wide.replace([np.inf], np.nan)), ""]
+    none = wide.loc[~np.isfinite(wide["worst_chosen"]), "q"].tolist()
+    if none:
+        lines += [f"nan: q = {', '.join(map(str, none))}: no layout tried makes the model "
+                  "detectable (the doubling Riccati solve does not converge).", ""]
+    lines += ["![accuracy](accuracy.png)", "", "![layout](layout.png)", ""]
     if check is not None:
         check.to_csv(out / "check.csv", index=False, float_format="%.6g")
         md = markdown_table(check)
