@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 from chaintension.cli import main
 from chaintension.study.sweep import SCHEDULER_ENV, CellStore, run_sweep
 from chaintension.study.sweep_cell import CELL_RESULTS, run_cell
-from chaintension.study.sweep_spec import SweepError, sweep_from_toml
+from chaintension.study.sweep_spec import SweepError, load_sweep, sweep_from_toml
 
 pytest.importorskip("distributed")
 
@@ -50,7 +50,7 @@ GRID = _text("""
 "conveyor.pretension" = [40e3, 60e3]
 "estimate.observer" = ["kalman", "luenberger"]
 "sensors.tension_points" = [4, 6]
-""").replace('"truth.solver"', '"truth.plant" = "linear"\n"truth.solver"')
+""").replace('"truth.solver"', '"truth.plant" = "linear"\n"data.drop" = 0.05\n"truth.solver"')
 
 
 # --------------------------------------------------------------------------- the file
@@ -64,7 +64,7 @@ def test_grid_cells_and_their_configuration():
     assert c.config["conveyor"]["pretension"] == 60e3
     assert c.config["conveyor"]["centre_distance"] == 1.824
     assert c.options["estimate.observer"] == "luenberger"
-    assert c.options["truth.plant"] == "linear"
+    assert c.options["truth.plant"] == "linear" and c.options["data.drop"] == 0.05
     # the id is the cell's content, not its place: reordering the grid keeps it
     flipped = GRID.replace("[40e3, 60e3]", "[60e3, 40e3]")
     assert {x.cell_id for x in sweep_from_toml(flipped).cells} == {x.cell_id for x in spec.cells}
@@ -94,6 +94,7 @@ def test_list_of_cells():
     ('[grid]\n"conveyor.pretension" = [4e4, 4e4]\n', r"values must not repeat"),
     ('[grid]\n"conveyor.pretension" = 4e4\n', r"expected a non-empty list of values"),
     ('[grid]\n"estimate.I0" = [0]\n', r"estimate.I0 = 0: expected an integer >= 1"),
+    ('[grid]\n"data.drop" = [1.0]\n', r"data.drop = 1.0: expected a number < 1"),
     ('[grid]\n"conveyor.pretension" = [4e4]\n[[cells]]\n"estimate.I0" = 1\n',
      r"expected a \[grid\] or a \[\[cells\]\] list \(one of them\)"),
     ('[[cells]]\n"estimate.I0" = 1\n[[cells]]\n"conveyor.pretension" = 4e4\n',
@@ -266,3 +267,8 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_cell(cluster, tmp_pat
     assert (ds["error"] == "").all() and np.isfinite(ds["rms_N"]).all()
     assert len(set(ds["cell_id"].values.tolist())) == 6
     assert {p.stem for p in files} == set(ds["cell_id"].values.tolist())
+
+
+def test_the_documented_example_is_valid():
+    spec = load_sweep(Path(__file__).parents[2] / "docs" / "sweeps" / "example.toml")
+    assert spec.shape == (3, 2, 2)

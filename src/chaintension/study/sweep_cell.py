@@ -76,7 +76,10 @@ def _run(cell: CellSpec) -> dict:
                                   tension_noise=spec.tension_noise,
                                   speed_noise=spec.speed_noise)
         rng = np.random.default_rng([cell.seed, int(cell.cell_id[:8], 16)])
-        data = synthesize(truth, layout, rng=rng)
+        data = synthesize(truth, layout, rng=rng, torque_noise=opts["data.torque_noise"])
+        if opts["data.drop"] > 0:  # missing samples, as `chaintension sensors --drop`
+            data.tension[rng.random(data.tension.shape) < opts["data.drop"]] = np.nan
+            data.speed[rng.random(data.speed.shape) < opts["data.drop"]] = np.nan
         modes = {"auto": "auto", "none": None}.get(opts["estimate.modes"],
                                                    opts["estimate.modes"])
         t0 = time.perf_counter()

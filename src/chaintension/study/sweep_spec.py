@@ -22,7 +22,9 @@ A sweep file is TOML::
 
 A key is ``section.key`` of the conveyor file (:data:`chaintension.config.SCHEMA`;
 ``sprocket.pockets`` sets both sprockets, ``sprocket.head.pockets`` one) or a run option
-of :data:`OPTIONS` (``truth.*``, ``estimate.*``). Every value is validated here, each
+of :data:`OPTIONS` (``truth.*``, ``estimate.*``, and the record's scenario ``data.drop``,
+the fraction of tension and speed samples lost at random, and ``data.torque_noise``, the
+torque readings' relative noise). Every value is validated here, each
 cell's whole configuration included, before anything runs: a bad file is one
 :class:`SweepError` line.
 """
@@ -85,6 +87,8 @@ OPTIONS: dict[str, tuple[Any, Any]] = {
     "estimate.modes": (_Optional(_Int(ge=1), ("auto", "none")), "auto"),
     "estimate.force_noise": (_Real(gt=0), 20.0),
     "estimate.tune_noise": (_Bool(), False),
+    "data.drop": (_Real(ge=0, lt=1), 0.0),
+    "data.torque_noise": (_Real(ge=0), 0.0),
 }
 
 _SWEEP_KEYS = {"preset", "config", "duration", "window", "seed"}
