@@ -90,7 +90,7 @@ def main() -> None:
         for k in range(args.solver_layouts):
             q = [8, 16, 24][k % 3]
             rows = np.sort(rng.choice(cands, size=min(q, cands.size), replace=False))
-            h = ev._h(rows)
+            h = ev.measurement_rows(rows)
             a = time.perf_counter()
             p = solve_filter_dare(ev.system.Phi, h, ev.system.Qd)
             b = time.perf_counter()
@@ -105,6 +105,23 @@ def main() -> None:
           f"solve_discrete_are p50 {_pct(t_ref, 50):.3f} s p99 {_pct(t_ref, 99):.3f} s; "
           f"scipy / doubling (p50) {_pct(t_ref, 50) / _pct(t_sda, 50):.1f}; largest "
           f"relative difference {max(diff):.1e}")
+
+    # how good is the screening? one greedy step from the chosen q = 8 layout, every free
+    # position solved exactly, against the screening's ranking
+    q0 = min(8, args.q_max)
+    base = ev.evaluate([int(np.flatnonzero(res.contact_point == p)[0])
+                        for p in res.chosen[q0 - 1]])
+    free = np.array([c for c in cands if c not in set(base.rows)], dtype=int)
+    with threadpool_limits(limits=1, user_api="blas"):
+        score = ev.screen(base, free)
+        exact = np.array([ev.evaluate([*base.rows, int(c)]).worst for c in free])
+    rank = np.argsort(np.argsort(score, kind="stable"), kind="stable")
+    best = int(np.argmin(exact))
+    top = np.argsort(score, kind="stable")[:settings.screen]
+    print(f"screening, step q = {q0} -> {q0 + 1}, {free.size} free positions: the exact best "
+          f"is number {rank[best] + 1} by screening; best of the top {settings.screen} "
+          f"screened / exact best = {exact[top].min() / exact[best]:.4f}; rank correlation "
+          f"{np.corrcoef(rank, np.argsort(np.argsort(exact)))[0, 1]:.2f}")
 
     if not args.no_ablation:
         greedy = PlacementSettings.from_config(cfg, q_max=args.q_max, allowed=args.allowed,

@@ -235,6 +235,14 @@ def test_environment_variable_names_the_scheduler(cluster, tmp_path, monkeypatch
     assert "1 computed" in capsys.readouterr().out
 
 
+def test_default_is_a_local_cluster_on_localhost(tmp_path):
+    spec = sweep_from_toml(_text('[grid]\n"conveyor.pretension" = [45e3]\n'
+                                 '"truth.plant" = ["linear"]\n'))
+    run = run_sweep(spec, tmp_path / "local.nc", n_workers=1, progress=False)
+    assert run.scheduler.startswith("tcp://127.0.0.1:") and run.workers == 1
+    assert run.computed == 1 and (run.dataset["error"] == "").all()
+
+
 def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_cell(cluster, tmp_path):
     """Last in this module: it kills one of the fixture's workers."""
     address, procs = cluster

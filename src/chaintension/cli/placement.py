@@ -70,7 +70,9 @@ def _cmd_design(args: argparse.Namespace) -> int:
                                 window=tuple(args.check_window), seed=args.seed,
                                 noise=noise, rate=settings.rate,
                                 tension_noise=settings.tension_noise,
-                                speed_noise=settings.speed_noise, progress=say)
+                                speed_noise=settings.speed_noise,
+                                truth_model=build_model(cfg) if args.I0 > 1 else None,
+                                progress=say)
     source = f"--preset {args.preset}" if args.preset else args.config
     cmd = f"chaintension design {source} --q-max {args.q_max} --out {args.out}"
     if args.allowed:
@@ -115,7 +117,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    default=["lumped", "prototype"], help="truth plants (default "
                    "lumped,prototype)")
     p.add_argument("--check-duration", type=positive_float, default=3.0, help="s")
-    p.add_argument("--check-window", type=window, default=[1.5, 3.0], help="START,END s of the measured error")
+    p.add_argument("--check-window", type=window, default=[1.5, 3.0],
+                   help="START,END s of the measured error")
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed of the check")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(handler=_cmd_design)

@@ -10,7 +10,7 @@ the filter form
 
 (unit measurement noise: the rows of ``H`` are in units of their noise, as in
 :class:`chaintension.observe.system.ObserverSystem`), the structure-preserving doubling
-algorithm (SDA) [1]_ iterates, from ``A_0 = \\Phi^T``, ``G_0 = H^T H``, ``X_0 = Q_d``,
+algorithm (SDA) [1]_ [2]_ iterates, from ``A_0 = \\Phi^T``, ``G_0 = H^T H``, ``X_0 = Q_d``,
 
 .. math::
 
@@ -19,20 +19,23 @@ algorithm (SDA) [1]_ iterates, from ``A_0 = \\Phi^T``, ``G_0 = H^T H``, ``X_0 = 
     G_{k+1} = G_k + A_k W_k^{-1} G_k A_k^T,\\quad
     X_{k+1} = X_k + A_k^T X_k W_k^{-1} A_k,
 
-and ``X_k -> P`` quadratically while ``A_k -> 0``: the error falls like ``rho**(2**k)`` with ``rho`` the
-spectral radius of the steady filter, so a filter with ``rho = 1 - 1e-6`` still converges
-in about 25 iterations. Each iteration is one LU factorisation and a few matrix products
-(BLAS 3), which on the placement problems here is 5 to 6 times faster than
-:func:`scipy.linalg.solve_discrete_are` (a QZ decomposition of the ``2 N`` pencil) at the
-same accuracy (``tests/unit/test_placement.py`` checks the two agree). SciPy has no
-doubling solver, hence this one; the one-off designs of :mod:`.gains` keep SciPy's.
+and ``X_k -> P`` quadratically while ``A_k -> 0``: the error falls like ``rho**(2**k)``
+with ``rho`` the spectral radius of the steady filter, so a filter with
+``rho = 1 - 1e-6`` still converges in about 25 iterations. Each iteration is one LU
+factorisation and a few matrix products (BLAS 3), which on the placement problems here
+is 4.5 to 6 times faster than :func:`scipy.linalg.solve_discrete_are` (a QZ decomposition
+of the ``2 N`` pencil) at the same accuracy (``tests/unit/test_placement.py`` checks that
+the two agree; ``benchmarks/bench_placement.py`` times both). SciPy has no doubling
+solver, hence this one; the one-off designs of :mod:`.gains` keep SciPy's.
 
 References
 ----------
-.. [1] E. K.-W. Chu, H.-Y. Fan, W.-W. Lin, "A structure-preserving doubling algorithm for
-   continuous-time algebraic Riccati equations", and Chu, Fan, Lin, Wang, "Structure-
-   preserving algorithms for periodic discrete-time algebraic Riccati equations",
-   Int. J. Control 77(8), 767-788, 2004.
+.. [1] E. K.-W. Chu, H.-Y. Fan, W.-W. Lin, C.-S. Wang, "Structure-preserving algorithms
+   for periodic discrete-time algebraic Riccati equations", Int. J. Control 77(8),
+   767-788, 2004.
+.. [2] W.-W. Lin, S.-F. Xu, "Convergence analysis of structure-preserving doubling
+   algorithms for Riccati-type matrix equations", SIAM J. Matrix Anal. Appl. 28(1),
+   26-39, 2006.
 """
 
 from __future__ import annotations

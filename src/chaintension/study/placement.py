@@ -80,6 +80,11 @@ class PlacementError(ChaintensionError, ValueError):
     """A placement cannot be made as asked (bad settings, too few allowed positions)."""
 
 
+def _plain(v):
+    """A NumPy scalar as the Python number it holds (for messages)."""
+    return v.item() if isinstance(v, np.generic) else v
+
+
 @dataclass(frozen=True)
 class PlacementSettings:
     """What the placement search does.
@@ -125,16 +130,17 @@ class PlacementSettings:
                           ("blas_threads", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise PlacementError(f"placement {name} = {v!r}: expected an integer >= {low}")
+                raise PlacementError(f"placement {name} = {_plain(v)!r}: expected an integer "
+                                     f">= {low}")
         if not (self.modes is None or self.modes == "auto" or (
                 isinstance(self.modes, (int, np.integer)) and not isinstance(self.modes, bool)
                 and self.modes >= 1)):
-            raise PlacementError(f"placement modes = {self.modes!r}: expected an integer >= 1, "
-                                 "'auto' or None")
+            raise PlacementError(f"placement modes = {_plain(self.modes)!r}: expected an "
+                                 "integer >= 1, 'auto' or None")
         a = self.allowed
         if isinstance(a, (int, float, np.number)) and not isinstance(a, bool):
             if not (np.isfinite(a) and a > 0):
-                raise PlacementError(f"placement allowed = {a!r}: expected a spacing in "
+                raise PlacementError(f"placement allowed = {_plain(a)!r}: expected a spacing in "
                                      "metres > 0 or a list of contact points")
         elif not all(isinstance(p, (int, np.integer)) and not isinstance(p, bool) and p >= 0
                      for p in a):
@@ -271,7 +277,9 @@ class LayoutEvaluator:
     def n_states(self) -> int:
         return self.system.n_states
 
-    def _h(self, rows: Sequence[int]) -> np.ndarray:
+    def measurement_rows(self, rows: Sequence[int]) -> np.ndarray:
+        """``H`` of the layout ``rows`` (model contact indices): its tension rows, then
+        the two encoders; shape ``(len(rows) + 2, N)``, in units of the noise."""
         return np.vstack([self._h_t[[self._row[int(r)] for r in rows]], self._h_w])
 
     def _sigma(self, p: np.ndarray) -> np.ndarray:
@@ -284,7 +292,7 @@ class LayoutEvaluator:
         key = tuple(sorted(int(r) for r in rows))
         if key in self._cache:
             return self._cache[key]
-        h = self._h(key)
+        h = self.measurement_rows(key)
         t0 = time.perf_counter()
         try:
             p = solve_filter_dare(self.system.Phi, h, self.system.Qd)

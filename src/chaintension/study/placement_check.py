@@ -30,7 +30,8 @@ __all__ = ["CHECK_COLUMNS", "check_placement"]
 
 #: Columns of the check table.
 CHECK_COLUMNS = ["plant", "q", "points", "predicted_worst_sigma_N", "measured_worst_rms_N",
-                 "predicted_rms_sigma_N", "measured_rms_N", "coverage_2sigma"]
+                 "measured_worst_point", "predicted_rms_sigma_N", "measured_rms_N",
+                 "coverage_2sigma"]
 
 
 def check_placement(model: ChainModel, result: PlacementResult, *, qs: Sequence[int],
@@ -38,6 +39,7 @@ def check_placement(model: ChainModel, result: PlacementResult, *, qs: Sequence[
                     window: tuple[float, float] = (1.5, 3.0), seed: int = 0,
                     noise: ObserverNoise | None = None, rate: float = 1000.0,
                     tension_noise: float = 0.01, speed_noise: float = 0.001,
+                    truth_model: ChainModel | None = None,
                     progress: Callable[[str], None] | None = None) -> pd.DataFrame:
     """Predicted 1 sigma against the RMS error measured on simulated truths.
 
@@ -59,6 +61,9 @@ def check_placement(model: ChainModel, result: PlacementResult, *, qs: Sequence[
         The process noise the placement used.
     rate, tension_noise, speed_noise : float
         The sensors' rate (Hz) and noise (relative; rad/s), as in the placement.
+    truth_model : ChainModel, optional
+        The model the truth is simulated on, when ``model`` is lumped: the full one.
+        Default ``model``.
     progress : callable, optional
 
     Returns
@@ -89,7 +94,7 @@ def check_placement(model: ChainModel, result: PlacementResult, *, qs: Sequence[
     rows = []
     for plant in plants:
         t0 = time.perf_counter()
-        truth = simulate(model, duration=duration, plant=plant).to_xarray()
+        truth = simulate(truth_model or model, duration=duration, plant=plant).to_xarray()
         if progress is not None:
             progress(f"check: {plant} truth simulated in {time.perf_counter() - t0:.1f} s")
         for q in qs:
@@ -104,6 +109,7 @@ def check_placement(model: ChainModel, result: PlacementResult, *, qs: Sequence[
             rows.append({"plant": plant, "q": q, "points": " ".join(map(str, pts)),
                          "predicted_worst_sigma_N": float(np.max(sig)),
                          "measured_worst_rms_N": summary.max_rms,
+                         "measured_worst_point": summary.as_dict()["max_rms_point"],
                          "predicted_rms_sigma_N": float(np.sqrt(np.mean(sig**2))),
                          "measured_rms_N": summary.rms_overall,
                          "coverage_2sigma": summary.coverage_2sigma})
