@@ -186,7 +186,8 @@ def cluster():
     """A real ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    procs = [_dask("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")]
+    procs = [_dask("scheduler", "--host", "127.0.0.1", "--port", str(port),
+                   "--dashboard-address", "127.0.0.1:0")]
     try:
         for k in range(2):
             procs.append(_dask("worker", address, "--host", "127.0.0.1", "--nthreads", "1",
@@ -236,6 +237,19 @@ def test_environment_variable_names_the_scheduler(cluster, tmp_path, monkeypatch
 
 
 def test_default_is_a_local_cluster_on_localhost(tmp_path):
+    import psutil
+
+    from chaintension.study.sweep import _client
+
+    client, local = _client(None, 1)
+    try:
+        procs = [psutil.Process(), *psutil.Process().children(recursive=True)]
+        listening = {c.laddr.ip for p in procs for c in p.net_connections(kind="inet")
+                     if c.status == psutil.CONN_LISTEN}
+    finally:
+        client.close()
+        local.close()
+    assert listening == {"127.0.0.1"}
     spec = sweep_from_toml(_text('[grid]\n"conveyor.pretension" = [45e3]\n'
                                  '"truth.plant" = ["linear"]\n'))
     run = run_sweep(spec, tmp_path / "local.nc", n_workers=1, progress=False)

@@ -12,9 +12,9 @@ no shared file system. When every cell is in, the results become one
 written to ``OUT`` (netCDF, atomically too).
 
 The cluster is a :class:`dask.distributed.LocalCluster` on this machine (worker
-processes with one thread each, every port bound to 127.0.0.1, no dashboard) unless an
-address is given (``scheduler=`` or the ``CHAINTENSION_SCHEDULER`` environment
-variable). When a worker dies, Dask's scheduler runs its tasks again elsewhere; a cell's
+processes with one thread each; every port, the HTTP one included, a free one on
+127.0.0.1) unless an address is given (``scheduler=`` or the ``CHAINTENSION_SCHEDULER``
+environment variable). When a worker dies, Dask's scheduler runs its tasks again elsewhere; a cell's
 result is stored once whichever run delivers it, so none is lost or written twice.
 """
 
@@ -160,7 +160,7 @@ def _client(scheduler: str | None, n_workers: int | None):
             raise SweepError(f"cannot reach the Dask scheduler {address!r}: {exc}") from None
     workers = n_workers or max(1, min(os.cpu_count() or 1, 8))
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0",
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
