@@ -11,14 +11,24 @@ Usage::
     python benchmarks/bench_sweep.py                 # 16 cells, 1 and 2 workers
     python benchmarks/bench_sweep.py --cells 24 --duration 2.0
 
-The speed-up needs two idle cores: the load average is printed before and after.
+The speed-up needs two idle cores: the load average is printed before and after. On a
+shared Linux machine with the scheduler's autogroups (``/proc/sys/kernel/sched_autogroup_
+enabled`` = 1) CPU time is shared between sessions, not processes: a local cluster's
+workers all live in the caller's session and, on a busy machine, share its one slice.
+``--external`` starts a ``dask scheduler`` and the workers as processes of their own
+sessions (as workers on their own machines would be), bound to 127.0.0.1, and runs the
+same sweep through ``--scheduler``; every process it starts is stopped at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import socket
+import subprocess
+import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 from chaintension.study.sweep import run_sweep
@@ -44,19 +54,61 @@ window = [{duration * 0.75}, {duration}]
 """
 
 
+@contextmanager
+def external_cluster(workers: int):
+    """A ``dask scheduler`` and ``workers`` ``dask worker`` processes on 127.0.0.1, each
+    in its own session; stopped on exit."""
+    from distributed import Client
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    exe = str(Path(sys.executable).with_name("dask"))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+                 start_new_session=True)
+    procs = [subprocess.Popen([exe, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--dashboard-address", "127.0.0.1:0"], **quiet)]
+    try:
+        for k in range(workers):
+            procs.append(subprocess.Popen([exe, "worker", address, "--host", "127.0.0.1",
+                                           "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                           "--name", f"bench{k}"], **quiet))
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(workers, timeout=120)
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=16)
     ap.add_argument("--duration", type=float, default=1.5, help="s of truth per cell")
+    ap.add_argument("--external", action="store_true",
+                    help="workers as processes of their own sessions, through --scheduler")
     args = ap.parse_args()
     spec = sweep_from_toml(sweep_text(args.cells, args.duration))
     print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; "
-          f"{len(spec.cells)} cells")
+          f"{len(spec.cells)} cells; "
+          f"{'external workers (own sessions)' if args.external else 'local cluster'}")
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:
         for workers in (1, 2):
-            run = run_sweep(spec, Path(tmp) / f"w{workers}.nc", n_workers=workers,
-                            progress=False)
+            out = Path(tmp) / f"w{workers}.nc"
+            if args.external:
+                with external_cluster(workers) as address:
+                    run = run_sweep(spec, out, scheduler=address, progress=False)
+            else:
+                run = run_sweep(spec, out, n_workers=workers, progress=False)
             runs[workers] = run
             compute = run.wall_s - run.connect_s
             print(f"{workers} worker(s): {run.wall_s:.1f} s wall, cluster start "

@@ -495,7 +495,8 @@ def _place(model: ChainModel, settings: PlacementSettings,
                                      t.loop_length, shift))
                   for shift in (0.0, 0.5)]
         if best is not None:
-            free = np.array([c for c in cands if c not in set(best.rows)], dtype=int)
+            taken = set(best.rows)
+            free = np.array([c for c in cands if c not in taken], dtype=int)
             score = ev.screen(best, free)
             top = free[np.argsort(score, kind="stable")[:settings.screen]]
             starts += [ev.evaluate([*best.rows, int(c)]) for c in top]
@@ -505,7 +506,9 @@ def _place(model: ChainModel, settings: PlacementSettings,
                 step_best = trial
         if step_best is not None:
             best = _exchange(ev, cands, step_best, settings.exchange_moves, settings.screen)
-        chosen.append(step_best and best)
+            chosen.append(best)
+        else:  # not detectable yet: no layout for this q
+            chosen.append(None)
         if progress is not None:
             progress(f"q = {q}: " + ("no detectable layout" if step_best is None else
                                      f"worst 1 sigma {best.worst:.1f} N, mean {best.mean:.1f} N")
@@ -518,7 +521,10 @@ def _place(model: ChainModel, settings: PlacementSettings,
     rows, sig = [], np.full((2, settings.q_max, n), np.nan)
     for q in range(1, settings.q_max + 1):
         for k, (name, lay) in enumerate((("chosen", chosen[q - 1]), ("equal", equal[q - 1]))):
-            pts = origin[list(lay.rows)] if lay is not None else np.array([], int)
+            if name == "equal":
+                pts = origin[equal_rows[q - 1]]
+            else:
+                pts = origin[list(lay.rows)] if lay is not None else np.array([], int)
             worst = lay.worst if lay is not None else float("inf")
             mean = lay.mean if lay is not None else float("inf")
             if lay is not None:
