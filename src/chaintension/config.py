@@ -36,6 +36,7 @@ __all__ = [
     "FrictionSpec",
     "DriveSpec",
     "SensorSpec",
+    "MonitorSpec",
     "ConveyorConfig",
     "SCHEMA",
     "PRESETS",
@@ -124,6 +125,22 @@ class _OneOf:
 
     def describe(self) -> str:
         return "one of " + ", ".join(repr(o) for o in self.options)
+
+
+@dataclass(frozen=True)
+class _Text:
+    """A string, optionally non-empty."""
+
+    nonempty: bool = False
+
+    def check(self, where: str, value: Any) -> str:
+        if not isinstance(value, str) or (self.nonempty and not value):
+            raise ConfigError(f"{where} = {value!r}: expected "
+                              f"{'a non-empty' if self.nonempty else 'a'} string")
+        return value
+
+    def describe(self) -> str:
+        return "a non-empty string" if self.nonempty else "a string"
 
 
 @dataclass(frozen=True)
@@ -244,6 +261,33 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "tension_noise": _Key(_Real(ge=0), 0.01),
         "speed_noise": _Key(_Real(ge=0), 0.001),
     },
+    # the live service (chaintension.live); every key has a default
+    "monitor": {
+        "observer": _Key(_OneOf(("kalman", "kalman-tv", "luenberger")), "kalman"),
+        "block": _Key(_Real(gt=0), 0.02),
+        "queue_blocks": _Key(_Int(ge=1), 64),
+        "lag_warning": _Key(_Real(gt=0), 0.5),
+        "history_roll": _Key(_Real(gt=0), 3600.0),
+        "history_max_mb": _Key(_Real(gt=0), 1000.0),
+        "history_retention": _Key(_Real(gt=0), 7 * 86400.0),
+        "history_flush": _Key(_Real(gt=0), 1.0),
+        "publish_rate": _Key(_Real(gt=0), 10.0),
+        "host": _Key(_Text(nonempty=True), "127.0.0.1"),
+        "users_file": _Key(_Text(), ""),
+        "over_tension_warning": _Key(_Real(gt=0), 0.25),
+        "over_tension_alarm": _Key(_Real(gt=0), 0.4),
+        "slack_tension": _Key(_Real(ge=0), 2000.0),
+        "break_drop": _Key(_Real(gt=0, lt=1), 0.5),
+        "break_speed_difference": _Key(_Real(gt=0), 0.3),
+        "jam_torque_rise": _Key(_Real(gt=0), 0.5),
+        "jam_speed_fall": _Key(_Real(gt=0), 0.2),
+        "imbalance_share": _Key(_Real(gt=0, lt=1), 0.3),
+        "degraded_nis": _Key(_Real(gt=1), 10.0),
+        "alarm_window": _Key(_Real(gt=0), 0.2),
+        "on_delay": _Key(_Real(ge=0), 0.05),
+        "off_delay": _Key(_Real(ge=0), 1.0),
+        "deadband": _Key(_Real(ge=0, lt=1), 0.02),
+    },
 }
 _SPROCKET_ENDS = ("head", "tail")
 
@@ -346,6 +390,81 @@ class SensorSpec:
 
 
 @dataclass(frozen=True)
+class MonitorSpec:
+    """The live service's settings (``[monitor]``; :mod:`chaintension.live`).
+
+    Attributes
+    ----------
+    observer : str
+        The estimator's observer (a key of :data:`chaintension.observe.OBSERVERS`).
+    block : float, s
+        Samples handed to the estimator at a time.
+    queue_blocks : int
+        Bound of the queue between the source and the estimator, in blocks; a full queue
+        holds the source back (never drops) and the lag grows, measured.
+    lag_warning : float, s
+        Lag (sample time stamp to estimate) above which the service warns.
+    history_roll, history_max_mb, history_retention, history_flush : float
+        A new history file every ``history_roll`` s of stream or at ``history_max_mb``
+        MB; closed files older than ``history_retention`` s are deleted; data are flushed
+        to disk at least every ``history_flush`` s.
+    publish_rate : float, Hz
+        Rate of the published snapshots (MQTT, OPC UA).
+    host : str
+        Address the servers listen on (localhost unless told otherwise).
+    users_file : str
+        File of ``user:pbkdf2-hash`` lines allowed to acknowledge alarms (empty: nobody).
+    over_tension_warning, over_tension_alarm : float
+        Shares of the breaking force for the over-tension warning and alarm.
+    slack_tension : float, N
+        Slack chain below this minimum link tension.
+    break_drop : float
+        Chain break: the maximum tension falls below this share of its mean over the
+        preceding ``alarm_window``, while ...
+    break_speed_difference : float, rad/s
+        ... the head and tail encoders differ by more than this (equal sprockets).
+    jam_torque_rise, jam_speed_fall : float
+        Jam: over ``alarm_window`` the torque rises by this share of the rated torque
+        while the speed falls by this share of the nominal speed.
+    imbalance_share : float
+        Load-sharing imbalance: ``|T_head - T_tail| / (|T_head| + |T_tail|)`` above this.
+    degraded_nis : float
+        Estimator degraded: the mean normalised innovation squared over ``alarm_window``
+        above this (1 when the filter's model holds).
+    alarm_window : float, s
+    on_delay, off_delay : float, s
+        An alarm condition must hold this long to raise, and be gone this long to clear.
+    deadband : float
+        Share of the limit the value must come back past to clear.
+    """
+
+    observer: str = "kalman"
+    block: float = 0.02
+    queue_blocks: int = 64
+    lag_warning: float = 0.5
+    history_roll: float = 3600.0
+    history_max_mb: float = 1000.0
+    history_retention: float = 7 * 86400.0
+    history_flush: float = 1.0
+    publish_rate: float = 10.0
+    host: str = "127.0.0.1"
+    users_file: str = ""
+    over_tension_warning: float = 0.25
+    over_tension_alarm: float = 0.4
+    slack_tension: float = 2000.0
+    break_drop: float = 0.5
+    break_speed_difference: float = 0.3
+    jam_torque_rise: float = 0.5
+    jam_speed_fall: float = 0.2
+    imbalance_share: float = 0.3
+    degraded_nis: float = 10.0
+    alarm_window: float = 0.2
+    on_delay: float = 0.05
+    off_delay: float = 1.0
+    deadband: float = 0.02
+
+
+@dataclass(frozen=True)
 class ConveyorConfig:
     """A whole conveyor. Build with :func:`load_config` or :func:`config_from_dict`."""
 
@@ -358,6 +477,7 @@ class ConveyorConfig:
     friction: FrictionSpec
     drive: DriveSpec
     sensors: SensorSpec = field(default_factory=SensorSpec)
+    monitor: MonitorSpec = field(default_factory=MonitorSpec)
 
     @property
     def links_per_strand(self) -> int:
@@ -390,6 +510,7 @@ _SECTION_CLASS = {
     "friction": FrictionSpec,
     "drive": DriveSpec,
     "sensors": SensorSpec,
+    "monitor": MonitorSpec,
 }
 
 
@@ -517,6 +638,17 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
         if bad:
             raise ConfigError(f"sensors.tension_points = {list(points)!r}: contact point "
                               f"{bad[0]} is outside the loop (0..{n - 1})")
+    mon = cfg.monitor
+    if mon.over_tension_warning >= mon.over_tension_alarm:
+        raise ConfigError(f"monitor.over_tension_warning = {mon.over_tension_warning!r}: "
+                          f"expected less than monitor.over_tension_alarm = "
+                          f"{mon.over_tension_alarm!r}")
+    if mon.over_tension_alarm >= 1:
+        raise ConfigError(f"monitor.over_tension_alarm = {mon.over_tension_alarm!r}: expected "
+                          "a share of the breaking force < 1")
+    if mon.alarm_window < 1 / cfg.sensors.rate:
+        raise ConfigError(f"monitor.alarm_window = {mon.alarm_window!r}: expected at least one "
+                          f"sample interval ({1 / cfg.sensors.rate:g} s)")
 
 
 def config_from_toml(text: str, *, source: str = "<string>") -> ConveyorConfig:

@@ -30,6 +30,7 @@ from chaintension.config import (
     _Points,
     _Profile,
     _Real,
+    _Text,
     config_from_dict,
     config_from_toml,
     config_to_dict,
@@ -94,6 +95,8 @@ def _bad_values(constraint: Any) -> list[Any]:
         return ["flat", 5, [[1.0, 2.0], [0.5, 1.0]], [[0.0, -1.0]], [[0.0]], [["a", 1.0]]]
     if isinstance(constraint, _Points):
         return [0, -3, 1.5, True, [], [1, 1], [-1], [1.5], "8"]
+    if isinstance(constraint, _Text):
+        return [1, True, *([""] if constraint.nonempty else [])]
     raise TypeError(f"no bad values for constraint {constraint!r}: extend _bad_values")
 
 

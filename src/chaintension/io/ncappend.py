@@ -83,6 +83,12 @@ class TimeAppender:
             self._nc.variables[name][a:b] = np.asarray(values[name])
         self.samples = b
 
+    def flush(self) -> None:
+        """Write what was appended so far to disk (``netCDF4.Dataset.sync``): a crash after
+        this loses nothing before it, and the ``.partial`` file reads as it is."""
+        if self._nc is not None:
+            self._nc.sync()
+
     def abandon(self) -> None:
         """Stop after a failure: what was written stays in ``<path>.partial``."""
         if self._nc is not None:

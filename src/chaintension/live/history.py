@@ -1,0 +1,153 @@
+"""The service's history: rolling netCDF files in the estimate layout.
+
+Each file is an estimate as :meth:`chaintension.observe.estimator.EstimateResult.to_xarray`
+lays it out, appended block by block (:class:`chaintension.io.ncappend.TimeAppender`), so
+``evaluate``, ``plot``, xarray and any netCDF reader take it as it is. A new file starts
+every ``roll`` s of stream or once a file reaches ``max_bytes``; files are named by the
+wall-clock time (UTC) of their first sample, ``estimate-YYYYmmddTHHMMSSZ-NNNN.nc``.
+
+While a file is written it is ``<name>.nc.partial``, flushed to disk at least every
+``flush`` s of wall time; it is renamed to ``<name>.nc`` when closed (a roll, the end of
+the stream, SIGTERM). After a crash the ``.partial`` file holds everything up to the last
+flush and :func:`recover` makes it a normal file. Closed files older than ``retention`` s
+are deleted when a new file starts.
+"""
+
+from __future__ import annotations
+
+import os
+import time as _time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from ..errors import DataError
+from ..io.ncappend import TimeAppender
+from ..observe.estimator import EstimateResult
+
+__all__ = ["RollingHistory", "recover", "history_files"]
+
+PATTERN = "estimate-*.nc"
+
+
+def _values(res: EstimateResult) -> dict:
+    """The time-dependent variables of an estimate block, as the file stores them."""
+    return {"time": res.time, "tension": res.tension, "tension_std": res.tension_std,
+            "residual": res.residual, "measured": res.measured.astype(np.int8),
+            "speed": res.speed, "pretension": res.pretension,
+            "resistance_factor": res.resistance}
+
+
+class RollingHistory:
+    """Estimate blocks into rolling netCDF files.
+
+    Parameters
+    ----------
+    directory : str or Path
+    roll : float, s of stream
+    max_bytes : float
+    retention : float, s
+    flush : float, s of wall time
+    clock : callable
+        Wall clock (``time.time``), for tests.
+    """
+
+    def __init__(self, directory: str | Path, *, roll: float = 3600.0,
+                 max_bytes: float = 1e9, retention: float = 7 * 86400.0, flush: float = 1.0,
+                 clock=_time.time) -> None:
+        self.directory = Path(directory)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise DataError(f"history directory {str(self.directory)!r}: "
+                            f"{exc.strerror or exc}") from None
+        self.roll, self.max_bytes = float(roll), float(max_bytes)
+        self.retention, self.flush_every = float(retention), float(flush)
+        self._clock = clock
+        self._out: TimeAppender | None = None
+        self._t_first = 0.0
+        self._last_flush = 0.0
+        self._seq = 0
+        self._row_bytes = 0
+        self.closed: list[Path] = []
+        self._final: dict = {}
+
+    @property
+    def current(self) -> Path | None:
+        """The file being written (its ``.partial`` path), if any."""
+        return None if self._out is None else self._out.partial
+
+    def append(self, res: EstimateResult) -> None:
+        """Write an estimate block; roll, flush and prune as the settings say."""
+        if res.time.size == 0:
+            return
+        if self._out is not None and (
+                res.time[-1] - self._t_first >= self.roll
+                or self._out.samples * self._row_bytes >= self.max_bytes):
+            self.close()
+        now = self._clock()
+        if self._out is None:
+            self._seq += 1
+            stamp = datetime.fromtimestamp(now, UTC).strftime("%Y%m%dT%H%M%SZ")
+            self._out = TimeAppender(self.directory / f"estimate-{stamp}-{self._seq:04d}.nc")
+            self._out.append(res.to_xarray())
+            self._t_first = float(res.time[0])
+            self._row_bytes = sum(np.asarray(v[:1]).nbytes for v in _values(res).values())
+            self._last_flush = -np.inf
+            self._prune(now)
+        else:
+            self._out.append_values(_values(res))
+        self._final = {"sensor_fault": res.sensor_fault.astype(np.int8),
+                       "fault_time": res.fault_time}
+        if now - self._last_flush >= self.flush_every:
+            self._out.flush()
+            self._last_flush = now
+
+    def close(self) -> Path | None:
+        """Close the current file (renamed from ``.partial``); returns its path."""
+        if self._out is None:
+            return None
+        path = self._out.close(final=self._final, attrs={"history_closed": 1})
+        self._out = None
+        self.closed.append(path)
+        return path
+
+    def _prune(self, now: float) -> None:
+        for p in history_files(self.directory):
+            try:
+                if now - p.stat().st_mtime > self.retention:
+                    p.unlink()
+            except OSError:  # another process pruned it first
+                pass
+
+
+def history_files(directory: str | Path) -> list[Path]:
+    """The closed history files of a directory, oldest first."""
+    return sorted(Path(directory).glob(PATTERN))
+
+
+def recover(partial: str | Path) -> Path:
+    """Make a ``.partial`` history file left by a crash a normal file; returns its path.
+
+    Everything flushed before the crash is kept (the file is read back to check it).
+
+    Raises
+    ------
+    DataError
+        If the file is not a ``.partial`` file or cannot be read.
+    """
+    p = Path(partial)
+    if p.suffix != ".partial" or not p.exists():
+        raise DataError(f"{str(p)!r}: expected an existing <name>.nc.partial history file")
+    try:
+        with xr.open_dataset(p, engine="netcdf4") as ds:
+            n = int(ds.sizes["time"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise DataError(f"{str(p)!r}: cannot be read ({exc})".splitlines()[0]) from None
+    if n == 0:
+        raise DataError(f"{str(p)!r}: no samples were flushed")
+    out = p.with_suffix("")
+    os.replace(p, out)
+    return out
