@@ -37,6 +37,8 @@ __all__ = [
     "DriveSpec",
     "SensorSpec",
     "MonitorSpec",
+    "ScenarioSpec",
+    "SCENARIO_SCHEMA",
     "ConveyorConfig",
     "SCHEMA",
     "PRESETS",
@@ -278,7 +280,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "over_tension_alarm": _Key(_Real(gt=0), 0.4),
         "slack_tension": _Key(_Real(ge=0), 2000.0),
         "break_drop": _Key(_Real(gt=0, lt=1), 0.5),
-        "break_speed_difference": _Key(_Real(gt=0), 0.3),
+        "break_speed_difference": _Key(_Real(gt=0), 0.1),
         "jam_torque_rise": _Key(_Real(gt=0), 0.5),
         "jam_speed_fall": _Key(_Real(gt=0), 0.2),
         "imbalance_share": _Key(_Real(gt=0, lt=1), 0.3),
@@ -290,6 +292,14 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     },
 }
 _SPROCKET_ENDS = ("head", "tail")
+
+#: Events of a truth run, ``[[scenario]]`` tables (an array: any number, in any order);
+#: the plants that honour a kind say so (``lumped``: ``chain_break``).
+SCENARIO_SCHEMA: dict[str, _Key] = {
+    "kind": _Key(_OneOf(("chain_break",))),
+    "time": _Key(_Real(ge=0)),
+    "link": _Key(_Int(ge=0)),
+}
 
 
 # --------------------------------------------------------------------------- dataclasses
@@ -453,7 +463,7 @@ class MonitorSpec:
     over_tension_alarm: float = 0.4
     slack_tension: float = 2000.0
     break_drop: float = 0.5
-    break_speed_difference: float = 0.3
+    break_speed_difference: float = 0.1
     jam_torque_rise: float = 0.5
     jam_speed_fall: float = 0.2
     imbalance_share: float = 0.3
@@ -462,6 +472,24 @@ class MonitorSpec:
     on_delay: float = 0.05
     off_delay: float = 1.0
     deadband: float = 0.02
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """An event of a truth run (``[[scenario]]``).
+
+    Attributes
+    ----------
+    kind : str
+        ``chain_break``: contact point ``link`` carries no tension from ``time`` on.
+    time : float, s
+    link : int
+        Contact point (full-model numbering) the event happens at.
+    """
+
+    kind: str
+    time: float
+    link: int
 
 
 @dataclass(frozen=True)
@@ -478,6 +506,7 @@ class ConveyorConfig:
     drive: DriveSpec
     sensors: SensorSpec = field(default_factory=SensorSpec)
     monitor: MonitorSpec = field(default_factory=MonitorSpec)
+    scenarios: tuple[ScenarioSpec, ...] = ()
 
     @property
     def links_per_strand(self) -> int:
@@ -567,7 +596,7 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"configuration: expected a table, got {_typename(data)}")
-    known = ["name", *SCHEMA]
+    known = ["name", *SCHEMA, "scenario"]
     for key in data:
         if key not in known:
             raise _unknown(f"section {key!r}", key, known)
@@ -605,8 +634,13 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
         ends[end] = SprocketSpec(**_parse_section(f"sprocket.{end}", raw_end,
                                                   SCHEMA["sprocket"], base=base))
 
+    raw_sc = data.get("scenario", [])
+    if not isinstance(raw_sc, list):
+        raise ConfigError(f"scenario = {raw_sc!r}: expected [[scenario]] tables")
+    scenarios = tuple(ScenarioSpec(**_parse_section(f"scenario[{j}]", item, SCENARIO_SCHEMA))
+                      for j, item in enumerate(raw_sc))
     cfg = ConveyorConfig(name=name, sprocket_head=ends["head"], sprocket_tail=ends["tail"],
-                         **parsed)
+                         scenarios=scenarios, **parsed)
     _check_cross_fields(cfg)
     return cfg
 
@@ -638,6 +672,10 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
         if bad:
             raise ConfigError(f"sensors.tension_points = {list(points)!r}: contact point "
                               f"{bad[0]} is outside the loop (0..{n - 1})")
+    for j, sc in enumerate(cfg.scenarios):
+        if sc.link >= n:
+            raise ConfigError(f"scenario[{j}].link = {sc.link}: contact point outside the "
+                              f"loop (0..{n - 1})")
     mon = cfg.monitor
     if mon.over_tension_warning >= mon.over_tension_alarm:
         raise ConfigError(f"monitor.over_tension_warning = {mon.over_tension_warning!r}: "
@@ -712,6 +750,8 @@ def config_to_dict(cfg: ConveyorConfig) -> dict[str, Any]:
             if isinstance(value, tuple):
                 d[key] = [list(v) if isinstance(v, tuple) else v for v in value]
         out[section] = d
+    if cfg.scenarios:
+        out["scenario"] = [dataclasses.asdict(sc) for sc in cfg.scenarios]
     return out
 
 

@@ -1,8 +1,9 @@
-"""Live monitoring: ``monitor`` (the service).
+"""Live monitoring: ``monitor`` (the service) and ``plc`` (a simulated PLC to test it on).
 
-Thin: it reads the conveyor, opens the source, the history and the outputs, and runs
-:class:`chaintension.live.Monitor` until the source ends, ``--duration`` is reached, or
-SIGTERM / SIGINT (both close the history files cleanly, exit code 0).
+Thin: ``monitor`` reads the conveyor, opens the source, the history and the outputs, and
+runs :class:`chaintension.live.Monitor` until the source ends, ``--duration`` is reached,
+or SIGTERM / SIGINT (both close the history files cleanly, exit code 0). ``plc``
+simulates a run and serves it over OPC UA (:class:`chaintension.live.plc.PlcServer`).
 """
 
 from __future__ import annotations
@@ -56,9 +57,10 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
                                 "or mqtt://HOST:PORT/TOPIC)")
     cfg = conveyor_config(args)
     users = load_users(cfg.monitor.users_file)
+    outputs = [_output(url) for url in args.publish]
     source = open_source(args.source, n_contacts=cfg.n_elements, speed=args.speed,
                          block=cfg.monitor.block, cfg=cfg)
-    monitor = Monitor(cfg, source, history=args.history, users=users,
+    monitor = Monitor(cfg, source, history=args.history, users=users, outputs=outputs,
                       duration=args.duration, say=_say)
     report = asyncio.run(_run(monitor, args.status_every))
     print(f"monitor: {report.line()}")
@@ -71,12 +73,57 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     return 0
 
 
+def _output(url: str):
+    """The output a ``--publish`` URL names (``opc.tcp://HOST:PORT``)."""
+    if url.startswith("opc.tcp://"):
+        from ..live.opcua_server import OpcUaOutput
+
+        return OpcUaOutput(url)
+    raise ChaintensionError(f"--publish {url!r}: expected opc.tcp://HOST:PORT")
+
+
+def _cmd_plc(args: argparse.Namespace) -> int:
+    from ..live.plc import PlcServer, plc_data
+
+    cfg = conveyor_config(args)
+    _say(f"simulating {args.duration:g} s of the {args.plant} plant ...")
+    data = plc_data(cfg, duration=args.duration, plant=args.plant, seed=args.seed)
+    host = args.host or cfg.monitor.host
+    plc = PlcServer(data, host=host, port=args.port, block=cfg.monitor.block,
+                    speed=args.speed)
+
+    async def run():
+        loop = asyncio.get_running_loop()
+        stop = asyncio.Event()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, stop.set)
+        await plc.start()
+        print(f"plc: serving {plc.url} (namespace urn:chaintension:plc, object PLC)",
+              flush=True)
+        await asyncio.sleep(args.wait)
+        play = asyncio.create_task(plc.play())
+        stopper = asyncio.create_task(stop.wait())
+        await asyncio.wait({play, stopper}, return_when="FIRST_COMPLETED")
+        if play.done():
+            await asyncio.wait({stopper}, timeout=args.linger)
+        play.cancel()
+        stopper.cancel()
+        await plc.stop()
+
+    asyncio.run(run())
+    print(f"plc: sent {plc.blocks_sent} blocks ({data.time.size} samples)")
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add this group's sub-commands to the ``chaintension`` parser."""
     p = sub.add_parser("monitor", help="live: estimate every link from a stream, raise "
                                        "alarms, keep history")
     add_source(p)
-    p.add_argument("--source", help="replay:FILE (.csv/.parquet sensor table)")
+    p.add_argument("--source", help="replay:FILE (.csv/.parquet sensor table) or "
+                                    "opcua:opc.tcp://HOST:PORT (a PLC's tags)")
+    p.add_argument("--publish", action="append", default=[], metavar="URL",
+                   help="serve the estimate and alarms: opc.tcp://HOST:PORT (repeatable)")
     p.add_argument("--history", default=None, metavar="DIR",
                    help="rolling netCDF history files (estimate layout) in DIR")
     p.add_argument("--speed", type=positive_float, default=1.0, metavar="N",
@@ -88,3 +135,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hash-password", action="store_true",
                    help="read a password and print its hash for the [monitor] users_file")
     p.set_defaults(handler=_cmd_monitor)
+
+    p = sub.add_parser("plc", help="serve a simulated run as an OPC UA PLC at real-time pace")
+    add_source(p)
+    p.add_argument("--duration", type=positive_float, required=True, metavar="S")
+    p.add_argument("--plant", default="lumped", help="truth plant (default lumped)")
+    p.add_argument("--port", type=int, default=4840)
+    p.add_argument("--host", default=None, help="default: [monitor] host (localhost)")
+    p.add_argument("--speed", type=positive_float, default=1.0, metavar="N")
+    p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
+    p.add_argument("--wait", type=float, default=0.0, metavar="S",
+                   help="serve S s before playing (time for the monitor to subscribe)")
+    p.add_argument("--linger", type=float, default=2.0, metavar="S",
+                   help="keep serving S s after the run")
+    p.set_defaults(handler=_cmd_plc)

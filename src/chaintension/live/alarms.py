@@ -71,6 +71,9 @@ class AlarmSpec:
     message : str
         What the alarm means, for people.
     unit : str
+    track_worst : bool
+        While active, follow the worst value and its position (``False``: keep those of
+        the moment it was raised, as for an event such as a break).
     """
 
     name: str
@@ -82,6 +85,7 @@ class AlarmSpec:
     severity: int = 500
     message: str = ""
     unit: str = ""
+    track_worst: bool = True
 
     def __post_init__(self) -> None:
         if self.direction not in ("high", "low"):
@@ -219,7 +223,7 @@ def step(spec: AlarmSpec, st: AlarmState, t: float, value: float,
                                    pending_since=None, clearing_since=None, acked_by="",
                                    last_change=t)
     # active: follow the worst value, clear after the deadband and the off-delay
-    if spec.worse(value, st.value):
+    if spec.track_worst and spec.worse(value, st.value):
         st = dataclasses.replace(st, value=float(value), position=float(position))
     if not spec.back(value):
         return st if st.clearing_since is None else dataclasses.replace(

@@ -11,11 +11,14 @@ sample; :class:`chaintension.live.book.AlarmBook` feeds them through the state m
 ``over_tension``         the same above the alarm share
 ``slack_chain``          min link tension (N) below ``slack_tension``: the chain can jump
                          the sprocket
-``chain_break``          the max tension falls below ``break_drop`` of its value
+``chain_break``          the largest measured tension (the sensors, not the estimate:
+                         after a break the chain no longer obeys the observer's model)
+                         falls below ``break_drop`` of its value
                          ``alarm_window`` earlier while the measured head and tail
-                         encoder speeds differ by more than ``break_speed_difference``
-                         (the value is the ratio while the speeds differ, else 1); placed
-                         at the least tensioned link
+                         encoder speeds have differed by more than
+                         ``break_speed_difference`` within that window (the value is the
+                         ratio while they have, else 1); placed where the tension fell
+                         most over the window when it is raised
 ``jam``                  the speed falls by ``jam_speed_fall`` of the nominal speed over
                          ``alarm_window`` while the torque rises by ``jam_torque_rise`` of
                          the rated torque (the value is the speed's fall while the torque
@@ -74,7 +77,7 @@ def alarm_specs(cfg: ConveyorConfig) -> dict[str, AlarmSpec]:
         "chain_break": AlarmSpec(
             "chain_break", m.break_drop, direction="low", severity=1000, unit="1",
             message="chain break: tension collapsed and head/tail encoder speeds differ",
-            on_delay=0.0, off_delay=m.off_delay, deadband=m.deadband),
+            on_delay=0.0, off_delay=m.off_delay, deadband=m.deadband, track_worst=False),
         "jam": AlarmSpec(
             "jam", m.jam_speed_fall, severity=900, unit="1",
             message="jam or stall: torque rising while speed falls", **common),
@@ -105,6 +108,34 @@ class _Carry:
         n_old = self.rows.shape[0]
         self.rows = ext[-self.w:]
         return ext, n_old
+
+
+class _Ring:
+    """The last ``w`` rows of a ``(b, n)`` stream, to look ``w`` rows back without copying
+    the window every block."""
+
+    def __init__(self, w: int) -> None:
+        self.w = w
+        self.buf: np.ndarray | None = None
+        self.seen = 0
+
+    def ago(self, block: np.ndarray) -> np.ndarray:
+        """Row ``k - w`` of the stream for each row ``k`` of ``block`` (the stream's first
+        row where ``k < w``); then takes ``block`` in."""
+        b, w = block.shape[0], self.w
+        if self.buf is None:
+            self.buf = np.repeat(block[:1], w, axis=0)
+        k = self.seen + np.arange(b)
+        src = np.maximum(k - w, 0)
+        out = np.empty_like(block)
+        old = src < self.seen
+        out[old] = self.buf[src[old] % w]
+        out[~old] = block[src[~old] - self.seen]
+        self.buf[k % w] = block if b <= w else self.buf[k % w]
+        if b > w:
+            self.buf[k[-w:] % w] = block[-w:]
+        self.seen += b
+        return out
 
 
 class Conditions:
@@ -138,6 +169,7 @@ class Conditions:
                                                              sysm.layout.points)] \
             if table.I0 == 1 else np.full(len(sysm.layout.points), math.nan)
         self._carry = _Carry(self.w, 6)
+        self._tension_ago = _Ring(self.w)
 
     def evaluate(self, est: EstimateResult, data: SensorData) -> dict[str, tuple]:
         """Values and positions of every alarm at each sample of a block.
@@ -167,7 +199,11 @@ class Conditions:
             used.sum(axis=1), 1), np.nan)
         speed = data.speed
         torque = np.nan_to_num(data.torque)
-        scal = np.column_stack([tmax, torque.sum(axis=1), speed.mean(axis=1), nis,
+        with np.errstate(invalid="ignore"):
+            measured_max = np.nanmax(np.where(np.isnan(data.tension), -np.inf, data.tension),
+                                     axis=1)
+        measured_max = np.where(np.isfinite(measured_max), measured_max, np.nan)
+        scal = np.column_stack([measured_max, torque.sum(axis=1), speed.mean(axis=1), nis,
                                 speed[:, 0], speed[:, 1]])
         ext, n_old = self._carry.extend(scal)
         k = np.arange(n_old, n_old + b)
@@ -184,8 +220,14 @@ class Conditions:
 
         ratio = np.where(full & (then[:, 0] > 0), now[:, 0] / np.where(
             then[:, 0] > 0, then[:, 0], 1.0), 1.0)
-        apart = np.abs(now[:, 4] - now[:, 5]) > m.break_speed_difference
-        out["chain_break"] = (np.where(apart, ratio, 1.0), self.position[imin])
+        # the encoders part for a moment after a break (the drives then run at their own
+        # synchronous speeds): the largest difference over the window
+        diff = np.abs(ext[:, 4] - ext[:, 5])
+        peak = np.array([np.nanmax(diff[max(0, j - self.w):j + 1]) for j in k]) if b else diff
+        apart = peak > m.break_speed_difference
+        drop = self._tension_ago.ago(tension) - tension
+        out["chain_break"] = (np.where(apart, ratio, 1.0),
+                              self.position[np.argmax(drop, axis=1)])
 
         rise = (now[:, 1] - then[:, 1]) / (2 * self.rated)
         fall = (then[:, 2] - now[:, 2]) / self.nominal

@@ -13,12 +13,13 @@ measures the lag from a sample to its estimate. ``--source`` names one as
               ``speed`` after the start
 ============  ============================================================================
 
-The other schemes (``opcua``, ``mqtt``) register here from their own modules.
+``opcua:opc.tcp://HOST:PORT`` (:mod:`.opcua_source`) is imported when used.
 """
 
 from __future__ import annotations
 
 import asyncio
+import importlib
 import time as _time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
@@ -157,8 +158,13 @@ def _open_replay(where: str, *, n_contacts: int, speed: float, block: float,
     return ReplaySource(data, speed=speed, block=block, name=f"replay:{where}")
 
 
-#: Scheme -> opener ``(where, *, n_contacts, speed, block, cfg) -> Source``.
-SOURCES: dict[str, Callable[..., Source]] = {"replay": _open_replay}
+#: Scheme -> opener ``(where, *, n_contacts, speed, block, cfg) -> Source``, or where to
+#: import it from (``"module:name"``, so that the optional OPC UA and MQTT clients load only
+#: when their scheme is used).
+SOURCES: dict[str, Callable[..., Source] | str] = {
+    "replay": _open_replay,
+    "opcua": "chaintension.live.opcua_source:open_opcua",
+}
 
 
 def register_source(scheme: str, opener: Callable[..., Source]) -> None:
@@ -182,5 +188,12 @@ def open_source(spec: str, *, n_contacts: int, speed: float = 1.0, block: float 
     if scheme not in SOURCES:
         raise DataError(f"source {spec!r}: unknown scheme {scheme!r}; expected one of "
                         f"{', '.join(SOURCES)}")
-    return SOURCES[scheme](where, n_contacts=n_contacts, speed=speed, block=block, cfg=cfg,
-                           spec=spec)
+    opener = SOURCES[scheme]
+    if isinstance(opener, str):
+        module, _, attr = opener.partition(":")
+        try:
+            opener = getattr(importlib.import_module(module), attr)
+        except ImportError as exc:
+            raise DataError(f"source {spec!r} needs the live extra: pip install "
+                            f"'chaintension[live]' ({exc})") from None
+    return opener(where, n_contacts=n_contacts, speed=speed, block=block, cfg=cfg, spec=spec)

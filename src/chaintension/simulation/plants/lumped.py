@@ -8,7 +8,9 @@ Same elements as the linear model, but:
   rest and can stop;
 - the drives are droop drives with the start-up ramp, or prescribed torques;
 - the coal load may vary along the face (``[load] profile`` in the configuration; it enters
-  through the element table).
+  through the element table);
+- ``[[scenario]]`` events of kind ``chain_break``: the contact point carries no tension
+  from the event's time on (on a lumped model, the element's contact that holds the link).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ class LumpedPlant:
         self._w = t.resistance
         self._p = t.pretension
         self._d = model.difference()
+        self._breaks = _breaks(model)
 
     @property
     def n_states(self) -> int:
@@ -46,14 +49,25 @@ class LumpedPlant:
     def initial_state(self) -> np.ndarray:
         return np.zeros(self.n_states)
 
-    def _tension(self, s: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _tension(self, s: np.ndarray, v: np.ndarray, t=None) -> tuple[np.ndarray, np.ndarray]:
         dv = np.roll(v, -1, axis=-1) - v
-        return np.maximum(self._p + s + self._c * dv, 0.0), dv
+        tension = np.maximum(self._p + s + self._c * dv, 0.0)
+        if self._breaks and t is not None:
+            tension = tension * self._intact(t)
+        return tension, dv
+
+    def _intact(self, t) -> np.ndarray:
+        """1 where a contact point holds, 0 where it has broken: (n,) or (T, n)."""
+        t = np.asarray(t, dtype=float)
+        out = np.ones((*t.shape, self.model.n))
+        for when, point in self._breaks:
+            out[..., point] = np.where(t >= when, 0.0, 1.0)
+        return out
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         n = self.model.n
         s, v = z[:n], z[n:]
-        tension, dv = self._tension(s, v)
+        tension, dv = self._tension(s, v, t)
         force = tension - np.roll(tension, 1) - self._w * np.tanh(v / self.v_eps)
         rows, r = self.drives.rows, self.drives.radii
         force[rows] += self.drives.torque(t, v[rows] / r) / r
@@ -63,6 +77,8 @@ class LumpedPlant:
         n = self.model.n
         s, v = z[:n], z[n:]
         active = (self._p + s + self._c * (np.roll(v, -1) - v) > 0).astype(float)
+        if self._breaks:
+            active = active * self._intact(t)
         d = self._d
         minv = sp.diags_array(1.0 / self._m)
         j_vs = -(minv @ d.T @ sp.diags_array(active))
@@ -89,7 +105,22 @@ class LumpedPlant:
         t = self.model.table
         n = t.n
         s, v = states[:, :n], states[:, n:]
-        tension, _ = self._tension(s, v)
+        tension, _ = self._tension(s, v, times)
         omega = v[:, self.drives.rows] / t.radii
         return PlantOutputs(tension=tension, velocity=v, speed=omega,
                             torque=self.drives.torque(times, omega))
+
+
+def _breaks(model: ChainModel) -> list[tuple[float, int]]:
+    """``(time, contact point of model)`` of the configuration's chain breaks."""
+    cfg = model.config
+    if cfg is None:
+        return []
+    origin = model.table.contact_origin
+    out = []
+    for sc in cfg.scenarios:
+        if sc.kind == "chain_break":
+            # the model's contact point that holds the link (lumped: the one at or before it)
+            j = int(np.searchsorted(origin, sc.link, side="right") - 1)
+            out.append((float(sc.time), j))
+    return out
