@@ -1,0 +1,65 @@
+"""``[[scenario]]`` events: validated like every section; a chain break in the lumped plant."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from chaintension.config import (
+    ScenarioSpec,
+    config_from_toml,
+    config_to_toml,
+    load_preset,
+    preset_text,
+)
+from chaintension.errors import ConfigError
+from chaintension.model.chain import build_model
+from chaintension.simulation.run import simulate
+
+BREAK = '\n[[scenario]]\nkind = "chain_break"\ntime = {time}\nlink = {link}\n'
+
+
+def test_scenario_round_trip():
+    text = preset_text("paper") + BREAK.format(time=0.5, link=100)
+    cfg = config_from_toml(text)
+    assert cfg.scenarios == (ScenarioSpec("chain_break", 0.5, 100),)
+    assert config_from_toml(config_to_toml(cfg)) == cfg
+    assert load_preset("paper").scenarios == ()
+    assert "scenario" not in config_to_toml(load_preset("paper"))
+
+
+@pytest.mark.parametrize("edit, match", [
+    (BREAK.format(time=-1, link=3), r"scenario\[0\].time = -1: expected a number >= 0"),
+    (BREAK.format(time=1, link=146), r"scenario\[0\].link = 146: contact point outside"),
+    (BREAK.format(time=1, link=1.5), r"scenario\[0\].link = 1.5: expected an integer"),
+    (BREAK.replace("chain_break", "meteor").format(time=1, link=1),
+     r"scenario\[0\].kind = 'meteor': expected one of 'chain_break'"),
+    ('\n[[scenario]]\nkind = "chain_break"\ntime = 1\n', r"scenario\[0\].link is missing"),
+    ('\nscenario = 3\n', r"scenario = 3: expected \[\[scenario\]\] tables"),
+    (BREAK.format(time=1, link=1).replace("link", "lnk"), r"unknown key scenario\[0\].lnk"),
+])
+def test_bad_scenarios(edit, match):
+    with pytest.raises(ConfigError, match=match):
+        if edit.startswith("\nscenario ="):  # a top-level key goes before the tables
+            config_from_toml(edit + preset_text("paper"))
+        else:
+            config_from_toml(preset_text("paper") + edit)
+
+
+def test_a_broken_link_carries_nothing_from_its_time_on():
+    base = load_preset("paper")
+    cfg = base.replace(conveyor=dataclasses.replace(base.conveyor,
+                                                    centre_distance=20 * base.chain.pitch))
+    broken = dataclasses.replace(cfg, scenarios=(ScenarioSpec("chain_break", 0.3, 30),))
+    res = simulate(build_model(broken), duration=0.5, plant="lumped").to_xarray()
+    ref = simulate(build_model(cfg), duration=0.5, plant="lumped").to_xarray()
+    t = res["time"].values
+    before, after = t < 0.3 - 1e-9, t >= 0.3
+    tension = res["tension"].values
+    np.testing.assert_array_equal(tension[before], ref["tension"].values[before])
+    assert np.all(tension[after, 30] == 0.0)
+    assert tension[before, 30].min() > 0
+    # the loop goes slack behind the break: the largest tension has fallen by half 0.2 s on
+    assert tension[-1].max() < 0.5 * tension[before].max(axis=1)[-1]
