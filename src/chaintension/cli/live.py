@@ -79,7 +79,12 @@ def _output(url: str):
         from ..live.opcua_server import OpcUaOutput
 
         return OpcUaOutput(url)
-    raise ChaintensionError(f"--publish {url!r}: expected opc.tcp://HOST:PORT")
+    if url.startswith("mqtt://"):
+        from ..live.mqtt import MqttOutput
+
+        return MqttOutput(url)
+    raise ChaintensionError(f"--publish {url!r}: expected opc.tcp://HOST:PORT or "
+                            "mqtt://HOST:PORT/PREFIX")
 
 
 def _cmd_plc(args: argparse.Namespace) -> int:
@@ -120,10 +125,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("monitor", help="live: estimate every link from a stream, raise "
                                        "alarms, keep history")
     add_source(p)
-    p.add_argument("--source", help="replay:FILE (.csv/.parquet sensor table) or "
-                                    "opcua:opc.tcp://HOST:PORT (a PLC's tags)")
+    p.add_argument("--source", help="replay:FILE (.csv/.parquet sensor table), "
+                                    "opcua:opc.tcp://HOST:PORT (a PLC's tags) or "
+                                    "mqtt://HOST:PORT/TOPIC")
     p.add_argument("--publish", action="append", default=[], metavar="URL",
-                   help="serve the estimate and alarms: opc.tcp://HOST:PORT (repeatable)")
+                   help="serve the estimate and alarms: opc.tcp://HOST:PORT or "
+                        "mqtt://HOST:PORT/PREFIX (repeatable)")
     p.add_argument("--history", default=None, metavar="DIR",
                    help="rolling netCDF history files (estimate layout) in DIR")
     p.add_argument("--speed", type=positive_float, default=1.0, metavar="N",

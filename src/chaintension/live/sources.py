@@ -13,7 +13,8 @@ measures the lag from a sample to its estimate. ``--source`` names one as
               ``speed`` after the start
 ============  ============================================================================
 
-``opcua:opc.tcp://HOST:PORT`` (:mod:`.opcua_source`) is imported when used.
+``opcua:opc.tcp://HOST:PORT`` (:mod:`.opcua_source`) and ``mqtt://HOST:PORT/TOPIC``
+(:mod:`.mqtt`) are imported when used.
 """
 
 from __future__ import annotations
@@ -164,6 +165,7 @@ def _open_replay(where: str, *, n_contacts: int, speed: float, block: float,
 SOURCES: dict[str, Callable[..., Source] | str] = {
     "replay": _open_replay,
     "opcua": "chaintension.live.opcua_source:open_opcua",
+    "mqtt": "chaintension.live.mqtt:open_mqtt",
 }
 
 
