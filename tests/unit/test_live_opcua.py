@@ -145,3 +145,48 @@ def test_unreachable_plc_is_one_error():
 
     with pytest.raises(DataError, match="cannot connect"):
         asyncio.run(main())
+
+
+def test_plc_killed_and_restarted_mid_run(broken):
+    cfg, data = broken
+    cfg = dataclasses.replace(cfg, scenarios=())
+    from chaintension.live.sources import slice_data
+
+    first, second = slice_data(data, 0, 300), slice_data(data, 400, data.time.size)
+    port = free_port()
+
+    async def main():
+        plc = PlcServer(first, port=port, block=cfg.monitor.block)
+        await plc.start()
+        src = OpcUaSource(plc.url, points=data.points, rate=500.0)
+        mon = Monitor(cfg, src)
+        run = asyncio.create_task(mon.run())
+        for _ in range(600):
+            if src._client is not None:
+                break
+            await asyncio.sleep(0.05)
+        await plc.play(end=False)
+        await plc.stop()  # the PLC goes away mid-run ...
+        await asyncio.sleep(1.0)
+        plc2 = PlcServer(second, port=port, block=cfg.monitor.block)
+        await plc2.start()  # ... and comes back on the same port with the rest of the run
+        for _ in range(600):  # the source notices, reconnects, resubscribes
+            if src.stats.reconnects >= 1 and src._client is not None:
+                break
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(0.3)
+        await plc2.play()
+        report = await asyncio.wait_for(run, 60)
+        await plc2.stop()
+        return report
+
+    report = asyncio.run(asyncio.wait_for(main(), 120))
+    print("opcua restart:", report.line(), report.gaps)
+    assert report.reconnects >= 1
+    assert len(report.gaps) == 1
+    a, b = report.gaps[0]
+    # the gap runs from the last sample that came through before (a stopped server loses
+    # what it had not yet published) to the first after; everything after it came through
+    assert first.time[-1] - 0.1 <= a <= first.time[-1] and b == pytest.approx(second.time[0])
+    assert report.samples == np.count_nonzero(first.time <= a + 1e-9) + second.time.size
+    assert report.stream_end == pytest.approx(second.time[-1])

@@ -6,7 +6,7 @@ sample times are the PLC's ``time`` tag: the source's clock, not the arrival. Th
 tags are those of the configured sensors (``[sensors] tension_points``), the rate the
 configured one.
 
-The client checks the connection every second; a lost connection is retried with a
+The client checks the connection every 0.25 s (asyncua's watchdog every 0.5 s); a lost connection is retried with a
 doubling back-off (0.25 s to 8 s), the subscription made again, and the stream time
 between the last sample before and the first after is recorded as a gap
 (:attr:`SourceStats.gaps`). A value that cannot be read into a block (wrong length, a
@@ -131,7 +131,7 @@ class OpcUaSource:
         self._queue.put_nowait(SourceBlock(data=data, wall=np.asarray(wall_each)))
 
     async def _connect(self) -> None:
-        client = Client(self.url, timeout=4)
+        client = Client(self.url, timeout=4, watchdog_intervall=0.5)
         if self.user:
             client.set_user(self.user)
             client.set_password(self.password or "")
@@ -161,10 +161,12 @@ class OpcUaSource:
                     await asyncio.sleep(backoff)
                     backoff = min(8.0, 2 * backoff)
                     continue
-            await asyncio.sleep(1.0)
+            await asyncio.sleep(0.25)
             try:
                 await self._client.check_connection()
             except Exception:  # noqa: BLE001 - any failure means: reconnect
+                _log.warning("OPC UA %s: connection lost at stream time %s s; reconnecting",
+                             self.url, self._last_time)
                 self.stats.reconnects += 1
                 self._gap_from = self._last_time
                 try:

@@ -95,8 +95,9 @@ class PlcServer:
                 from None
         self._server = server
 
-    async def play(self) -> None:
-        """Play the record once, block by block, at its pace over ``speed``."""
+    async def play(self, *, end: bool = True) -> None:
+        """Play the record once, block by block, at its pace over ``speed``; then set
+        ``end_of_run`` (unless ``end`` is false: another server goes on with the run)."""
         d = self.data
         t = d.time
         columns = [d.time[:, None], d.tension, d.speed, d.torque]
@@ -116,7 +117,8 @@ class PlcServer:
                                   SourceTimestamp=stamp, ServerTimestamp=stamp)
                 await self._server.write_attribute_value(self._nodes[tag].nodeid, dv)
             self.blocks_sent += 1
-        await self._nodes["end_of_run"].write_value(True)
+        if end:
+            await self._nodes["end_of_run"].write_value(True)
 
     async def stop(self) -> None:
         if self._server is not None:
