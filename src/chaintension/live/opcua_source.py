@@ -9,8 +9,8 @@ configured one.
 The client checks the connection every 0.25 s (asyncua's watchdog every 0.5 s); a lost
 connection is retried with a doubling back-off (0.25 s to 8 s), the subscription made
 again, and the stream time between the last sample before and the first after is
-recorded as a gap (:attr:`SourceStats.gaps`). A value that cannot be read into a block (wrong length, a
-time stamp missing, a group left incomplete by a newer one) is counted in
+recorded as a gap (:attr:`SourceStats.gaps`). A value that cannot be read into a block
+(wrong length, a time stamp missing, a group left incomplete by a newer one) is counted in
 ``stats.malformed`` and logged; it never stops the stream.
 """
 
