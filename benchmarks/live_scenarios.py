@@ -1,13 +1,13 @@
 """Alarm scenarios: is each event detected, after how long, located how well; false alarms
 over a healthy replay.
 
-Each case is a lumped truth run of the preset with one ``[[scenario]]`` event (only
-``chain_break`` exists so far), sampled by the configured sensors and replayed as fast as
-the monitor takes it (the alarm times are stream times, so the pace does not change
-them). The healthy case is the same run without the event: every alarm it raises is a
+Each case is a lumped truth run of the preset with one ``[[scenario]]`` event (chain
+breaks at ``--links``, a jam, a coal heap, a pretension loss), sampled by the configured
+sensors and replayed as fast as the monitor takes it (the alarm times are stream times,
+so the pace does not change them). The healthy case is the same run without the event: every alarm it raises is a
 false alarm. Location error is along the loop (m), the shorter way round.
 
-    python benchmarks/live_scenarios.py                         # paper, breaks at 4 links
+    python benchmarks/live_scenarios.py                         # paper, 5 events
     python benchmarks/live_scenarios.py --links 20 100 --healthy 60
 """
 
@@ -38,7 +38,7 @@ def replay(cfg, model, duration: float, seed: int = 0):
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="paper")
-    p.add_argument("--links", type=int, nargs="+", default=[10, 50, 100, 130])
+    p.add_argument("--links", type=int, nargs="+", default=[20, 100])
     p.add_argument("--at", type=float, default=2.5, help="event time, s")
     p.add_argument("--after", type=float, default=1.0, help="s of run after the event")
     p.add_argument("--healthy", type=float, default=30.0, help="s of healthy replay")
@@ -47,22 +47,30 @@ def main() -> None:
     model = build_model(base)
     pos = model.table.contact_position
     loop = float(pos[-1] + (pos[1] - pos[0]))
-    print("| scenario | link | position m | detected | delay ms | located m | error m | "
-          "other alarms |")
-    print("|---|---|---|---|---|---|---|---|")
-    for link in args.links:
-        cfg = dataclasses.replace(base, scenarios=(ScenarioSpec("chain_break", args.at,
-                                                                link),))
+    print("| scenario | at | position m | expected alarm | detected | delay ms | located m | "
+          "error m | alarms raised after the event |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    cases = [(ScenarioSpec("chain_break", args.at, link), "chain_break") for link in args.links]
+    cases += [(ScenarioSpec("jam", args.at, args.links[0], factor=200.0), "jam"),
+              (ScenarioSpec("coal_heap", args.at, args.links[-1], factor=5.0, length=2.0),
+               "over_tension_warning"),
+              (ScenarioSpec("pretension_loss", args.at, rate=0.5), "slack_chain")]
+    for event, expected in cases:
+        cfg = dataclasses.replace(base, scenarios=(event,))
         mon = replay(cfg, build_model(cfg), args.at + args.after)
-        st = mon.alarms.states["chain_break"]
-        hit = np.isfinite(st.time)
-        err = abs(st.position - pos[link]) if hit else np.nan
-        err = min(err, loop - err) if hit else np.nan
-        others = sorted({e.name for e in mon.alarms.events
-                         if e.after == "UNACK" and e.name != "chain_break"})
-        print(f"| chain_break | {link} | {pos[link]:.2f} | {'yes' if hit else 'NO'} | "
-              f"{1e3 * (st.time - args.at):.0f} | {st.position:.2f} | {err:.2f} | "
-              f"{', '.join(others) or '-'} |", flush=True)
+        st = mon.alarms.states[expected]
+        hit = np.isfinite(st.time) and st.time >= args.at
+        placed = event.kind != "pretension_loss"
+        err = abs(st.position - pos[event.link]) if hit and placed else np.nan
+        err = min(err, loop - err) if np.isfinite(err) else np.nan
+        after = sorted({e.name for e in mon.alarms.events
+                        if e.after == "UNACK" and e.time >= args.at})
+        print(f"| {event.kind} | {'link ' + str(event.link) if placed else '-'} | "
+              f"{pos[event.link] if placed else float('nan'):.2f} | {expected} | "
+              f"{'yes' if hit else 'NO'} | "
+              f"{1e3 * (st.time - args.at) if hit else float('nan'):.0f} | "
+              f"{st.position if hit else float('nan'):.2f} | {err:.2f} | "
+              f"{', '.join(after) or '-'} |", flush=True)
     mon = replay(base, model, args.healthy, seed=1)
     raised = [e for e in mon.alarms.events if e.after == "UNACK"]
     names = sorted({e.name for e in raised})

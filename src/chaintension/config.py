@@ -296,9 +296,12 @@ _SPROCKET_ENDS = ("head", "tail")
 #: Events of a truth run, ``[[scenario]]`` tables (an array: any number, in any order);
 #: the plants that honour a kind say so (``lumped``: ``chain_break``).
 SCENARIO_SCHEMA: dict[str, _Key] = {
-    "kind": _Key(_OneOf(("chain_break",))),
+    "kind": _Key(_OneOf(("chain_break", "jam", "coal_heap", "pretension_loss"))),
     "time": _Key(_Real(ge=0)),
-    "link": _Key(_Int(ge=0)),
+    "link": _Key(_Int(ge=0), 0),
+    "factor": _Key(_Real(gt=0), 50.0),
+    "length": _Key(_Real(gt=0), 3.0),
+    "rate": _Key(_Real(gt=0), 0.05),
 }
 
 
@@ -481,15 +484,25 @@ class ScenarioSpec:
     Attributes
     ----------
     kind : str
-        ``chain_break``: contact point ``link`` carries no tension from ``time`` on.
+        From ``time`` on: ``chain_break``, contact point ``link`` carries no tension;
+        ``jam``, element ``link`` (a stuck scraper) resists ``factor`` times its trough
+        resistance; ``coal_heap``, the elements over ``length`` m from ``link`` on resist
+        ``factor`` times theirs (the heap's mass is not added); ``pretension_loss``, the
+        pretension falls by ``rate`` of its value per second (to zero at most).
     time : float, s
     link : int
-        Contact point (full-model numbering) the event happens at.
+        Contact point or element (full-model numbering) the event happens at.
+    factor : float
+    length : float, m
+    rate : float, 1/s
     """
 
     kind: str
     time: float
-    link: int
+    link: int = 0
+    factor: float = 50.0
+    length: float = 3.0
+    rate: float = 0.05
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,8 @@ def test_scenario_round_trip():
     (BREAK.format(time=1, link=1.5), r"scenario\[0\].link = 1.5: expected an integer"),
     (BREAK.replace("chain_break", "meteor").format(time=1, link=1),
      r"scenario\[0\].kind = 'meteor': expected one of 'chain_break'"),
-    ('\n[[scenario]]\nkind = "chain_break"\ntime = 1\n', r"scenario\[0\].link is missing"),
+    ('\n[[scenario]]\nkind = "chain_break"\nlink = 1\n', r"scenario\[0\].time is missing"),
+    (BREAK.format(time=1, link=1) + "factor = 0\n", r"scenario\[0\].factor = 0: expected"),
     ('\nscenario = 3\n', r"scenario = 3: expected \[\[scenario\]\] tables"),
     (BREAK.format(time=1, link=1).replace("link", "lnk"), r"unknown key scenario\[0\].lnk"),
 ])
@@ -63,3 +64,35 @@ def test_a_broken_link_carries_nothing_from_its_time_on():
     assert tension[before, 30].min() > 0
     # the loop goes slack behind the break: the largest tension has fallen by half 0.2 s on
     assert tension[-1].max() < 0.5 * tension[before].max(axis=1)[-1]
+
+
+def _small(*scenarios):
+    base = load_preset("paper")
+    cfg = base.replace(conveyor=dataclasses.replace(base.conveyor,
+                                                    centre_distance=20 * base.chain.pitch))
+    return dataclasses.replace(cfg, scenarios=tuple(scenarios))
+
+
+@pytest.fixture(scope="module")
+def healthy():
+    cfg = _small()
+    return simulate(build_model(cfg), duration=1.8, plant="lumped").to_xarray()
+
+
+@pytest.mark.parametrize("event, check", [
+    # a stuck scraper: the drives pull harder
+    (ScenarioSpec("jam", 1.2, 30, factor=200.0),
+     lambda r, h: r.torque[-1].sum() > h.torque[-1].sum() + 50),
+    # a heap over 1 m of the carrying strand: harder too
+    (ScenarioSpec("coal_heap", 1.2, 25, factor=5.0, length=1.0),
+     lambda r, h: r.torque[-1].sum() > h.torque[-1].sum() + 50),
+    # the take-up gives: every link slacker
+    (ScenarioSpec("pretension_loss", 1.2, rate=0.3),
+     lambda r, h: float(r.tension[-1].mean()) < float(h.tension[-1].mean()) - 5e3),
+])
+def test_events_change_the_run_after_their_time_only(healthy, event, check):
+    res = simulate(build_model(_small(event)), duration=1.8, plant="lumped").to_xarray()
+    before = res["time"].values < event.time - 1e-9
+    np.testing.assert_array_equal(res["tension"].values[before],
+                                  healthy["tension"].values[before])
+    assert check(res, healthy)
