@@ -4,8 +4,8 @@ over a healthy replay.
 Each case is a lumped truth run of the preset with one ``[[scenario]]`` event (chain
 breaks at ``--links``, a jam, a coal heap, a pretension loss), sampled by the configured
 sensors and replayed as fast as the monitor takes it (the alarm times are stream times,
-so the pace does not change them). The healthy case is the same run without the event: every alarm it raises is a
-false alarm. Location error is along the loop (m), the shorter way round.
+so the pace does not change them). The healthy case is the same run without the event:
+every alarm it raises is a false alarm. Location error is along the loop (m), the shorter way round.
 
     python benchmarks/live_scenarios.py                         # paper, 5 events
     python benchmarks/live_scenarios.py --links 20 100 --healthy 60
