@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 aiomqtt = pytest.importorskip("aiomqtt")
 
@@ -221,3 +223,23 @@ def test_decode_and_url_errors():
     for bad in ["mqtt://host", "tcp://h:1/t", "mqtt://:1/t", "mqtt://h:99999/t"]:
         with pytest.raises(DataError, match="expected mqtt://HOST:PORT/TOPIC"):
             parse_mqtt_url(bad)
+
+
+_JSON = st.recursive(st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=5),
+                     lambda kids: st.lists(kids, max_size=4)
+                     | st.dictionaries(st.text(max_size=12), kids, max_size=4), max_leaves=12)
+_COLS = ["time", "tension_0", "speed_head", "speed_tail", "torque_head", "torque_tail"]
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.one_of(st.binary(max_size=64), _JSON.map(lambda d: json.dumps(d).encode()),
+                 st.dictionaries(st.sampled_from(_COLS), _JSON, max_size=6).map(
+                     lambda d: json.dumps(d).encode())))
+def test_any_message_is_a_block_or_a_data_error(payload):
+    try:
+        cols = decode_samples(payload, [0])
+    except DataError:
+        return
+    sizes = {c.size for c in cols.values()}
+    assert len(sizes) == 1 and set(cols) == set(_COLS)
+    assert np.all(np.diff(cols["time"]) > 0)

@@ -27,6 +27,7 @@ sample; :class:`chaintension.live.book.AlarmBook` feeds them through the state m
                          carries the step)
 ``load_imbalance``       ``|T_head - T_tail| / (|T_head| + |T_tail|)`` of the measured
                          torques, judged once the torques exceed 5 % of the rated one
+                         (never with one driven sprocket)
 ``sensor_fault``         channels flagged by the estimator's fault monitor
                          (:mod:`chaintension.observe.faults`); placed at the first flagged
                          tension sensor
@@ -156,6 +157,7 @@ class Conditions:
         self.breaking = cfg.chain.breaking_force
         self.rated = cfg.drive.rated_torque / cfg.chain.strands  # per strand, as the data
         self.nominal = cfg.drive.speed
+        self._both = bool(cfg.drive.head and cfg.drive.tail)  # load sharing needs two drives
         self.m = m
         self.position = np.asarray(table.contact_position, dtype=float)
         self.w = max(1, int(round(m.alarm_window * sysm.layout.rate)))
@@ -237,7 +239,7 @@ class Conditions:
         out["jam"] = (jam, self.position[np.argmax(steps, axis=1)])
 
         total = np.abs(torque).sum(axis=1)
-        imb = np.where(total > 0.05 * self.rated,
+        imb = np.where(self._both & (total > 0.05 * self.rated),
                        np.abs(torque[:, 0] - torque[:, 1]) / np.maximum(total, 1e-300),
                        np.nan)
         out["load_imbalance"] = (imb, np.full(b, math.nan))

@@ -1,0 +1,106 @@
+"""Memory of the live service over a long accelerated replay: does the RSS stay flat?
+
+A short lumped truth record is looped (each pass shifted in time after the previous one,
+so the stream is continuous) and fed to :class:`chaintension.live.Monitor` as fast as it
+takes it, with the alarms and, with ``--history``, rolling history files; the resident
+set size is sampled every ``--every`` s of wall time. Reported: RSS after the first
+``--warm`` minutes of stream and at the end, and the growth per hour of stream between.
+
+    python benchmarks/live_memory.py --preset face-300 --hours 1      # the issue's check
+    python benchmarks/live_memory.py --preset paper --hours 0.2       # a quicker look
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import resource
+import tempfile
+import time
+
+import numpy as np
+
+from chaintension.config import load_preset
+from chaintension.io.sensors import SensorData, layout_from_config, synthesize
+from chaintension.live import Monitor, ReplaySource
+from chaintension.live.sources import SourceBlock, SourceStats
+from chaintension.memory import avoid_hugepage_stalls
+from chaintension.model.chain import build_model
+from chaintension.simulation.run import simulate
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 1e6
+
+
+class LoopSource:
+    """``data`` played again and again, each pass after the last, until ``seconds``."""
+
+    def __init__(self, data: SensorData, seconds: float, block: float) -> None:
+        self.data, self.seconds, self.block = data, seconds, block
+        self.name, self.stats = "loop", SourceStats()
+        self.points, self.rate = tuple(int(p) for p in data.points), 1.0 / data.dt
+
+    async def blocks(self):
+        span = self.data.time[-1] - self.data.time[0] + self.data.dt
+        k = 0
+        while k * span < self.seconds:
+            shifted = SensorData(time=self.data.time + k * span, points=self.data.points,
+                                 tension=self.data.tension, speed=self.data.speed,
+                                 torque=self.data.torque)
+            async for blk in ReplaySource(shifted, speed=1e12, block=self.block).blocks():
+                self.stats.samples += blk.data.time.size
+                yield SourceBlock(data=blk.data, wall=np.full(blk.wall.size, time.time()))
+            k += 1
+
+    async def close(self) -> None:
+        pass
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="face-300")
+    p.add_argument("--hours", type=float, default=1.0, help="hours of stream")
+    p.add_argument("--record", type=float, default=4.0, help="s of truth to loop")
+    p.add_argument("--warm", type=float, default=2.0, help="minutes of stream before the "
+                                                           "baseline RSS")
+    p.add_argument("--every", type=float, default=5.0, help="RSS sample period, s of wall")
+    p.add_argument("--history", action="store_true", help="write rolling history files")
+    args = p.parse_args()
+    avoid_hugepage_stalls()
+    cfg = load_preset(args.preset)
+    model = build_model(cfg)
+    truth = simulate(model, duration=args.record, plant="lumped",
+                     sample_rate=cfg.sensors.rate).to_xarray()
+    data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(0))
+    samples: list[tuple[float, float]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        mon = Monitor(cfg, LoopSource(data, 3600 * args.hours, cfg.monitor.block),
+                      model=model, history=tmp if args.history else None)
+
+        async def run():
+            task = asyncio.create_task(mon.run())
+            t0 = time.time()
+            while not task.done():
+                samples.append((mon.report.stream_end - mon.report.stream_start, rss_mb()))
+                await asyncio.wait({task}, timeout=args.every)
+            return task.result(), time.time() - t0
+
+        report, wall = asyncio.run(run())
+    samples.append((report.stream_end - report.stream_start, rss_mb()))
+    s = np.array([x for x in samples if np.isfinite(x[0])])
+    warm = s[s[:, 0] >= 60 * args.warm]
+    print(f"{args.preset}: {report.samples} samples = {s[-1, 0] / 3600:.3f} h of stream in "
+          f"{wall:.0f} s of wall ({s[-1, 0] / wall:.2f}x real time)")
+    if len(warm) >= 2:
+        slope = np.polyfit(warm[:, 0] / 3600, warm[:, 1], 1)[0]
+        print(f"RSS after {args.warm:g} min of stream {warm[0, 1]:.0f} MB, at the end "
+              f"{warm[-1, 1]:.0f} MB, peak {s[:, 1].max():.0f} MB; growth "
+              f"{slope:.1f} MB per hour of stream (fit over {len(warm)} samples)")
+    else:
+        print(f"too short for a trend: RSS {s[0, 1]:.0f} -> {s[-1, 1]:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
