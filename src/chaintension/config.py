@@ -36,6 +36,9 @@ __all__ = [
     "FrictionSpec",
     "DriveSpec",
     "SensorSpec",
+    "MonitorSpec",
+    "ScenarioSpec",
+    "SCENARIO_SCHEMA",
     "ConveyorConfig",
     "SCHEMA",
     "PRESETS",
@@ -130,6 +133,22 @@ class _OneOf:
 
     def describe(self) -> str:
         return "one of " + ", ".join(repr(o) for o in self.options)
+
+
+@dataclass(frozen=True)
+class _Text:
+    """A string, optionally non-empty."""
+
+    nonempty: bool = False
+
+    def check(self, where: str, value: Any) -> str:
+        if not isinstance(value, str) or (self.nonempty and not value):
+            raise ConfigError(f"{where} = {value!r}: expected "
+                              f"{'a non-empty' if self.nonempty else 'a'} string")
+        return value
+
+    def describe(self) -> str:
+        return "a non-empty string" if self.nonempty else "a string"
 
 
 @dataclass(frozen=True)
@@ -340,6 +359,33 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "speed_noise": _Key(_Real(ge=0, plausible=(0.0, 10.0), unit="rad/s"), 0.001),
         "allowed": _Key(_Allowed(), ()),
     },
+    # the live service (chaintension.live); every key has a default
+    "monitor": {
+        "observer": _Key(_OneOf(("kalman", "kalman-tv", "luenberger")), "kalman"),
+        "block": _Key(_Real(gt=0), 0.02),
+        "queue_blocks": _Key(_Int(ge=1), 64),
+        "lag_warning": _Key(_Real(gt=0), 0.5),
+        "history_roll": _Key(_Real(gt=0), 3600.0),
+        "history_max_mb": _Key(_Real(gt=0), 1000.0),
+        "history_retention": _Key(_Real(gt=0), 7 * 86400.0),
+        "history_flush": _Key(_Real(gt=0), 1.0),
+        "publish_rate": _Key(_Real(gt=0), 10.0),
+        "host": _Key(_Text(nonempty=True), "127.0.0.1"),
+        "users_file": _Key(_Text(), ""),
+        "over_tension_warning": _Key(_Real(gt=0), 0.25),
+        "over_tension_alarm": _Key(_Real(gt=0), 0.4),
+        "slack_tension": _Key(_Real(ge=0), 2000.0),
+        "break_drop": _Key(_Real(gt=0, lt=1), 0.5),
+        "break_speed_difference": _Key(_Real(gt=0), 0.1),
+        "jam_torque_rise": _Key(_Real(gt=0), 0.5),
+        "jam_speed_fall": _Key(_Real(gt=0), 0.2),
+        "imbalance_share": _Key(_Real(gt=0, lt=1), 0.3),
+        "degraded_nis": _Key(_Real(gt=1), 10.0),
+        "alarm_window": _Key(_Real(gt=0), 0.2),
+        "on_delay": _Key(_Real(ge=0), 0.05),
+        "off_delay": _Key(_Real(ge=0), 1.0),
+        "deadband": _Key(_Real(ge=0, lt=1), 0.02),
+    },
 }
 
 #: Most links per strand a model may have, whatever ``allow_implausible`` says: 10^6 links
@@ -348,6 +394,17 @@ SCHEMA: dict[str, dict[str, _Key]] = {
 MAX_LINKS_PER_STRAND = 1_000_000
 
 _SPROCKET_ENDS = ("head", "tail")
+
+#: Events of a truth run, ``[[scenario]]`` tables (an array: any number, in any order);
+#: the plants that honour a kind say so (``lumped``: ``chain_break``).
+SCENARIO_SCHEMA: dict[str, _Key] = {
+    "kind": _Key(_OneOf(("chain_break", "jam", "coal_heap", "pretension_loss"))),
+    "time": _Key(_Real(ge=0)),
+    "link": _Key(_Int(ge=0), 0),
+    "factor": _Key(_Real(gt=0), 50.0),
+    "length": _Key(_Real(gt=0), 3.0),
+    "rate": _Key(_Real(gt=0), 0.05),
+}
 
 
 # --------------------------------------------------------------------------- dataclasses
@@ -453,6 +510,109 @@ class SensorSpec:
 
 
 @dataclass(frozen=True)
+class MonitorSpec:
+    """The live service's settings (``[monitor]``; :mod:`chaintension.live`).
+
+    Attributes
+    ----------
+    observer : str
+        The estimator's observer (a key of :data:`chaintension.observe.OBSERVERS`).
+    block : float, s
+        Samples handed to the estimator at a time.
+    queue_blocks : int
+        Bound of the queue between the source and the estimator, in blocks; a full queue
+        holds the source back (never drops) and the lag grows, measured.
+    lag_warning : float, s
+        Lag (sample time stamp to estimate) above which the service warns.
+    history_roll, history_max_mb, history_retention, history_flush : float
+        A new history file every ``history_roll`` s of stream or at ``history_max_mb``
+        MB; closed files older than ``history_retention`` s are deleted; data are flushed
+        to disk at least every ``history_flush`` s.
+    publish_rate : float, Hz
+        Rate of the published snapshots (MQTT, OPC UA).
+    host : str
+        Address the servers listen on (localhost unless told otherwise).
+    users_file : str
+        File of ``user:pbkdf2-hash`` lines allowed to acknowledge alarms (empty: nobody).
+    over_tension_warning, over_tension_alarm : float
+        Shares of the breaking force for the over-tension warning and alarm.
+    slack_tension : float, N
+        Slack chain below this minimum link tension.
+    break_drop : float
+        Chain break: the maximum tension falls below this share of its mean over the
+        preceding ``alarm_window``, while ...
+    break_speed_difference : float, rad/s
+        ... the head and tail encoders differ by more than this (equal sprockets).
+    jam_torque_rise, jam_speed_fall : float
+        Jam: over ``alarm_window`` the torque rises by this share of the rated torque
+        while the speed falls by this share of the nominal speed.
+    imbalance_share : float
+        Load-sharing imbalance: ``|T_head - T_tail| / (|T_head| + |T_tail|)`` above this.
+    degraded_nis : float
+        Estimator degraded: the mean normalised innovation squared over ``alarm_window``
+        above this (1 when the filter's model holds).
+    alarm_window : float, s
+    on_delay, off_delay : float, s
+        An alarm condition must hold this long to raise, and be gone this long to clear.
+    deadband : float
+        Share of the limit the value must come back past to clear.
+    """
+
+    observer: str = "kalman"
+    block: float = 0.02
+    queue_blocks: int = 64
+    lag_warning: float = 0.5
+    history_roll: float = 3600.0
+    history_max_mb: float = 1000.0
+    history_retention: float = 7 * 86400.0
+    history_flush: float = 1.0
+    publish_rate: float = 10.0
+    host: str = "127.0.0.1"
+    users_file: str = ""
+    over_tension_warning: float = 0.25
+    over_tension_alarm: float = 0.4
+    slack_tension: float = 2000.0
+    break_drop: float = 0.5
+    break_speed_difference: float = 0.1
+    jam_torque_rise: float = 0.5
+    jam_speed_fall: float = 0.2
+    imbalance_share: float = 0.3
+    degraded_nis: float = 10.0
+    alarm_window: float = 0.2
+    on_delay: float = 0.05
+    off_delay: float = 1.0
+    deadband: float = 0.02
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """An event of a truth run (``[[scenario]]``).
+
+    Attributes
+    ----------
+    kind : str
+        From ``time`` on: ``chain_break``, contact point ``link`` carries no tension;
+        ``jam``, element ``link`` (a stuck scraper) resists ``factor`` times its trough
+        resistance; ``coal_heap``, the elements over ``length`` m from ``link`` on resist
+        ``factor`` times theirs (the heap's mass is not added); ``pretension_loss``, the
+        pretension falls by ``rate`` of its value per second (to zero at most).
+    time : float, s
+    link : int
+        Contact point or element (full-model numbering) the event happens at.
+    factor : float
+    length : float, m
+    rate : float, 1/s
+    """
+
+    kind: str
+    time: float
+    link: int = 0
+    factor: float = 50.0
+    length: float = 3.0
+    rate: float = 0.05
+
+
+@dataclass(frozen=True)
 class ConveyorConfig:
     """A whole conveyor. Build with :func:`load_config` or :func:`config_from_dict`.
 
@@ -470,6 +630,8 @@ class ConveyorConfig:
     drive: DriveSpec
     sensors: SensorSpec = field(default_factory=SensorSpec)
     allow_implausible: tuple[str, ...] = ()
+    monitor: MonitorSpec = field(default_factory=MonitorSpec)
+    scenarios: tuple[ScenarioSpec, ...] = ()
 
     @property
     def links_per_strand(self) -> int:
@@ -502,6 +664,7 @@ _SECTION_CLASS = {
     "friction": FrictionSpec,
     "drive": DriveSpec,
     "sensors": SensorSpec,
+    "monitor": MonitorSpec,
 }
 
 
@@ -562,7 +725,7 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"configuration: expected a table, got {_typename(data)}")
-    known = ["name", *SCHEMA, "allow_implausible"]
+    known = ["name", *SCHEMA, "allow_implausible", "scenario"]
     for key in data:
         if key not in known:
             raise _unknown(f"section {key!r}", key, known)
@@ -605,8 +768,14 @@ def config_from_dict(data: dict[str, Any]) -> ConveyorConfig:
                                                   SCHEMA["sprocket"], base=base,
                                                   allowed=allowed, schema_section="sprocket"))
 
+    raw_sc = data.get("scenario", [])
+    if not isinstance(raw_sc, list):
+        raise ConfigError(f"scenario = {raw_sc!r}: expected [[scenario]] tables")
+    scenarios = tuple(ScenarioSpec(**_parse_section(f"scenario[{j}]", item, SCENARIO_SCHEMA))
+                      for j, item in enumerate(raw_sc))
     cfg = ConveyorConfig(name=name, sprocket_head=ends["head"], sprocket_tail=ends["tail"],
-                         allow_implausible=tuple(sorted(allowed)), **parsed)
+                         allow_implausible=tuple(sorted(allowed)), scenarios=scenarios,
+                         **parsed)
     _check_cross_fields(cfg)
     return cfg
 
@@ -678,6 +847,21 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
     if isinstance(allowed, tuple) and allowed and allowed[-1] >= n:
         raise ConfigError(f"sensors.allowed = {list(allowed)!r}: contact point {allowed[-1]} "
                           f"is outside the loop (0..{n - 1})")
+    for j, sc in enumerate(cfg.scenarios):
+        if sc.link >= n:
+            raise ConfigError(f"scenario[{j}].link = {sc.link}: contact point outside the "
+                              f"loop (0..{n - 1})")
+    mon = cfg.monitor
+    if mon.over_tension_warning >= mon.over_tension_alarm:
+        raise ConfigError(f"monitor.over_tension_warning = {mon.over_tension_warning!r}: "
+                          f"expected less than monitor.over_tension_alarm = "
+                          f"{mon.over_tension_alarm!r}")
+    if mon.over_tension_alarm >= 1:
+        raise ConfigError(f"monitor.over_tension_alarm = {mon.over_tension_alarm!r}: expected "
+                          "a share of the breaking force < 1")
+    if mon.alarm_window < 1 / cfg.sensors.rate:
+        raise ConfigError(f"monitor.alarm_window = {mon.alarm_window!r}: expected at least one "
+                          f"sample interval ({1 / cfg.sensors.rate:g} s)")
 
 
 def config_from_toml(text: str, *, source: str = "<string>") -> ConveyorConfig:
@@ -746,6 +930,8 @@ def config_to_dict(cfg: ConveyorConfig) -> dict[str, Any]:
             if isinstance(value, tuple):
                 d[key] = [list(v) if isinstance(v, tuple) else v for v in value]
         out[section] = d
+    if cfg.scenarios:
+        out["scenario"] = [dataclasses.asdict(sc) for sc in cfg.scenarios]
     return out
 
 

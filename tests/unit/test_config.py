@@ -31,6 +31,7 @@ from chaintension.config import (
     _Points,
     _Profile,
     _Real,
+    _Text,
     config_from_dict,
     config_from_toml,
     config_to_dict,
@@ -97,6 +98,8 @@ def _bad_values(constraint: Any) -> list[Any]:
         return [0, -3, 1.5, True, [], [1, 1], [-1], [1.5], "8"]
     if isinstance(constraint, _Allowed):
         return [0, -10.0, math.inf, math.nan, True, "10", [1, 1], [-1], [1.5], [True]]
+    if isinstance(constraint, _Text):
+        return [1, True, *([""] if constraint.nonempty else [])]
     raise TypeError(f"no bad values for constraint {constraint!r}: extend _bad_values")
 
 
