@@ -27,8 +27,9 @@ LAYERS = {
     "observe": 4,
     "plot": 5,
     "study": 6,
-    "cli": 7,
-    "": 8,  # chaintension/__init__.py: the public face re-exports from every layer
+    "web": 7,
+    "cli": 8,
+    "": 9,  # chaintension/__init__.py: the public face re-exports from every layer
 }
 
 
@@ -178,7 +179,8 @@ def test_the_graph_checker_reads_real_files(tmp_path):
 
 @pytest.mark.parametrize("package", ["chaintension", "chaintension.model", "chaintension.io",
                                      "chaintension.simulation", "chaintension.observe",
-                                     "chaintension.study", "chaintension.simulation.plants"])
+                                     "chaintension.study", "chaintension.simulation.plants",
+                                     "chaintension.web"])
 def test_each_package_names_its_public_api(package):
     mod = __import__(package, fromlist=["__all__"])
     assert mod.__all__, f"{package} has an empty __all__"
