@@ -36,7 +36,7 @@ from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, Response
 from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
-from starlette.websockets import WebSocket, WebSocketDisconnect
+from starlette.websockets import WebSocket
 
 from ..errors import ChaintensionError
 from .auth import Sessions
@@ -205,12 +205,12 @@ def create_app(hub: Hub, *, sessions: Sessions | None = None, alarms: AlarmBoard
                 if get in done:
                     await ws.send_text(json.dumps(hub.personalise(client, get.result())))
                     client.sent += 1
-        except (WebSocketDisconnect, RuntimeError, OSError):
-            pass
+        except Exception as exc:  # noqa: BLE001 - a client gone in any way ends its feed
+            log.debug("feed to client %d ended: %s", client.id, type(exc).__name__)
         finally:
             reader.cancel()
             hub.disconnect(client)
-            with contextlib.suppress(RuntimeError, OSError):
+            with contextlib.suppress(Exception):
                 await ws.close()
 
     async def playback(ws: WebSocket) -> None:
@@ -232,12 +232,12 @@ def create_app(hub: Hub, *, sessions: Sessions | None = None, alarms: AlarmBoard
                 await asyncio.sleep(1.0 / playback_rate_hz)
             await ws.send_text(json.dumps({"type": "end"}))
         except (KeyError, ValueError, ChaintensionError) as exc:
-            with contextlib.suppress(RuntimeError, OSError):
+            with contextlib.suppress(Exception):
                 await ws.send_text(json.dumps({"type": "error", "error": str(exc)}))
-        except (WebSocketDisconnect, RuntimeError, OSError):
-            pass
+        except Exception as exc:  # noqa: BLE001 - a client gone in any way ends its playback
+            log.debug("playback ended: %s", type(exc).__name__)
         finally:
-            with contextlib.suppress(RuntimeError, OSError):
+            with contextlib.suppress(Exception):
                 await ws.close()
 
     app = Starlette(routes=[

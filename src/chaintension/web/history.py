@@ -10,6 +10,7 @@ reading one file at a time (lazily, through xarray), so memory is one frame's.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,7 +50,7 @@ def history_files(folder: str | Path) -> list[HistoryFile]:
     out = []
     for p in sorted(folder.glob("*.nc")):
         try:
-            with xr.open_dataset(p, engine="netcdf4") as ds:
+            with NC_LOCK, xr.open_dataset(p, engine="netcdf4") as ds:
                 if "tension" not in ds or ds.sizes.get("time", 0) == 0:
                     continue
                 t = ds["time"].values
@@ -59,22 +60,40 @@ def history_files(folder: str | Path) -> list[HistoryFile]:
     return sorted(out, key=lambda f: f.start)
 
 
-def _sample(ds: xr.Dataset, i: int) -> Sample:
-    row = ds.isel(time=i)
-    faults = {}
-    if "sensor_fault" in ds and "sensor" in ds.coords:
-        faults = {str(n): bool(v) for n, v in zip(ds["sensor"].values,
-                                                   ds["sensor_fault"].values)}
+#: Samples read from a file at once during playback (memory: this many rows of the face).
+READ_ROWS = 64
 
-    def get(name: str) -> tuple | None:
-        return tuple(float(v) for v in row[name].values) if name in ds else None
+#: netCDF/HDF5 is not thread-safe: every read of a history file here holds this lock, and
+#: no file is held open between batches (a playback may stop at any await).
+NC_LOCK = threading.Lock()
 
-    return Sample(time=float(row["time"]), tension=row["tension"].values,
-                  tension_std=(row["tension_std"].values if "tension_std" in ds
-                               else np.zeros(ds.sizes["contact_point"])),
-                  sensor_fault=faults, speed=get("speed"), torque=get("torque"),
-                  pretension=float(row["pretension"]) if "pretension" in ds else None,
-                  resistance=get("resistance_factor"))
+
+def _read_rows(path: Path, rows: np.ndarray) -> list[Sample]:
+    """The samples at ``rows`` of one file, read and closed at once."""
+    with NC_LOCK, xr.open_dataset(path, engine="netcdf4") as ds:
+        faults = {}
+        if "sensor_fault" in ds and "sensor" in ds.coords:
+            faults = {str(n): bool(v) for n, v in zip(ds["sensor"].values,
+                                                       ds["sensor_fault"].values)}
+        part = ds.isel(time=rows)
+        n = ds.sizes["contact_point"]
+        t = np.array(part["time"].values)
+        ten = np.array(part["tension"].values)
+        std = (np.array(part["tension_std"].values) if "tension_std" in ds
+               else np.zeros((rows.size, n)))
+        extra = {name: np.array(part[name].values)
+                 for name in ("speed", "torque", "resistance_factor", "pretension")
+                 if name in ds}
+
+    def pair(name: str, j: int) -> tuple | None:
+        return tuple(float(v) for v in extra[name][j]) if name in extra else None
+
+    return [Sample(time=float(t[j]), tension=ten[j], tension_std=std[j], sensor_fault=faults,
+                   speed=pair("speed", j), torque=pair("torque", j),
+                   pretension=(float(extra["pretension"][j]) if "pretension" in extra
+                               else None),
+                   resistance=pair("resistance_factor", j))
+            for j in range(rows.size)]
 
 
 def window_samples(files: list[HistoryFile], start: float, end: float, *,
@@ -100,11 +119,13 @@ def _samples(chosen: list[HistoryFile], start: float, end: float,
              interval: float) -> Iterator[Sample]:
     due = start
     for f in chosen:
-        with xr.open_dataset(f.path, engine="netcdf4") as ds:
-            t = ds["time"].values
-            while due <= min(end, f.end):
-                i = int(np.searchsorted(t, due))
-                if i >= t.size:
-                    break
-                yield _sample(ds, i)
-                due = max(due + interval, float(t[i]) + 1e-12)
+        stop = min(end, f.end)
+        if due > stop:
+            continue
+        with NC_LOCK, xr.open_dataset(f.path, engine="netcdf4") as ds:
+            t = np.array(ds["time"].values)
+        wanted = np.arange(due, stop + 1e-9, interval)
+        idx = np.unique(np.minimum(np.searchsorted(t, wanted - 1e-9), t.size - 1))
+        for k in range(0, idx.size, READ_ROWS):
+            yield from _read_rows(f.path, idx[k:k + READ_ROWS])
+        due = float(wanted[-1]) + interval if wanted.size else due

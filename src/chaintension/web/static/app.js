@@ -13,7 +13,7 @@ const COLOURS = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00", "#00838f
                  "#5d4037", "#ad1457", "#9e9d24", "#283593", "#00695c", "#4e342e"];
 const $ = (id) => document.getElementById(id);
 
-function width() { return Math.max(600, document.querySelector("main").clientWidth - 20); }
+function width() { return Math.max(600, document.querySelector("main").clientWidth - 40); }
 
 // ------------------------------------------------------------------ face view
 function faceOpts(strand) {
@@ -30,9 +30,9 @@ function faceOpts(strand) {
     ],
     series: [
       {},
-      { label: "tension", stroke: "#1565c0", width: 2 },
-      { label: "+2σ", stroke: "rgba(21,101,192,0.25)", width: 1 },
-      { label: "−2σ", stroke: "rgba(21,101,192,0.25)", width: 1 },
+      { label: "tension", stroke: "#1565c0", width: 2, points: { show: false } },
+      { label: "+2σ", stroke: "rgba(21,101,192,0.25)", width: 1, points: { show: false } },
+      { label: "−2σ", stroke: "rgba(21,101,192,0.25)", width: 1, points: { show: false } },
       { label: "warning", stroke: "#ef6c00", dash: [6, 4], width: 1, points: { show: false } },
       { label: "alarm", stroke: "#c62828", dash: [6, 4], width: 1, points: { show: false } },
       { label: "maximum", stroke: "#000", paths: () => null,
@@ -111,7 +111,15 @@ function rebuildLinkTrend() {
     $("trend-links"));
 }
 
+function emptyTrend() {
+  return { t: [], links: {}, torque: [[], []], speed: [[], []], pre: [], res: [[], []] };
+}
+
 function pushTrend(f) {
+  if (state.trend.t.length && f.time < state.trend.t[state.trend.t.length - 1]) {
+    state.trend = emptyTrend();  // time went back (a replay restarted): start the trends anew
+    for (const k of ["torque", "speed", "pre"]) { if (state.trends[k]) state.trends[k].destroy(); state.trends[k] = null; }
+  }
   const tr = state.trend;
   tr.t.push(f.time);
   for (const p of state.watch) {
@@ -133,7 +141,7 @@ function pushTrend(f) {
 
 function drawTrends() {
   const tr = state.trend;
-  if (!state.trends.torque) {
+  if (!state.trends.torque || !state.trends.links) {
     state.trends.torque = new uPlot(trendOpts(["head", "tail"], "kN m"), [tr.t, ...tr.torque], $("trend-torque"));
     state.trends.speed = new uPlot(trendOpts(["head", "tail"], "rad/s"), [tr.t, ...tr.speed], $("trend-speed"));
     state.trends.pre = new uPlot(trendOpts(["pretension, kN", "return resistance", "carrying resistance"], "kN / relative"),
@@ -243,6 +251,7 @@ function onFrame(f) {
 function connect(url, playback) {
   if (state.ws) { state.ws.onclose = null; state.ws.close(); }
   state.playback = playback;
+  $("go-live").classList.toggle("hidden", !playback);
   const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + url);
   state.ws = ws;
   ws.onopen = () => { $("status").textContent = playback ? "playing history" : "live"; sendWatch(); };
@@ -279,13 +288,14 @@ async function listHistory() {
 $("history").addEventListener("submit", (ev) => {
   ev.preventDefault();
   $("hist-state").textContent = ""; $("hist-state").className = "";
-  state.trend = { t: [], links: {}, torque: [[], []], speed: [[], []], pre: [], res: [[], []] };
+  state.trend = emptyTrend();
   const q = "?start=" + encodeURIComponent($("hist-start").value) + "&end=" +
     encodeURIComponent($("hist-end").value) + "&speed=" + encodeURIComponent($("hist-speed").value);
   connect("/ws/history" + q, true);
   showView("face");
 });
 $("hist-live").addEventListener("click", () => connect("/ws", false));
+$("go-live").addEventListener("click", () => connect("/ws", false));
 $("clear-watch").addEventListener("click", () => { state.watch = []; sendWatch(); rebuildLinkTrend(); });
 
 // ------------------------------------------------------------------ tabs
