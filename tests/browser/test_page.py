@@ -8,40 +8,30 @@ screenshots the README shows.
 from __future__ import annotations
 
 import asyncio
-import os
-import shutil
-import socket
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from pagekit import CHROMIUM, DRIVER, free_port, shot, wait_for
 
 import chaintension as ct
+from chaintension.live.auth import Users, hash_password
 from chaintension.web import (
     Hub,
     Sessions,
     create_app,
     face_layout,
-    hash_password,
     history_files,
     publish_history,
     serve,
 )
 
-CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None or DRIVER is None,
     reason="Debian's chromium and chromium-driver are not installed (.ci/run installs them)")
 
 PASSWORD = "correct horse battery"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Server:
@@ -110,7 +100,7 @@ def server(history):
                           breaking_force=cfg.chain.breaking_force,
                           levels={"warning": 0.03, "alarm": 0.05}, name=cfg.name)
         hub = Hub(lay, rate_hz=12)
-        sessions = Sessions({"operator": hash_password(PASSWORD, iterations=1000)})
+        sessions = Sessions(Users({"operator": hash_password(PASSWORD, iterations=1000)}))
         app = create_app(hub, sessions=sessions, history=folder)
         return app, publish_history(hub, history_files(folder), 0.0, 3.0, speed=0.5,
                                     loop=True)
@@ -119,40 +109,10 @@ def server(history):
         yield s
 
 
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    from selenium import webdriver
-    from selenium.webdriver.chrome.options import Options
-    from selenium.webdriver.chrome.service import Service
-
-    os.environ.setdefault("SE_OFFLINE", "true")  # Selenium Manager must download nothing
-    opts = Options()
-    opts.binary_location = CHROMIUM
-    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic",
-              "--no-first-run", "--disable-background-networking",
-              "--disable-component-update", "--disable-sync", "--window-size=1400,1000",
-              f"--user-data-dir={tmp_path_factory.mktemp('chromium')}"):
-        opts.add_argument(a)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(DRIVER), options=opts)
-    driver.set_page_load_timeout(30)
-    yield driver
-    driver.quit()
-
-
-def shot(driver, name: str, tmp_path: Path) -> Path:
-    out = tmp_path / f"{name}.png"
-    driver.save_screenshot(str(out))
-    keep = os.environ.get("CHAINTENSION_SCREENSHOTS")
-    if keep:
-        Path(keep).mkdir(parents=True, exist_ok=True)
-        shutil.copy(out, Path(keep) / f"page_{name}.png")
-    return out
-
-
 @pytest.fixture
 def page(server, browser):
-    """The page freshly loaded, with its first frames in."""
+    """The page freshly loaded, with its first frames in (console drained before)."""
+    browser.get_log("browser")
     browser.get(f"http://127.0.0.1:{server.port}/")
     assert wait_for(lambda: frames(browser) > 3), "no frame reached the page"
     return browser
@@ -160,15 +120,6 @@ def page(server, browser):
 
 def frames(driver) -> int:
     return int(driver.execute_script("return Number(document.body.dataset.frames || 0)"))
-
-
-def wait_for(predicate, timeout=10.0, step=0.05):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(step)
-    return False
 
 
 def test_the_face_view_loads_without_errors_and_updates_ten_times_a_second(page, tmp_path):

@@ -27,9 +27,10 @@ LAYERS = {
     "observe": 4,
     "plot": 5,
     "study": 6,
-    "web": 7,
-    "cli": 8,
-    "": 9,  # chaintension/__init__.py: the public face re-exports from every layer
+    "live": 7,
+    "web": 8,
+    "cli": 9,
+    "": 10,  # chaintension/__init__.py: the public face re-exports from every layer
 }
 
 
@@ -180,7 +181,7 @@ def test_the_graph_checker_reads_real_files(tmp_path):
 @pytest.mark.parametrize("package", ["chaintension", "chaintension.model", "chaintension.io",
                                      "chaintension.simulation", "chaintension.observe",
                                      "chaintension.study", "chaintension.simulation.plants",
-                                     "chaintension.web"])
+                                     "chaintension.live", "chaintension.web"])
 def test_each_package_names_its_public_api(package):
     mod = __import__(package, fromlist=["__all__"])
     assert mod.__all__, f"{package} has an empty __all__"

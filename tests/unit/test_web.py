@@ -12,6 +12,7 @@ from starlette.testclient import TestClient
 
 import chaintension as ct
 from chaintension.errors import ConfigError, DataError
+from chaintension.live.auth import Users, hash_password
 from chaintension.web import (
     Hub,
     Sample,
@@ -19,10 +20,8 @@ from chaintension.web import (
     create_app,
     face_frame,
     face_layout,
-    hash_password,
     history_files,
     parse_bind,
-    verify_password,
     window_samples,
 )
 from chaintension.web.frames import decimation_buckets
@@ -172,27 +171,18 @@ def test_hub_settings_are_checked(estimate_ds):
 
 
 # --------------------------------------------------------------------------- auth
-def test_passwords_are_stored_salted_and_checked_in_constant_form():
-    h1, h2 = hash_password("s3cret", iterations=1000), hash_password("s3cret", iterations=1000)
-    assert h1 != h2 and h1.startswith("pbkdf2_sha256$1000$")
-    assert verify_password("s3cret", h1) and not verify_password("s3cret!", h1)
-    with pytest.raises(ConfigError, match="not of the form"):
-        verify_password("x", "plain-text")
-    with pytest.raises(ConfigError, match="empty password"):
-        hash_password("")
-
-
 def test_sessions_expire_and_never_show_secrets():
     now = [0.0]
-    s = Sessions({"op": hash_password("pw", iterations=1000)}, ttl_s=10, clock=lambda: now[0])
+    s = Sessions(Users({"op": hash_password("pw", iterations=1000)}), ttl_s=10,
+                 clock=lambda: now[0])
     assert s.login("op", "wrong") is None and s.login("nobody", "pw") is None
     token = s.login("op", "pw")
     assert s.user_of(token) == "op" and s.user_of("forged") is None
     assert "pbkdf2" not in repr(s) and token not in repr(s)
     now[0] = 11.0
     assert s.user_of(token) is None
-    with pytest.raises(ConfigError, match="user 'x'"):
-        Sessions({"x": 5})
+    with pytest.raises(ConfigError, match="ttl_s = 0"):
+        Sessions(Users({}), ttl_s=0)
 
 
 @settings(max_examples=80, deadline=None)
@@ -238,7 +228,7 @@ class Board:
 def client(estimate_ds):
     ds, folder, cfg = estimate_ds
     hub = Hub(layout_of(ds, cfg))
-    sessions = Sessions({"operator": hash_password("correct horse", iterations=1000)})
+    sessions = Sessions(Users({"operator": hash_password("correct horse", iterations=1000)}))
     app = create_app(hub, sessions=sessions, alarms=Board(), history=folder)
     with TestClient(app) as c:
         yield c, hub

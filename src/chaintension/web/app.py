@@ -104,6 +104,9 @@ def create_app(hub: Hub, *, sessions: Sessions | None = None, alarms: AlarmBoard
         hub.alarms = board.list  # every frame carries the current alarm list
     failures: dict[str, list[float]] = {}
 
+    if sessions is not None and not sessions.enabled:
+        sessions = None  # an empty users file: nobody may log in or act
+
     def _user(request: Request) -> str | None:
         if sessions is None:
             return None

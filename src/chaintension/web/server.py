@@ -57,7 +57,8 @@ async def serve(app, host: str = DEFAULT_BIND[0], port: int = DEFAULT_BIND[1], *
                 started: asyncio.Event | None = None) -> None:
     """Run ``app`` with uvicorn until cancelled; set ``started`` once it listens."""
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="off",
-                            ws_ping_interval=20.0, ws_ping_timeout=20.0)
+                            ws_ping_interval=20.0, ws_ping_timeout=20.0,
+                            timeout_graceful_shutdown=2)
     server = uvicorn.Server(config)
     server.install_signal_handlers = lambda: None  # the caller owns the signals
     task = asyncio.create_task(server.serve())
@@ -70,11 +71,15 @@ async def serve(app, host: str = DEFAULT_BIND[0], port: int = DEFAULT_BIND[1], *
         logging.getLogger("chaintension.web").info("page on http://%s:%d/", host, port)
         if started is not None:
             started.set()
-        await task
+        await asyncio.shield(task)
     finally:
+        # cancelled (or failed): a graceful shutdown closes the pages' connections first
         server.should_exit = True
         if not task.done():
-            await task
+            try:
+                await asyncio.wait_for(asyncio.shield(task), timeout=5.0)
+            except (asyncio.TimeoutError, asyncio.CancelledError):
+                task.cancel()
 
 
 async def publish_history(hub: Hub, files: list[HistoryFile], start: float, end: float, *,

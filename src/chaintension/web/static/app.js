@@ -6,7 +6,7 @@ const state = {
   layout: null, ws: null, token: null, user: null, playback: false,
   frames: 0, stamps: [], watch: [], faults: {},
   trend: { t: [], links: {}, torque: [[], []], speed: [[], []], pre: [], res: [[], []] },
-  face: {}, trends: {}, frame: null,
+  face: {}, trends: {}, frame: null, firstSeen: {}, alarmKey: null,
 };
 const TREND_SECONDS = 300;          // trends keep the last five minutes
 const COLOURS = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00", "#00838f",
@@ -162,13 +162,17 @@ const STATE_CLASS = { "active unacknowledged": "active-unack", "active acknowled
 
 function fmt(v, d) { return v == null || Number.isNaN(v) ? "" : Number(v).toFixed(d); }
 
-function drawAlarms(list) {
+function drawAlarms(list, force) {
+  const key = JSON.stringify(list || []) + "|" + (state.token ? "in" : "out");
+  if (!force && key === state.alarmKey) return;  // redraw only on a change: buttons stay put
+  state.alarmKey = key;
   const body = document.querySelector("#alarms tbody");
   body.textContent = "";
   const shown = (list || []).filter((a) => a.state !== "normal");
   $("no-alarms").style.display = shown.length ? "none" : "block";
   $("alarm-count").textContent = shown.length ? "(" + shown.length + ")" : "";
   for (const a of shown) {
+    if (!(a.id in state.firstSeen)) state.firstSeen[a.id] = Date.now();  // when it first showed
     const tr = document.createElement("tr");
     tr.className = STATE_CLASS[a.state] || "";
     tr.dataset.id = a.id;
@@ -197,7 +201,7 @@ async function act(id, action) {
   const out = await r.json();
   $("login-state").textContent = r.ok ? action + ": done" : out.error;
   const list = await (await fetch("/api/alarms")).json();
-  drawAlarms(list.alarms);
+  drawAlarms(list.alarms, true);
 }
 
 $("login").addEventListener("submit", async (ev) => {
