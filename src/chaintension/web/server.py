@@ -78,7 +78,7 @@ async def serve(app, host: str = DEFAULT_BIND[0], port: int = DEFAULT_BIND[1], *
         if not task.done():
             try:
                 await asyncio.wait_for(asyncio.shield(task), timeout=5.0)
-            except (asyncio.TimeoutError, asyncio.CancelledError):
+            except (TimeoutError, asyncio.CancelledError):
                 task.cancel()
 
 
