@@ -15,13 +15,13 @@ from collections.abc import Sequence
 from .._version import __version__
 from ..errors import ChaintensionError
 from ..memory import avoid_hugepage_stalls
-from . import conveyor, estimation, figures, live, simulation, studies
+from . import conveyor, estimation, figures, live, page, simulation, studies
 from ._common import Parser
 
 __all__ = ["GROUPS", "build_parser", "main"]
 
 #: The command groups, in the order of ``chaintension --help``.
-GROUPS = (conveyor, simulation, figures, estimation, studies, live)
+GROUPS = (conveyor, simulation, figures, estimation, studies, live, page)
 
 
 def build_parser() -> argparse.ArgumentParser:
