@@ -64,7 +64,7 @@ async def client(port: int, counts: list, k: int, delay: float, stop: asyncio.Ev
                     counts[k] += 1
                 if delay:
                     await asyncio.sleep(delay)
-        except (websockets.ConnectionClosed, asyncio.TimeoutError):
+        except (TimeoutError, websockets.ConnectionClosed):
             pass
         finally:
             alive[k] = False

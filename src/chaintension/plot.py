@@ -321,3 +321,87 @@ def plot_loop(data, ax=None, *, time: float | None = None, cmap: str = "viridis"
     if colorbar:
         ax.figure.colorbar(lc, ax=ax, label="tension (kN)", shrink=0.8)
     return ax
+
+
+def face_figure(ds: xr.Dataset, *, time: float | None = None):
+    """The live page's face view as a static figure for reports.
+
+    Tension along the face (distance from the head) for the carrying and the return strand,
+    the +-2 sigma band where the file has ``tension_std``, the warning and alarm levels of
+    the configuration's ``[monitor]`` section, the maximum marked with its value and
+    position, and the tension sensors where they sit (grey when flagged faulty); a second
+    axis in % of the breaking force.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A simulation or an estimate (with its ``config`` attribute for the levels).
+    time : float, optional, s
+        The sample drawn (the nearest); default the last.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    from .config import config_from_toml
+    from .model.face import FACE_STRANDS, face_distance
+
+    ti = -1 if time is None else int(np.argmin(np.abs(ds["time"].values - time)))
+    t_shown = float(ds["time"].values[ti])
+    face = face_distance(ds["position"].values, ds["strand"].values)
+    strand = ds["strand"].values.astype(str)
+    ten = ds["tension"].values[ti] / 1e3
+    std = ds["tension_std"].values[ti] / 1e3 if "tension_std" in ds else None
+    cfg = config_from_toml(ds.attrs["config"]) if "config" in ds.attrs else None
+    bf = cfg.chain.breaking_force / 1e3 if cfg is not None else None
+    j = int(np.nanargmax(ten))
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True, layout="constrained")
+    faulty = {}
+    if "sensor_fault" in ds and "sensor_point" in ds:
+        faulty = {int(p): bool(f) for p, f in zip(ds["sensor_point"].values,
+                                                  ds["sensor_fault"].values) if p >= 0}
+    points = ds["contact_point"].values
+    for ax, name in zip(axes, FACE_STRANDS):
+        on = np.flatnonzero(strand == name)
+        on = on[np.argsort(face[on])]
+        ax.plot(face[on], ten[on], color="C0", lw=1.8, label="tension")
+        if std is not None:
+            ax.fill_between(face[on], ten[on] - 2 * std[on], ten[on] + 2 * std[on],
+                            color="C0", alpha=0.18, lw=0, label="±2σ")
+        if cfg is not None:
+            top = float(np.nanmax(ten[on] + (2 * std[on] if std is not None else 0.0)))
+            off = []
+            for share, colour, label in ((cfg.monitor.over_tension_warning, "C1", "warning"),
+                                         (cfg.monitor.over_tension_alarm, "C3", "alarm")):
+                if share * bf <= 1.3 * top:  # a level far above the chain would flatten it
+                    ax.axhline(share * bf, color=colour, ls="--", lw=1,
+                               label=f"{label} {100 * share:g} % of breaking")
+                else:
+                    off.append(f"{label} {share * bf:.0f} kN")
+            if off:
+                ax.text(0.01, 0.97, "above the scale: " + ", ".join(off), va="top",
+                        transform=ax.transAxes, fontsize=8, color="0.35")
+        sens = [k for k in on if int(points[k]) in faulty]
+        for bad, colour, label in ((False, "C2", "sensors"), (True, "0.6", "faulty sensors")):
+            pick = [k for k in sens if faulty[int(points[k])] == bad]
+            if pick:
+                ax.plot(face[pick], ten[pick], "o", color=colour, ms=6, label=label, zorder=3)
+        if strand[j] == name:
+            ax.plot(face[j], ten[j], "o", ms=10, mfc="#ffca28", mec="k", zorder=4,
+                    label="maximum")
+            ax.annotate(f"max {ten[j]:.1f} kN at {face[j]:.1f} m", (face[j], ten[j]),
+                        textcoords="offset points", xytext=(8, 8))
+        ax.set_title(f"{name} strand", loc="left")
+        ax.set_ylabel("tension, kN")
+        ax.grid(alpha=0.3)
+        if bf:
+            sec = ax.secondary_yaxis("right", functions=(lambda v, b=bf: 100 * v / b,
+                                                         lambda p, b=bf: p * b / 100))
+            sec.set_ylabel("% of breaking force")
+    axes[0].legend(loc="upper right", fontsize=8, ncols=3)
+    axes[-1].set_xlabel("distance from the head along the face, m")
+    fig.suptitle(f"{ds.attrs.get('title', 'tension')} at t = {t_shown:.2f} s "
+                 f"(head at 0, tail at {face.max():.1f} m)")
+    return fig

@@ -23,6 +23,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         if bad:
             raise ChaintensionError(f"--points: contact point {bad[0]} is not in {args.file} "
                                     f"(0..{max(valid)})")
+    if args.face_at is not None:
+        save_figure("face", args.out, ds, time=args.face_at)
+        return 0
     if args.loop_at is not None:
         save_figure("loop", args.out, ds, time=args.loop_at)
         return 0
@@ -43,6 +46,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="contact points for the trajectories, e.g. 10,40,90")
     p.add_argument("--truth", default=None,
                    help="a simulation to compare an estimate against (actual tension)")
+    p.add_argument("--face-at", type=float, default=None, metavar="T",
+                   help="instead: the tension along the face at time T (s), both strands, "
+                        "band, alarm levels, maximum and sensors (the live page's face view)")
     p.add_argument("--loop-at", type=float, default=None, metavar="T",
                    help="instead: the loop at time T (s) coloured by tension")
     p.set_defaults(handler=_cmd_plot)

@@ -25,8 +25,16 @@ async def _serve_history(args: argparse.Namespace) -> None:
 
     from ..config import config_from_toml
     from ..live.auth import load_users
-    from ..web import Hub, Sessions, create_app, face_layout, history_files, parse_bind
-    from ..web import publish_history, serve
+    from ..web import (
+        Hub,
+        Sessions,
+        create_app,
+        face_layout,
+        history_files,
+        parse_bind,
+        publish_history,
+        serve,
+    )
 
     host, port = parse_bind(args.http)
     files = history_files(args.history)

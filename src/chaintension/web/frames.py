@@ -19,11 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DataError
+from ..model.face import FACE_STRANDS, face_distance
 
 __all__ = ["FaceLayout", "Sample", "decimation_buckets", "face_frame", "face_layout"]
 
 #: Strands drawn on the face view, in the page's order.
-STRANDS = ("carrying", "return")
+STRANDS = FACE_STRANDS
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,15 +134,7 @@ def face_layout(position: np.ndarray, strand: np.ndarray, contact_point: np.ndar
     if not (position.shape == strand.shape == contact_point.shape) or position.ndim != 1:
         raise DataError(f"position, strand and contact_point must be 1-D of one length, got "
                         f"{position.shape}, {strand.shape}, {contact_point.shape}")
-    odd = sorted(set(strand.tolist()) - set(STRANDS))
-    if odd:
-        raise DataError(f"strand {odd[0]!r}: expected one of {', '.join(STRANDS)}")
-    face = np.empty_like(position)
-    ret, car = strand == "return", strand == "carrying"
-    if ret.any():
-        face[ret] = position[ret] - position[ret].min()
-    if car.any():
-        face[car] = position[car].max() - position[car]
+    face = face_distance(position, strand)
     columns = {s: np.flatnonzero(strand == s)[np.argsort(face[strand == s], kind="stable")]
                for s in STRANDS}
     buckets = {s: decimation_buckets(columns[s].size, max_points) for s in STRANDS}

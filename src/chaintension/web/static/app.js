@@ -53,7 +53,13 @@ function faceData(strand, f) {
   const n = s.face_m.length;
   const lv = state.layout.levels || {};
   const bf = state.layout.breaking_force_kN;
-  const level = (k) => (lv[k] ? new Array(n).fill(lv[k] * bf) : new Array(n).fill(null));
+  const top = Math.max(...s.upper.filter((v) => v !== null));
+  // a level far above the chain's tension would flatten the view: it is named instead
+  const level = (k) => new Array(n).fill(lv[k] && lv[k] * bf <= 1.3 * top ? lv[k] * bf : null);
+  const off = ["warning", "alarm"].filter((k) => lv[k] && lv[k] * bf > 1.3 * top)
+    .map((k) => k + " " + (lv[k] * bf).toFixed(0) + " kN");
+  const note = $("levels-" + strand);
+  if (note) note.textContent = off.length ? "(above the scale: " + off.join(", ") + ")" : "";
   const mark = new Array(n).fill(null);
   if (f.max && f.max.strand === strand) {
     let j = s.point.indexOf(f.max.point);
