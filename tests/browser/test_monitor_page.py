@@ -54,12 +54,17 @@ def running(tmp_path_factory):
                   outputs=[out], users=users, history=tmp_path_factory.mktemp("history"))
     mon.alarms.subscribe(lambda ev: raised.setdefault(ev.name, time.time())
                          if ev.after == "UNACK" else None)
-    loop = asyncio.new_event_loop()
-    thread = threading.Thread(target=loop.run_until_complete, args=(mon.run(),), daemon=True)
+    loops = []
+
+    async def run():
+        loops.append(asyncio.get_running_loop())
+        await mon.run()
+
+    thread = threading.Thread(target=asyncio.run, args=(run(),), daemon=True)
     thread.start()
     assert wait_for(lambda: out.hub is not None and out.hub.frames > 0, timeout=60)
     yield port, mon, raised
-    loop.call_soon_threadsafe(mon.stop)
+    loops[0].call_soon_threadsafe(mon.stop)
     thread.join(30)
 
 

@@ -39,16 +39,15 @@ class Server:
 
     def __init__(self, app_factory):
         self.port = free_port()
-        self.loop = asyncio.new_event_loop()
+        self.loop = None
         self.ready = threading.Event()
         self.factory = app_factory
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.error: BaseException | None = None
 
     def _run(self):
-        asyncio.set_event_loop(self.loop)
         try:
-            self.loop.run_until_complete(self._main())
+            asyncio.run(self._main())  # closes the loop cleanly when the tasks end
         except asyncio.CancelledError:
             pass
         except BaseException as exc:  # noqa: BLE001 - reported by the test
@@ -56,7 +55,8 @@ class Server:
             self.ready.set()
 
     async def _main(self):
-        app, producer = self.factory()
+        self.loop = asyncio.get_running_loop()
+        app, producer, self.hub = self.factory()
         started = asyncio.Event()
         self.tasks = [asyncio.create_task(serve(app, "127.0.0.1", self.port, started=started)),
                       asyncio.create_task(producer)]
@@ -72,9 +72,12 @@ class Server:
         return self
 
     def __exit__(self, *exc):
-        for t in self.tasks:
-            self.loop.call_soon_threadsafe(t.cancel)
-        self.thread.join(10)
+        def stop():
+            self.hub.close()  # the pages' feeds end first, then the server and the player
+            self.loop.call_later(0.1, lambda: [t.cancel() for t in self.tasks])
+
+        self.loop.call_soon_threadsafe(stop)
+        self.thread.join(15)
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +106,7 @@ def server(history):
         sessions = Sessions(Users({"operator": hash_password(PASSWORD, iterations=1000)}))
         app = create_app(hub, sessions=sessions, history=folder)
         return app, publish_history(hub, history_files(folder), 0.0, 3.0, speed=0.5,
-                                    loop=True)
+                                    loop=True), hub
 
     with Server(factory) as s:
         yield s

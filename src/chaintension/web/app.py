@@ -230,6 +230,8 @@ def create_app(hub: Hub, *, sessions: Sessions | None = None, alarms: AlarmBoard
                                      interval=speed / playback_rate_hz)
             await ws.send_text(json.dumps({**hub.layout.to_json(), "playback": True}))
             for s in samples:
+                if hub.closing:
+                    break
                 await ws.send_text(json.dumps({**face_frame(hub.layout, s), "playback": True,
                                                "alarms": []}))
                 await asyncio.sleep(1.0 / playback_rate_hz)

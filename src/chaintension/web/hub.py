@@ -93,6 +93,7 @@ class Hub:
         self.alarms = alarms or (lambda: [])
         self.clock = clock
         self.clients: dict[int, Client] = {}
+        self.closing = False
         self.frames = 0
         self.latest: tuple | None = None
         self._next = -math.inf
@@ -102,10 +103,20 @@ class Hub:
     def connect(self) -> Client:
         """A new client, sent the latest frame at once when there is one."""
         c = Client(id=next(self._ids), queue=asyncio.Queue(maxsize=self.queue_size))
+        if self.closing:
+            c.closed.set()
+            return c
         self.clients[c.id] = c
         if self.latest is not None:
             c.offer(self.latest, self.clock(), self.stall_s)
         return c
+
+    def close(self) -> None:
+        """End every client's feed (before the server shuts down: no handler is left
+        waiting on a queue)."""
+        self.closing = True
+        for c in list(self.clients.values()):
+            c.closed.set()
 
     def disconnect(self, client: Client) -> None:
         self.clients.pop(client.id, None)

@@ -100,6 +100,9 @@ class WebOutput:
         """Nothing: the page pulls the latest snapshot at its own rate (:meth:`_pump`)."""
 
     async def stop(self) -> None:
+        if self.hub is not None:
+            self.hub.close()  # every page's feed ends before the server shuts down
+            await asyncio.sleep(0.05)
         for t in self._tasks:
             t.cancel()
         for t in self._tasks:
