@@ -18,13 +18,13 @@ from collections.abc import Sequence
 from .._version import __version__
 from ..errors import ChaintensionError, DataWarning
 from ..memory import avoid_hugepage_stalls
-from . import conveyor, estimation, figures, live, placement, simulation, studies, sweeps
+from . import conveyor, estimation, figures, live, page, placement, simulation, studies, sweeps
 from ._common import Parser
 
 __all__ = ["GROUPS", "build_parser", "main"]
 
 #: The command groups, in the order of ``chaintension --help``.
-GROUPS = (conveyor, simulation, figures, estimation, studies, placement, sweeps, live)
+GROUPS = (conveyor, simulation, figures, estimation, studies, placement, sweeps, live, page)
 
 
 def build_parser() -> argparse.ArgumentParser:

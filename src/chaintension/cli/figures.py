@@ -26,6 +26,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         if bad:
             raise ChaintensionError(f"--points: contact point {bad[0]} is not in {args.file} "
                                     f"(0..{max(valid)})")
+    if args.face_at is not None:
+        save_figure("face", args.out, ds, time=args.face_at)
+        return 0
     if args.loop_at is not None:
         save_figure("loop", args.out, ds, time=args.loop_at)
         return 0
@@ -57,6 +60,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline", default=None,
                    help="a baseline estimate (estimate --observer interpolate) whose RMS "
                         "along the loop is drawn beside the estimate's")
+    p.add_argument("--face-at", type=float, default=None, metavar="T",
+                   help="instead: the tension along the face at time T (s), both strands, "
+                        "band, alarm levels, maximum and sensors (the live page's face view)")
     p.add_argument("--loop-at", type=float, default=None, metavar="T",
                    help="instead: the loop at time T (s) coloured by tension")
     p.set_defaults(handler=_cmd_plot)

@@ -60,6 +60,13 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     outputs = [_output(url) for url in args.publish]
     source = open_source(args.source, n_contacts=cfg.n_elements, speed=args.speed,
                          block=cfg.monitor.block, cfg=cfg)
+    if args.http:
+        from ..web.output import WebOutput
+        from ..web.server import parse_bind
+
+        host, port = parse_bind(args.http)
+        outputs.append(WebOutput(host, port))
+        _say(f"page on http://{host}:{port}/")
     monitor = Monitor(cfg, source, history=args.history, users=users, outputs=outputs,
                       duration=args.duration, say=_say)
     report = asyncio.run(_run(monitor, args.status_every))
@@ -139,6 +146,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="stop after S seconds of stream")
     p.add_argument("--status-every", type=float, default=10.0, metavar="S",
                    help="a status line on stderr every S s of wall time (0: none)")
+    p.add_argument("--http", default=None, metavar="HOST:PORT",
+                   help="serve the live page (face view, trends, alarms, history) there, "
+                        "e.g. 127.0.0.1:8000 (localhost unless told otherwise)")
     p.add_argument("--hash-password", action="store_true",
                    help="read a password and print its hash for the [monitor] users_file")
     p.set_defaults(handler=_cmd_monitor)

@@ -124,6 +124,11 @@ class AlarmBook:
             Wrong credentials or an unknown alarm.
         """
         self.users.require(user, password)
+        return self.acknowledge_as(name, user)
+
+    def acknowledge_as(self, name: str, user: str) -> AlarmState:
+        """:meth:`acknowledge` for a front end that has authenticated ``user`` itself (the
+        page's login sessions); the log names the user."""
         names = [n for n, s in self.states.items() if s.state in ("UNACK", "RTNUN")] \
             if name == "all" else [name]
         with self._lock:
@@ -137,6 +142,10 @@ class AlarmBook:
     def shelve(self, name: str, user: str, password: str, *, duration: float = math.inf):
         """Shelve alarm ``name`` for ``duration`` s of stream (``inf``: until unshelved)."""
         self.users.require(user, password)
+        return self.shelve_as(name, user, duration=duration)
+
+    def shelve_as(self, name: str, user: str, *, duration: float = math.inf) -> AlarmState:
+        """:meth:`shelve` for a front end that has authenticated ``user`` itself."""
         self._known(name)
         if not duration > 0:
             raise AlarmError(f"shelve {name}: duration = {duration!r}: expected s > 0")
