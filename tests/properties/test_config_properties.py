@@ -22,12 +22,14 @@ from hypothesis import strategies as st
 from chaintension.cli import main
 from chaintension.config import (
     SCHEMA,
+    _Allowed,
     _Bool,
     _Int,
     _OneOf,
     _Points,
     _Profile,
     _Real,
+    _Text,
     config_from_toml,
     preset_text,
 )
@@ -72,6 +74,10 @@ def _value(constraint: Any, preset: Any = None) -> st.SearchStrategy:
     if isinstance(constraint, _Points):
         return st.one_of(st.integers(-3, 400), st.lists(st.integers(-3, 400), max_size=4),
                          wrong_types)
+    if isinstance(constraint, _Allowed):
+        return st.one_of(magnitudes, st.lists(st.integers(-3, 400), max_size=4), wrong_types)
+    if isinstance(constraint, _Text):
+        return st.one_of(st.text(max_size=8), wrong_types)
     raise TypeError(constraint)
 
 
