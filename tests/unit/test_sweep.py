@@ -241,15 +241,19 @@ def test_default_is_a_local_cluster_on_localhost(tmp_path):
 
     from chaintension.study.sweep import _client
 
+    def listening():
+        procs = [psutil.Process(), *psutil.Process().children(recursive=True)]
+        return {(c.laddr.ip, c.laddr.port) for p in procs
+                for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN}
+
+    before = listening()  # other tests' servers (a browser driver, say) are not the cluster's
     client, local = _client(None, 1)
     try:
-        procs = [psutil.Process(), *psutil.Process().children(recursive=True)]
-        listening = {c.laddr.ip for p in procs for c in p.net_connections(kind="inet")
-                     if c.status == psutil.CONN_LISTEN}
+        opened = listening() - before
     finally:
         client.close()
         local.close()
-    assert listening == {"127.0.0.1"}
+    assert opened and {ip for ip, _ in opened} == {"127.0.0.1"}
     spec = sweep_from_toml(_text('[grid]\n"conveyor.pretension" = [45e3]\n'
                                  '"truth.plant" = ["linear"]\n'))
     run = run_sweep(spec, tmp_path / "local.nc", n_workers=1, progress=False)
