@@ -24,12 +24,16 @@ The Exudyn model (``exudyn>=1.13``, the ``crosscheck`` extra), item by item:
   of nearly equal length ``LS`` for ``ObjectContactCurveCircles``, **one contact object per
   joint and sprocket** (a segment holds one circle at a time, and one object per joint
   keeps the Jacobian sparse);
-- the decks are two ground segments with the same object, one per joint;
+- the decks are two ground segments with the same object, one per joint, for circles of
+  radius ``RD`` (larger than ``RC``: see there);
 - gravity is a constant force on each joint.
 
-Exudyn's contact law (measured, see ``_calibrate``): the normal force on a segment is
-``l_seg (k' pen + d' pen')`` with ``l_seg`` the segment's length, i.e. ``k'`` and ``d'`` are
-per unit length, and it acts where the circle's centre projects onto the segment.
+Exudyn's contact law (measured: ``--calibrate``, :func:`calibrate`): the normal force on a
+segment is ``l_seg (k' pen + d' pen')`` with ``l_seg`` the segment's whole length, i.e.
+``k'`` and ``d'`` are per unit length, and it acts where the circle's centre projects onto
+the segment (over the common vertex of two segments both act: twice the force). The
+contact is two-sided: a circle whose centre is within its radius of a segment is pushed
+away from it on either side, so each curve must lie on the solid side of the circles.
 So ``k' = k_c / LS`` and ``d' = c_c / LS`` reproduce the prototype's ``k_c``, ``c_c`` to the
 spread of the segment lengths (printed). Friction (``dynamicFriction``) is Coulomb,
 regularised linearly up to ``frictionProportionalZone`` (the prototype: ``tanh``).
@@ -64,9 +68,15 @@ from chaintension.simulation.integrate import integrate, rk4_stable_step
 from chaintension.simulation.plants import _prototype_kernel as kern
 from chaintension.simulation.plants import make_plant
 
-#: Radius of the contact circles (m) and the target segment length of the profiles (m).
+#: Radius of the contact circles on the sprockets (m) and the target segment length of the
+#: pocket profiles (m).
 RC = 0.005
 LS = 0.006
+#: Radius of the contact circles on the decks (m): larger than the depth to which the
+#: polygon pulls a joint below the deck level near a sprocket (``R_j - r_f``, 8.5 mm on
+#: ``paper``), since Exudyn's contact is two-sided (a circle's centre that crosses the
+#: segment is pushed away on the far side).
+RD = 0.02
 
 
 # ---------------------------------------------------------------------------- configuration
@@ -256,10 +266,10 @@ def run_exudyn(cfg, ct: dict, times: np.ndarray, *, step: float = 1e-4,
                 frictionProportionalZone=float(par[kern._VES]),
                 visualization=ii.VObjectContactCurveCircles(show=False)))
     # decks: both carry the chain from below at y = +-r_f (joint centres), so the surfaces
-    # for circles of radius RC lie RC lower; between the ramps' midpoints (the prototype
+    # for circles of radius RD lie RD lower; between the ramps' midpoints (the prototype
     # ramps its support in over a quarter pitch at each end)
-    xa, xb = par[kern._XA] - par[kern._RAMPW] / 2, par[kern._XB] + par[kern._RAMPW] / 2
-    yu, yl = par[kern._YU] - RC, par[kern._YL] - RC
+    xa, xb = par[kern._XA] + par[kern._RAMPW] / 2, par[kern._XB] - par[kern._RAMPW] / 2
+    yu, yl = par[kern._YU] - RD, par[kern._YL] - RD
     deck = np.array([[xb, yu, xa, yu], [xa, yl, xb, yl]])
     l_deck = xb - xa
     kt, ctd = par[kern._KT] / l_deck, par[kern._CT] / l_deck
@@ -268,7 +278,7 @@ def run_exudyn(cfg, ct: dict, times: np.ndarray, *, step: float = 1e-4,
         nd = mbs.AddNode(ii.NodeGenericData(initialCoordinates=[-1, 0, 0] * 2,
                                             numberOfDataCoordinates=6))
         mbs.AddObject(ii.ObjectContactCurveCircles(
-            markerNumbers=[m_ground, joint_markers[i]], nodeNumber=nd, circlesRadii=[RC],
+            markerNumbers=[m_ground, joint_markers[i]], nodeNumber=nd, circlesRadii=[RD],
             segmentsData=deck_mc, contactStiffness=float(kt), contactDamping=float(ctd),
             dynamicFriction=float(plant.model.config.friction.chain_trough),
             frictionProportionalZone=float(par[kern._VE]),
@@ -465,6 +475,56 @@ def plot_case(path: Path, times, a: dict, b: dict, label: str) -> None:
     plt.close(fig)
 
 
+# ---------------------------------------------------------------------------- calibration
+def calibrate(out=sys.stdout) -> list[dict]:
+    """Exudyn's ``ObjectContactCurveCircles`` law, measured: a 1 kg body (circle of radius
+    0.01 m) resting under 10 N on a curve of straight segments with ``contactStiffness``
+    ``k' = 1e6``; the static penetration gives the effective stiffness. Cases: one segment
+    of 0.5, 1 and 2 m; two 1 m segments with the circle's centre over their common vertex
+    and 5 mm beside it."""
+    import exudyn as exu
+    from exudyn import itemInterface as ii
+
+    def settle(segs, x0):
+        SC = exu.SystemContainer()
+        mbs = SC.AddSystem()
+        g = mbs.AddObject(ii.ObjectGround())
+        mg = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=g))
+        nd = mbs.AddNode(ii.NodeRigidBody2D(referenceCoordinates=[x0, 0.01, 0.0]))
+        b = mbs.AddObject(ii.ObjectRigidBody2D(nodeNumber=nd, mass=1.0, inertia=1e-4))
+        mk = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=b))
+        mbs.AddLoad(ii.Force(markerNumber=mk, loadVector=[0.0, -10.0, 0.0]))
+        ns = len(segs)
+        dn = mbs.AddNode(ii.NodeGenericData(initialCoordinates=[-1, 0, 0] * ns,
+                                            numberOfDataCoordinates=3 * ns))
+        mbs.AddObject(ii.ObjectContactCurveCircles(
+            markerNumbers=[mg, mk], nodeNumber=dn, circlesRadii=[0.01],
+            segmentsData=exu.MatrixContainer(np.array(segs, dtype=float)),
+            contactStiffness=1e6, contactDamping=1e3))
+        mbs.Assemble()
+        st = exu.SimulationSettings()
+        st.timeIntegration.numberOfSteps, st.timeIntegration.endTime = 2000, 1.0
+        st.timeIntegration.verboseMode = 0
+        st.solutionSettings.writeSolutionToFile = False
+        st.displayComputationTime = False
+        mbs.SolveDynamic(st)
+        pen = 0.01 - mbs.GetNodeOutput(nd, exu.OutputVariableType.Position)[1]
+        return 10.0 / pen
+
+    rows = []
+    for label, segs, x0 in (("one 0.5 m segment", [[0.25, 0, -0.25, 0]], 0.0),
+                            ("one 1 m segment", [[0.5, 0, -0.5, 0]], 0.0),
+                            ("one 2 m segment", [[1, 0, -1, 0]], 0.0),
+                            ("two 1 m segments, over the vertex", [[1, 0, 0, 0], [0, 0, -1, 0]],
+                             0.0),
+                            ("two 1 m segments, 5 mm beside it", [[1, 0, 0, 0], [0, 0, -1, 0]],
+                             0.005)):
+        k_eff = settle(segs, x0)
+        rows.append({"case": label, "k_eff": k_eff})
+        print(f"{label}: effective stiffness {k_eff:.4g} N/m (k' = 1e6 N/m^2)", file=out)
+    return rows
+
+
 # ---------------------------------------------------------------------------- speed
 def speed(n_links: int, pockets: int, *, duration: float, exudyn_duration: float,
           exudyn_step: float, ls: float) -> dict:
@@ -522,7 +582,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="instead of the table: wall time per simulated s at this many links")
     ap.add_argument("--speed-duration", type=float, default=1.0)
     ap.add_argument("--speed-exudyn-duration", type=float, default=0.02)
+    ap.add_argument("--calibrate", action="store_true",
+                    help="instead of the table: measure Exudyn's contact law")
     args = ap.parse_args(argv)
+    if args.calibrate:
+        calibrate()
+        return 0
     if args.speed_links:
         r = speed(args.speed_links, 7, duration=args.speed_duration,
                   exudyn_duration=args.speed_exudyn_duration, exudyn_step=args.exudyn_step,
