@@ -227,3 +227,26 @@ def test_cli_refuses_bad_readings_in_one_line_and_estimates_a_corrupt_cell(recor
         t = ds["tension"].values
     cfg = load_preset("paper")
     assert np.isfinite(t).all() and np.abs(t).max() < cfg.chain.breaking_force
+
+
+# ------------------------------------------------------------------ synthesis in blocks
+@pytest.mark.parametrize("rate", [1000.0, 700.0])
+def test_synthesis_in_blocks_equals_the_whole_and_is_reproducible(full, cfg, rate):
+    from chaintension.io.sensors import layout_from_config, synthesize, synthesize_blocks
+    from chaintension.simulation.run import simulate
+
+    truth = simulate(full, duration=0.05, plant="linear", solver="exact").to_xarray()
+    layout = layout_from_config(cfg, rate=rate)
+    whole = synthesize(truth, layout, rng=np.random.default_rng(3), torque_noise=0.01,
+                       drop=0.2)
+    parts = list(synthesize_blocks(truth, layout, rng=np.random.default_rng(3),
+                                   torque_noise=0.01, drop=0.2, block=7))
+    assert len(parts) == -(-whole.time.size // 7)
+    for f in ("time", "tension", "speed", "torque"):
+        np.testing.assert_array_equal(np.concatenate([getattr(p, f) for p in parts]),
+                                      getattr(whole, f))
+    assert np.isnan(whole.tension).any() and not np.isnan(whole.torque).any()
+    again = synthesize(truth, layout)  # the default generator: the same draw every time
+    np.testing.assert_array_equal(again.tension, synthesize(truth, layout).tension)
+    with pytest.raises(DataError, match=r"drop = 1: expected a fraction in \[0, 1\)"):
+        synthesize(truth, layout, drop=1.0)

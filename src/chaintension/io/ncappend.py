@@ -43,10 +43,13 @@ COMPRESSIONS = {
     "none": {},
 }
 DEFAULT_COMPRESSION = "zlib"
-#: Aimed-at bytes of one chunk of a time series (uncompressed).
-CHUNK_BYTES = 1 << 20
+#: Aimed-at bytes of one chunk of a time series (uncompressed). A compressed chunk is read
+#: whole: on 4 s of face-300, 256 KB chunks of 256 points read one link over the run in
+#: 51 ms and the face at one time in 24 ms (p50), against 228 ms and 102 ms with 1 MB
+#: chunks of 512 points, for the same size; 64 KB chunks are 3 % larger.
+CHUNK_BYTES = 1 << 18
 #: Contact points (or elements) per chunk across the face.
-CHUNK_POINTS = 512
+CHUNK_POINTS = 256
 
 
 def nc_encoding(ds: xr.Dataset, *, dtypes: dict | None = None, unlimited: bool = False,
