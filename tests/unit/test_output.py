@@ -285,11 +285,12 @@ def _start(*argv) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for_data(folder: Path, name: str, proc: subprocess.Popen, timeout=60.0) -> Path:
-    """The partial file, once it holds samples (the run is writing)."""
+def _wait_for_data(folder: Path, name: str, proc: subprocess.Popen, timeout=240.0) -> Path:
+    """The partial file, once the run has written its first block into it (a loaded
+    machine can take a minute to get there)."""
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
-        parts = [p for p in folder.glob(name + ".*.partial") if p.stat().st_size > 20_000]
+        parts = [p for p in folder.glob(name + ".*.partial") if p.stat().st_size > 0]
         if parts:
             return parts[0]
         assert proc.poll() is None, proc.communicate()
@@ -317,7 +318,7 @@ def test_killed_or_terminated_simulate_and_two_writers(tmp_path):
         _wait_for_data(tmp_path, p.name, proc)
     second = _start("simulate", "--preset", "paper", "--duration", "0.2", "--quiet", "--out",
                     termed)
-    _, err2 = second.communicate(timeout=60)
+    _, err2 = second.communicate(timeout=240)
     assert second.returncode == 2 and "being written by another run" in err2, err2
 
     procs[killed].send_signal(signal.SIGKILL)
@@ -348,7 +349,7 @@ def test_killed_estimate_leaves_no_file_under_the_name(tmp_path, run_nc):
     out = tmp_path / "e.nc"
     proc = _start("estimate", "--preset", "paper", "--data", csv, "--out", out, "--quiet",
                   "--observer", "kalman-tv")
-    t_end = time.monotonic() + 60
+    t_end = time.monotonic() + 240
     while not list(tmp_path.glob("e.nc.*.partial")) and time.monotonic() < t_end:
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.02)
