@@ -3,8 +3,8 @@
 Run on demand: ``python benchmarks/fault_monitor_margins.py``. Paper preset, 8
 equal-interval sensors, 1 % noise, 5 s. For the lumped and the prototype truth and
 observers at I0 = 1, 4, 8 (lumped and modal reductions), prints each channel's largest
-ratio of its windowed normalised residual power (0.25 s) after 1.5 s to its own mean over
-0.5-1.5 s, the statistic :class:`chaintension.observe.estimator.FaultSettings` thresholds at 8;
+ratio of its windowed normalised residual power (0.25 s) after 1.5 s to its own level over
+0.5-1.5 s (the 25th percentile of the windowed power), the statistic :class:`chaintension.observe.estimator.FaultSettings` thresholds at 8;
 then the same for a bias of 1, 2 and 5 kN added to sensor 2 from 2 s (lumped truth).
 """
 
@@ -18,6 +18,7 @@ from chaintension.io.sensors import equal_interval_layout, synthesize
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import design_observer
 from chaintension.observe.estimator import FaultSettings, estimate
+from chaintension.observe.faults import _baseline_level
 from chaintension.observe.filter import innovation_variance
 from chaintension.simulation.run import simulate
 
@@ -31,7 +32,7 @@ def _ratios(design, data) -> np.ndarray:
     alpha = s.dt / f.window_s
     ewma = lfilter([alpha], [1.0, alpha - 1.0], e2, axis=0)
     elapsed = res.time - res.time[0]
-    base = e2[f.baseline_mask(elapsed)].mean(axis=0)
+    base = _baseline_level(ewma[f.baseline_mask(elapsed)])  # the monitor's own level
     return (ewma[f.testing(elapsed)] / base).max(axis=0)
 
 

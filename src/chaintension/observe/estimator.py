@@ -24,7 +24,7 @@ from ..io.sensors import SensorData
 from ..model.drives import DRIVES
 from .availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
 from .design import ObserverDesign
-from .faults import FaultMonitor, FaultSettings, noisy_channels, would_flag
+from .faults import FaultMonitor, FaultSettings, channel_limits, noisy_channels, would_flag
 from .filter import FilterState, initial_state, innovation_variance, predict, update
 
 __all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate",
@@ -119,7 +119,8 @@ class Estimator:
         self._t_prev: float | None = None
         self._u_prev = np.zeros(2)
         p = sysm.n_outputs
-        self.monitor = FaultMonitor(self.faults, noisy_channels(sysm), sysm.dt)
+        self.monitor = FaultMonitor(self.faults, noisy_channels(sysm), sysm.dt,
+                                    **_monitor_inputs(sysm, self.faults))
         self._std = _TensionStd(sysm.tension_rows)
         self._rows = _tension_rows(sysm)
         self._steady_std = None if design.time_varying else self._std(design.gain.P_post)
@@ -186,9 +187,11 @@ class Estimator:
         self._u_prev = u
 
         available = ~np.isnan(y)
-        mask = available & ~self.flagged
         y_s = np.where(available, y, 0.0) / sysm.y_sigma
         pred = sysm.H @ self._state.x + sysm.y_offset + sysm.Du @ u
+        # outliers (monitor.screen) are left out of this update, like missing samples
+        outlier = self.monitor.screen(t, y, y_s - pred, available)
+        mask = available & ~self.flagged & ~outlier
         self._missing_since = np.where(available, np.nan,
                                        np.where(np.isnan(self._missing_since), t,
                                                 self._missing_since))
@@ -200,7 +203,7 @@ class Estimator:
         else:
             upd = update(sysm, self.design.gain, self._state, y_s, mask, u=u, cache=self._cache)
         self._upd = upd
-        self.monitor.observe(t, y, y_s - pred, available, upd.innovation_var)
+        self.monitor.observe(t, y, y_s - pred, available & ~outlier, upd.innovation_var)
 
         x = upd.x
         tension = (self._t_offset + self._rows @ x + sysm.tension_u @ u) if tensions else None
@@ -408,8 +411,10 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
 
     if faults.enabled:
         var = innovation_variance(s.H, g.P_prior)
-        if would_flag(faults, data.time, nu**2 / var, data.measurements,
-                      noisy_channels(s), s.dt):
+        with np.errstate(over="ignore", invalid="ignore"):  # a 1e300 reading: an outlier
+            e2 = nu**2 / var
+        if would_flag(faults, data.time, e2, data.measurements,
+                      noisy_channels(s), s.dt, nu=nu, var=var, **_monitor_inputs(s, faults)):
             return None
 
     rows = s.tension_rows
@@ -428,6 +433,13 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
                               fault_time=np.full(s.n_outputs, -1.0), run_s=run_s)
 
     return finish
+
+
+def _monitor_inputs(s, faults: FaultSettings) -> dict:
+    """What the fault monitor knows of the conveyor: each channel's physical range, its
+    noise, and the pretension and nominal speed for the at-rest test."""
+    return {"limits": channel_limits(s, faults), "sigma": s.y_sigma,
+            "rest": (float(s.model.table.pretension), float(s.model.drive.speed))}
 
 
 def _tension_rows(s):

@@ -1,17 +1,39 @@
-"""The sensor fault monitor: stuck, saturated and drifting channels.
+"""The sensor fault monitor: outliers rejected, faulty channels flagged and dropped.
 
-Sensor faults are flagged from the residuals and the raw readings (:class:`FaultSettings`),
-and a flagged channel is no longer used:
+Each sample of each channel is first screened (:meth:`FaultMonitor.screen`, before the
+filter's update); a sample that fails is an **outlier**: it is not used, and the channel is
+not dropped for it. A channel is **flagged** (and no longer used) by any of:
 
-- **stuck or saturated:** the readings repeat exactly for ``flat_samples`` samples although
-  the channel's noise is not zero;
+- **outliers that repeat:** ``outlier_count`` outliers within ``outlier_window_s``. A
+  sample is an outlier when it is outside the channel's physical range
+  (:func:`channel_limits`, from the configured conveyor: a tension below
+  ``-range_low`` times the pretension or above ``range_high`` times the larger of the
+  pretension and the steady peak, capped at the breaking force; a sprocket speed beyond
+  ``speed_high`` times the nominal speed), or when it jumps from the channel's last
+  accepted reading by more than ``jump_gate`` times the increment's noise
+  (``sqrt(2)`` times the configured 1-sigma) while its innovation is beyond ``z_gate``
+  predicted standard deviations. A chain's tension cannot jump by 20 noise levels in one
+  sample and the model not see it coming, a sensor's spike or dropout can. A sign flip, a
+  x10 gain, a sprocket speed read x2, spikes and a 1e300 cell are caught so; one odd sample
+  (a 5 N or 0 reading, one 1e300) is rejected alone;
+- **stuck:** the readings repeat exactly for ``flat_samples`` samples although the channel's
+  noise is not zero;
+- **saturated:** the channel's largest (or smallest) reading so far recurs exactly
+  ``flat_samples`` times, not necessarily in a row (a rail value among noisy readings);
+- **wrong at rest:** while the record starts at standstill (both sprocket speeds below
+  ``rest_speed`` times the nominal speed) every tension sensor reads the same tension up to
+  the noise and the start-up wave; one that differs from the median of all by more than
+  ``rest_tolerance`` times the pretension (and 6 noise levels) over those samples is
+  flagged when the conveyor starts. This is what catches a bias present from the first
+  sample, which the residual test below, comparing a channel with itself, cannot see;
 - **residual change:** the channel's normalised squared residual, averaged over
-  ``window_s`` (an exponential moving average), exceeds ``threshold`` times the channel's
-  own mean over the baseline period ``[warmup_s, warmup_s + baseline_s)`` from the first
-  sample. One channel is flagged at a time, the one furthest above its baseline; the other
-  channels' averages restart from their baselines, and no channel is flagged by this test
-  for ``window_s`` after (a faulty channel pulls its neighbours' estimates, and with them
-  their residuals, until it is dropped).
+  ``window_s`` (an exponential moving average; outliers excluded), exceeds ``threshold``
+  times the channel's own level over a baseline period of ``baseline_s`` (the first starts
+  ``warmup_s`` after the first sample; the level is the 25th percentile of the average
+  over the period, so a fault that starts within the period's last three quarters is
+  still seen). One channel is flagged at a time, the one furthest
+  above its baseline; then every other channel collects a new baseline (the filter without
+  the flagged channel has other residuals) before this test runs again.
 
 The residual test compares each channel with itself, not with the filter's predicted
 innovation variance: a truth plant that differs from the observer's model (the
@@ -21,19 +43,25 @@ healthy sensors; the filter's conservative process noise, on the other hand, mak
 predicted variance too large for an absolute test to see a bias of a few per cent. Measured
 on the paper preset (8 sensors, 1 % noise): healthy channels stay below 1.6 times their
 baseline against both the lumped and the prototype truth (I0 = 1 to 8); a 2 kN bias
-(4 % of the tension) reaches 15 to 24 times. A channel already faulty during its baseline
-period is caught only by the stuck and saturated test.
+(4 % of the tension) reaches 15 to 24 times; healthy increments stay below 7 times their
+noise (tension) and 12 times (speed, prototype truth), against the jump gate of 20.
+
+Known limits: a bias present from the first sample of a record that starts in running
+(not at standstill) is not caught; a sensor noisier than configured may see its larger
+jumps rejected as outliers (the innovation gate keeps those the model predicts); a reading
+quantised more coarsely than its noise may look saturated.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import DataError
 
-__all__ = ["FaultSettings", "FaultMonitor", "would_flag", "noisy_channels"]
+__all__ = ["FaultSettings", "FaultMonitor", "channel_limits", "would_flag", "noisy_channels"]
 
 
 @dataclass(frozen=True)
@@ -45,10 +73,24 @@ class FaultSettings:
     flat_samples: int = 25
     warmup_s: float = 0.5
     baseline_s: float = 1.0
+    jump_gate: float = 20.0
+    z_gate: float = 3.0
+    outlier_count: int = 5
+    outlier_window_s: float = 1.0
+    range_low: float = 0.25
+    range_high: float = 4.0
+    speed_high: float = 1.5
+    rest_speed: float = 0.01
+    rest_tolerance: float = 0.1
     enabled: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("window_s", "threshold", "warmup_s", "baseline_s"):
+        if not (isinstance(self.outlier_count, (int, np.integer)) and self.outlier_count >= 1):
+            raise DataError(f"FaultSettings.outlier_count = {self.outlier_count!r}: expected "
+                            "an integer >= 1")
+        for name in ("window_s", "threshold", "warmup_s", "baseline_s", "jump_gate", "z_gate",
+                     "outlier_window_s", "range_low", "range_high", "speed_high",
+                     "rest_speed", "rest_tolerance"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise DataError(f"FaultSettings.{name} = {value!r}: expected a number > 0")
@@ -67,6 +109,18 @@ class FaultSettings:
 
 #: Floor of a channel's baseline normalised residual power (a noiseless channel).
 _BASELINE_FLOOR = 1e-6
+#: The baseline level is this percentile of the windowed residual power over the baseline
+#: period, not its mean: a fault that starts in the last three quarters of the period (a
+#: step at 1 s) leaves it at the healthy level, where a mean would take half the fault in.
+_BASELINE_PERCENTILE = 25.0
+
+
+def _baseline_level(ewma: np.ndarray) -> np.ndarray:
+    """Baseline level per channel from the windowed power over the period, (T, p) -> (p,)."""
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a channel missing all the period
+        level = np.nanpercentile(ewma, _BASELINE_PERCENTILE, axis=0)
+    return np.maximum(np.where(np.isnan(level), np.inf, level), _BASELINE_FLOOR)
 
 
 def noisy_channels(system) -> np.ndarray:
@@ -75,6 +129,38 @@ def noisy_channels(system) -> np.ndarray:
     p = system.n_outputs
     return np.concatenate([np.full(p - 2, system.layout.tension_noise),
                            np.full(2, system.layout.speed_noise)]) > 0
+
+
+def channel_limits(system, settings: FaultSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Physical range of each channel's reading, from the configured conveyor.
+
+    Parameters
+    ----------
+    system : ObserverSystem
+    settings : FaultSettings
+
+    Returns
+    -------
+    lo, hi : ndarray, (p,)
+        Tension rows in N: ``-range_low P`` to ``min(range_high max(P, T_ss), breaking
+        force)`` (``P`` the pretension, ``T_ss`` the steady peak tension); speed rows in
+        rad/s: ``-speed_high`` to ``speed_high`` times the nominal sprocket speed. Each side
+        is widened by 6 noise levels.
+    """
+    model = system.model
+    p = system.n_outputs
+    pre = float(model.table.pretension)
+    peak = max(pre, float(model.steady_state().tension.max()))
+    cfg = model.config
+    high = settings.range_high * peak
+    if cfg is not None:
+        high = min(high, float(cfg.chain.breaking_force))
+    omega = float(model.drive.speed)
+    lo = np.concatenate([np.full(p - 2, -settings.range_low * pre),
+                         np.full(2, -settings.speed_high * omega)])
+    hi = np.concatenate([np.full(p - 2, high), np.full(2, settings.speed_high * omega)])
+    margin = 6 * np.asarray(system.y_sigma, dtype=float)
+    return lo - margin, hi + margin
 
 
 class FaultMonitor:
@@ -87,69 +173,196 @@ class FaultMonitor:
         Channels with measurement noise (:func:`noisy_channels`).
     dt : float
         Sample interval, s.
+    limits : tuple of ndarray, optional
+        ``(lo, hi)`` physical range per channel (:func:`channel_limits`); none if omitted.
+    sigma : ndarray, (p,), optional
+        1-sigma noise per channel (N, rad/s), for the jump gate; no jump gate if omitted.
+    rest : tuple, optional
+        ``(pretension N, nominal sprocket speed rad/s)`` for the at-rest test; none if omitted.
 
     Attributes
     ----------
     flagged : ndarray of bool, (p,)
     fault_time : ndarray, (p,), s (-1 where no flag)
+    outliers : ndarray of int, (p,)
+        Samples rejected as outliers so far, per channel.
     """
 
-    def __init__(self, settings: FaultSettings, noisy: np.ndarray, dt: float) -> None:
+    def __init__(self, settings: FaultSettings, noisy: np.ndarray, dt: float, *,
+                 limits: tuple[np.ndarray, np.ndarray] | None = None,
+                 sigma: np.ndarray | None = None, rest: tuple[float, float] | None = None
+                 ) -> None:
         self.settings = settings
         p = noisy.size
         self._noisy = noisy
         self._alpha = min(1.0, dt / settings.window_s)
         self._t0: float | None = None
         self._ewma = np.zeros(p)
-        self._base_sum = np.zeros(p)
+        self._base_values: list[np.ndarray] = []
+        self._base = np.full(p, np.inf)
         self._base_count = np.zeros(p, dtype=int)
+        self._base_from = settings.warmup_s  # s since the first sample
         self._holdoff = -np.inf
         self._run = np.zeros(p, dtype=int)
         self._last = np.full(p, np.nan)
+        self._lo, self._hi = limits if limits is not None else (np.full(p, -np.inf),
+                                                                 np.full(p, np.inf))
+        # a noiseless channel (its sigma a floor, not a noise) has no jump gate
+        self._jump = (np.where(noisy, settings.jump_gate * np.sqrt(2)
+                               * np.asarray(sigma, dtype=float), np.inf)
+                      if sigma is not None else np.full(p, np.inf))
+        self._var: np.ndarray | None = None
+        self._accepted = np.full(p, np.nan)
+        self._outlier_times: list[list[float]] = [[] for _ in range(p)]
+        self._max = np.full(p, -np.inf)
+        self._min = np.full(p, np.inf)
+        self._at_max = np.zeros(p, dtype=int)
+        self._at_min = np.zeros(p, dtype=int)
+        self._rest = rest
+        self._rest_open = rest is not None
+        self._rest_sum = np.zeros(p)
+        self._rest_count = 0
         self.flagged = np.zeros(p, dtype=bool)
         self.fault_time = np.full(p, -1.0)
+        self.outliers = np.zeros(p, dtype=int)
 
-    def observe(self, t: float, y: np.ndarray, nu: np.ndarray, available: np.ndarray,
-                var: np.ndarray) -> None:
-        """Take one sample: raw readings ``y`` (p,), innovations ``nu`` and their predicted
-        variances ``var`` (noise units), and which channels were ``available``; flag what
-        the rules say."""
+    # ------------------------------------------------------------------ before the update
+    def screen(self, t: float, y: np.ndarray, nu: np.ndarray, available: np.ndarray
+               ) -> np.ndarray:
+        """Which available readings of this sample are outliers, (p,) bool, judged before
+        the filter's update: ``y`` the raw readings, ``nu`` the innovations (noise units)
+        against the prediction. Outliers are counted; repeated ones flag the channel."""
         f = self.settings
         if self._t0 is None:
             self._t0 = t
+        out = np.zeros(y.size, dtype=bool)
+        if not f.enabled:
+            return out
+        with np.errstate(invalid="ignore", over="ignore"):
+            out = available & ((y < self._lo) | (y > self._hi))
+            if self._var is not None:
+                jump = np.abs(y - self._accepted) > self._jump
+                big = np.abs(nu) > f.z_gate * np.sqrt(self._var)
+                out |= available & jump & big
+        out &= ~self.flagged
+        self._accepted = np.where(available & ~out, y, self._accepted)
+        if out.any():
+            self.outliers += out
+            new = np.zeros_like(out)
+            for j in np.flatnonzero(out):
+                times = self._outlier_times[j]
+                times.append(t)
+                while times and times[0] <= t - f.outlier_window_s:
+                    times.pop(0)
+                new[j] = len(times) >= f.outlier_count
+            self._flag(new, t)
+        return out
+
+    # ------------------------------------------------------------------ after the update
+    def observe(self, t: float, y: np.ndarray, nu: np.ndarray, available: np.ndarray,
+                var: np.ndarray) -> None:
+        """Take one sample after the update: raw readings ``y`` (p,), innovations ``nu`` and
+        their predicted variances ``var`` (noise units), and which channels were
+        ``available`` (outliers excluded); flag what the rules say."""
+        f = self.settings
+        if self._t0 is None:
+            self._t0 = t
+        self._var = np.asarray(var, dtype=float)
         if not f.enabled:
             return
         alpha = self._alpha
-        e2 = np.where(available, nu**2 / var, 0.0)
+        with np.errstate(over="ignore"):
+            e2 = np.where(available, nu**2 / var, 0.0)
         self._ewma = np.where(available, (1 - alpha) * self._ewma + alpha * e2, self._ewma)
         same = available & (y == self._last)
         # a missing sample is no evidence that the reading changed: it keeps the run
         self._run = np.where(same, self._run + 1, np.where(available, 0, self._run))
         self._last = np.where(available, y, self._last)
-        stuck = self._noisy & (self._run >= f.flat_samples) & ~self.flagged
-        elapsed = np.array(t - self._t0)
-        if f.baseline_mask(elapsed):
-            self._base_sum += e2
+        new = self._noisy & (self._run >= f.flat_samples) & ~self.flagged
+        new |= self._saturated(y, available)
+        elapsed = t - self._t0
+        new |= self._at_rest(y, available)
+        if self._base_from <= elapsed < self._base_from + f.baseline_s:
+            self._base_values.append(np.where(available, self._ewma, np.nan))
             self._base_count += available
-        new = stuck
-        if f.testing(elapsed) and t >= self._holdoff:
-            base = np.maximum(self._base_sum / np.maximum(self._base_count, 1), _BASELINE_FLOOR)
-            ratio = np.where(available & ~self.flagged & (self._base_count > 0),
+        elif self._base_values:  # the baseline period is over: its level, once
+            self._base = _baseline_level(np.array(self._base_values))
+            self._base_values = []
+        if elapsed >= self._base_from + f.baseline_s and t >= self._holdoff:
+            base = self._base
+            ratio = np.where(available & ~self.flagged & ~new & (self._base_count > 0),
                              self._ewma / base, 0.0)
-            j = int(np.argmax(ratio))
-            if ratio[j] > f.threshold:
+            if ratio.max() > f.threshold:
+                # the faulty channel pulls its neighbours' residuals up too, by less: of the
+                # channels well above their own baselines, the one whose residual rose most
+                # (a drift that began in the baseline period inflates its own baseline, so
+                # the ratio alone can point at a neighbour)
+                rise = np.where(ratio > f.threshold / 2, self._ewma - base, -np.inf)
+                j = int(np.argmax(rise))
                 new = new.copy()
                 new[j] = True
                 self._holdoff = t + f.window_s
-                self._ewma = np.where(new, self._ewma, base)
-        if new.any():
-            self.flagged |= new
-            self.fault_time[new] = t
+        self._flag(new, t)
+
+    def _saturated(self, y: np.ndarray, available: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            up = available & (y > self._max)
+            down = available & (y < self._min)
+            self._at_max = np.where(up, 1, self._at_max + (available & (y == self._max)))
+            self._at_min = np.where(down, 1, self._at_min + (available & (y == self._min)))
+        self._max = np.where(up, y, self._max)
+        self._min = np.where(down, y, self._min)
+        n = self.settings.flat_samples
+        return self._noisy & ~self.flagged & ((self._at_max >= n) | (self._at_min >= n))
+
+    def _at_rest(self, y: np.ndarray, available: np.ndarray) -> np.ndarray:
+        new = np.zeros(y.size, dtype=bool)
+        if not self._rest_open:
+            return new
+        pre, omega = self._rest
+        speeds = y[-2:]
+        still = bool(available[-2:].any() and np.all(
+            np.abs(speeds[available[-2:]]) < self.settings.rest_speed * omega))
+        tension = available[:-2]
+        if still and tension.all():
+            self._rest_sum[:-2] += y[:-2]
+            self._rest_count += 1
+            return new
+        if still:  # a missing tension at rest: not counted, the test waits
+            return new
+        self._rest_open = False  # the conveyor has started: judge the standstill once
+        if self._rest_count >= 5 and y.size - 2 >= 3:
+            mean = self._rest_sum[:-2] / self._rest_count
+            dev = np.abs(mean - np.median(mean))
+            tol = max(self.settings.rest_tolerance * pre, 0.0)
+            sig = 6 * self._jump[:-2] / (self.settings.jump_gate * np.sqrt(2))
+            bad = dev > np.maximum(tol, np.where(np.isfinite(sig), sig, 0.0))
+            if bad.sum() == 1:  # one sensor off the others: that one (several: no verdict)
+                new[:-2] = bad
+        return new & ~self.flagged
+
+    def _flag(self, new: np.ndarray, t: float) -> None:
+        if not new.any():
+            return
+        self.flagged |= new
+        self.fault_time[new] = t
+        # the filter without the flagged channel has other residuals: collect new baselines
+        elapsed = t - (self._t0 if self._t0 is not None else t)
+        # not before the warm-up: the start-up transient is no baseline
+        self._base_from = max(elapsed, self.settings.warmup_s)
+        self._base_values = []
+        self._base = np.full(self._base.size, np.inf)
+        self._base_count[:] = 0
 
 
 def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: np.ndarray,
-               noisy: np.ndarray, dt: float) -> bool:
-    """Whether :class:`FaultMonitor` would flag any channel over a complete record.
+               noisy: np.ndarray, dt: float, *, nu: np.ndarray | None = None,
+               var: np.ndarray | None = None,
+               limits: tuple[np.ndarray, np.ndarray] | None = None,
+               sigma: np.ndarray | None = None,
+               rest: tuple[float, float] | None = None) -> bool:
+    """Whether :class:`FaultMonitor` would flag a channel or reject a sample over a
+    complete record (then the estimate must be run sample by sample).
 
     Parameters
     ----------
@@ -160,22 +373,58 @@ def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: n
         The readings.
     noisy : ndarray of bool, (p,)
     dt : float, s
+    nu, var : ndarray, (T, p) and (p,), optional
+        Innovations (noise units) and their predicted variance, for the jump gate.
+    limits, sigma, rest
+        As :class:`FaultMonitor`.
 
-    Vectorised (the first flag needs no sample-by-sample state: before it nothing is
-    dropped, reset or held off), so the same answer as feeding the record to the monitor.
+    Vectorised (before the first flag or outlier nothing is dropped, reset, held off or
+    rejected, so each rule can be evaluated over the whole record at once): the same answer
+    as feeding the record to the monitor.
     """
     from scipy.signal import lfilter
 
+    if not settings.enabled:
+        return False
+    n_t, p = raw.shape
+    with np.errstate(invalid="ignore", over="ignore"):
+        if limits is not None and ((raw < limits[0]) | (raw > limits[1])).any():
+            return True
+        if sigma is not None and nu is not None and var is not None and n_t > 1:
+            gate = np.where(noisy, settings.jump_gate * np.sqrt(2) * sigma, np.inf)
+            jump = np.abs(np.diff(raw, axis=0)) > gate
+            big = np.abs(nu[1:]) > settings.z_gate * np.sqrt(var)
+            if (jump & big).any():
+                return True
     alpha = min(1.0, dt / settings.window_s)
     ewma = lfilter([alpha], [1.0, alpha - 1.0], e2, axis=0)
     elapsed = time - time[0]
     in_base = settings.baseline_mask(elapsed)
-    base = np.maximum(e2[in_base].mean(axis=0) if in_base.any() else np.inf, _BASELINE_FLOOR)
+    base = _baseline_level(ewma[in_base]) if in_base.any() else np.full(p, np.inf)
     late = settings.testing(elapsed)
-    n_t = time.size
-    same = np.vstack([np.zeros((1, raw.shape[1]), bool), raw[1:] == raw[:-1]])
+    same = np.vstack([np.zeros((1, p), bool), raw[1:] == raw[:-1]])
     # run length of equal consecutive readings
     idx = np.where(~same, np.arange(n_t)[:, None], 0)
     run = np.arange(n_t)[:, None] - np.maximum.accumulate(idx, axis=0)
-    return bool(((ewma > settings.threshold * base) & late[:, None]).any()
-                or ((run >= settings.flat_samples) & noisy).any())
+    if ((ewma > settings.threshold * base) & late[:, None]).any():
+        return True
+    if ((run >= settings.flat_samples) & noisy).any():
+        return True
+    for extreme in (np.maximum, np.minimum):  # saturation: the running extreme recurs
+        ext = extreme.accumulate(raw, axis=0)
+        hits = (raw == ext) & noisy
+        new = np.vstack([np.ones((1, p), bool), ext[1:] != ext[:-1]])
+        start = np.maximum.accumulate(np.where(new, np.arange(n_t)[:, None], 0), axis=0)
+        csum = np.cumsum(hits, axis=0)
+        before = np.take_along_axis(np.vstack([np.zeros((1, p), int), csum]), start, axis=0)
+        if ((csum - before) >= settings.flat_samples).any():
+            return True
+    if rest is not None:
+        probe = FaultMonitor(settings, noisy, dt, sigma=sigma, rest=rest)
+        speeds = raw[:, -2:]
+        moving = np.flatnonzero(~np.all(np.abs(speeds) < settings.rest_speed * rest[1], axis=1))
+        if moving.size and moving[0] > 0:
+            for k in range(moving[0] + 1):  # the standstill, then the first moving sample
+                if probe._at_rest(raw[k], np.ones(p, bool)).any():
+                    return True
+    return False

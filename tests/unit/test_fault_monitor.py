@@ -1,0 +1,113 @@
+"""The fault monitor's table (issue 16), one parametrised case per fault.
+
+Paper preset, 8 equal-interval sensors with 1 % noise, the observer lumped to I0 = 4, the
+full nonlinear lumped plant as truth for 3 s of start-up. Each fault of
+:data:`chaintension.study.fault_table.FAULTS` goes on sensor 2 (contact 36, the return
+strand) from 1 s (the bias from the first sample): it must be flagged on that channel and
+no other, soon enough; a single odd sample must be rejected as an outlier and the sensor
+kept. The healthy record flags nothing and rejects nothing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from chaintension.io.sensors import equal_interval_layout, synthesize
+from chaintension.model.chain import build_model
+from chaintension.observe import design_observer
+from chaintension.observe.estimator import estimate
+from chaintension.observe.faults import FaultMonitor, FaultSettings, channel_limits
+from chaintension.simulation.run import simulate
+from chaintension.study.fault_table import FAULTS, fault_row
+
+#: Largest delay from the fault's start to its flag, s (0.05 s where not listed). The
+#: residual test runs from the end of the baseline period (1.5 s): a step or a drift that
+#: starts in it (at 1 s) is flagged then; spikes need 5 within 1 s.
+MAX_DELAY = {"drift to 20 kN": 2.0, "step 10 kN": 0.55, "saturation": 0.1,
+             "spikes 20 kN, 1 %": 1.0, "bias 10 kN from t = 0": 0.1}
+
+
+@pytest.fixture(scope="module")
+def setup(cfg):
+    full = build_model(cfg)
+    truth = simulate(full, duration=3.0, plant="lumped").to_xarray()
+    red = full.lumped(4)
+    layout = equal_interval_layout(red, 8, cfg.sensors)
+    design = design_observer(red, layout)
+    data = synthesize(truth, layout, rng=np.random.default_rng(0))
+    return design, data
+
+
+def test_healthy_record_flags_and_rejects_nothing(setup) -> None:
+    from chaintension.observe.estimator import Estimator
+
+    design, data = setup
+    est = Estimator(design)
+    for k in range(data.time.size):
+        est.step(data.time[k], data.measurements[k], data.torque[k], tensions=False)
+    assert not est.flagged.any() and not est.monitor.outliers.any()
+    res = estimate(design, data)  # and the vectorised path agrees
+    assert not res.sensor_fault.any()
+
+
+@pytest.mark.parametrize("name", list(FAULTS))
+def test_fault_table(setup, name: str) -> None:
+    design, data = setup
+    row = fault_row(design, data, name)
+    assert row.detected, row
+    assert row.false_flags == (), row
+    if FAULTS[name].outlier:
+        assert row.flagged == () and row.outliers == 1
+    else:
+        assert 0 <= row.delay_s <= MAX_DELAY.get(name, 0.05), row
+
+
+@pytest.mark.parametrize("name", ["gain x10", "one sample 1e300", "bias 10 kN from t = 0"])
+def test_batch_estimate_agrees_with_the_table(setup, name: str) -> None:
+    # estimate() takes the vectorised path only where the monitor would do nothing
+    from chaintension.study.fault_table import inject
+
+    design, data = setup
+    bad, _ = inject(data, name, 2, 1.0)
+    res = estimate(design, bad)
+    row = fault_row(design, data, name)
+    assert tuple(np.flatnonzero(res.sensor_fault)) == row.flagged
+    assert np.isfinite(res.tension).all()
+    assert float(np.abs(res.tension).max()) < 2 * design.system.model.config.chain.breaking_force
+
+
+def test_channel_limits_follow_the_configuration(setup) -> None:
+    design, _ = setup
+    s = design.system
+    lo, hi = channel_limits(s, FaultSettings())
+    pre = s.model.table.pretension
+    assert lo[0] == pytest.approx(-0.25 * pre - 6 * s.y_sigma[0])
+    assert hi[0] == pytest.approx(4 * s.model.steady_state().tension.max() + 6 * s.y_sigma[0])
+    assert hi[-1] == pytest.approx(1.5 * s.model.drive.speed + 6 * s.y_sigma[-1])
+
+
+def test_outliers_need_repeating_to_flag() -> None:
+    noisy = np.ones(4, bool)
+    lims = (np.full(4, -1.0), np.full(4, 1.0))
+    mon = FaultMonitor(FaultSettings(outlier_count=3, outlier_window_s=1.0), noisy, 1e-3,
+                       limits=lims)
+    y = np.zeros(4)
+    for k, t in enumerate([0.0, 0.5, 1.6, 1.7, 1.8]):
+        y[0] = 5.0  # out of range every time
+        out = mon.screen(t, y, np.zeros(4), np.ones(4, bool))
+        assert out[0] and not out[1:].any()
+        assert mon.flagged[0] == (k == 4)  # three within 1 s only from the fifth
+    assert mon.outliers[0] == 5 and math.isclose(mon.fault_time[0], 1.8)
+
+
+@pytest.mark.parametrize(("field", "value"), [("jump_gate", 0.0), ("z_gate", -1.0),
+                                              ("outlier_count", 0), ("outlier_count", 1.5),
+                                              ("rest_tolerance", float("nan"))])
+def test_new_fault_settings_are_validated(field: str, value) -> None:
+    from chaintension.errors import DataError
+
+    with pytest.raises(DataError, match=f"FaultSettings.{field}"):
+        FaultSettings(**{field: value})
