@@ -67,7 +67,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
         full = build_model(cfg)
     n_out = cfg.n_elements
-    size = 16 * data.time.size * n_out  # tension and its 1-sigma, float64
+    size = estimate_stream.in_memory_bytes(design, data.time.size, n_out)
     how = ""
     if size > estimate_stream.STREAM_ABOVE_BYTES:
         how = f" (block by block: {size / 1e9:.1f} GB would not be kept in memory)"

@@ -32,11 +32,32 @@ from .design import ObserverDesign
 from .estimator import EstimateResult, Estimator, FaultSettings, _check_data, run_rows
 
 __all__ = ["estimate_blocks", "estimate_to_file", "EstimateSummary", "block_rows",
-           "STREAM_ABOVE_BYTES"]
+           "STREAM_ABOVE_BYTES", "in_memory_bytes"]
 
 #: Estimates larger than this in memory (tension and 1-sigma) are made block by block by
 #: the command line.
 STREAM_ABOVE_BYTES = 1_000_000_000
+
+
+def in_memory_bytes(design: ObserverDesign, samples: int, n_out: int) -> int:
+    """Peak memory (bytes) of estimating ``samples`` samples in memory and writing them as
+    netCDF (:func:`~chaintension.observe.estimator.estimate`, ``to_xarray``, the full
+    resolution at ``n_out`` contact points, ``to_netcdf``), what the command line compares
+    with :data:`STREAM_ABOVE_BYTES` to go block by block instead.
+
+    Per sample, in float64: three state vectors (priors, posteriors and the filter's input
+    term, ``3 N``), the tension and its 1-sigma at the observer's points (``2 n_obs``) and
+    at every contact point (``2 n_out``, the dataset written), and about six numbers per
+    measurement (residuals, used flags, innovations). Measured with ``tracemalloc`` on the
+    paper preset (``tests/unit/test_memory_switch.py``): 12.06 kB per sample at I0 = 1
+    (this counts 12.21 kB), 3.9 kB at I0 = 4 (counted 5.3 kB), 8.6 kB with 10 % of the
+    samples missing (the time-varying filter, I0 = 1; counted 12.21 kB); the count it replaces,
+    16 bytes per contact point, said 2.3 kB.
+    """
+    s = design.system
+    n_obs = s.tension_rows.shape[0]
+    per_sample = 8 * (3 * s.n_states + 2 * n_obs + 2 * n_out + 6 * s.n_outputs)
+    return int(per_sample) * int(samples)
 
 
 def block_rows(n_points: int, *, budget: int = 8_000_000) -> int:
