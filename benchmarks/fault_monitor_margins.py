@@ -5,7 +5,8 @@ equal-interval sensors, 1 % noise, 5 s. For the lumped and the prototype truth a
 observers at I0 = 1, 4, 8 (lumped and modal reductions), prints each channel's largest
 ratio of its windowed normalised residual power (0.25 s) after 1.5 s to its own level over
 0.5-1.5 s (the 25th percentile of the windowed power), the statistic
-:class:`chaintension.observe.estimator.FaultSettings` thresholds at 8; then the same for a bias of 1, 2 and 5 kN added to sensor 2 from 2 s (lumped truth).
+:class:`chaintension.observe.estimator.FaultSettings` thresholds at 8; then the same for a
+bias of 1, 2 and 5 kN added to sensor 2 from 2 s (lumped truth).
 """
 
 from __future__ import annotations
