@@ -74,6 +74,7 @@ def external_cluster(workers: int):
         for k in range(workers):
             procs.append(subprocess.Popen([exe, "worker", address, "--host", "127.0.0.1",
                                            "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                           "--dashboard-address", "127.0.0.1:0",
                                            "--name", f"bench{k}"], **quiet))
         with Client(address, timeout="60s") as client:
             client.wait_for_workers(workers, timeout=120)

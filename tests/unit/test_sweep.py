@@ -191,8 +191,15 @@ def cluster():
     try:
         for k in range(2):
             procs.append(_dask("worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                               "--no-nanny", "--no-dashboard", "--name", f"w{k}"))
+                               "--no-nanny", "--no-dashboard", "--dashboard-address",
+                               "127.0.0.1:0", "--name", f"w{k}"))
         _wait_workers(address, 2)
+        import psutil
+
+        listening = {c.laddr.ip for p in procs
+                     for c in psutil.Process(p.pid).net_connections(kind="inet")
+                     if c.status == psutil.CONN_LISTEN}
+        assert listening == {"127.0.0.1"}  # nothing listens beyond localhost
         yield address, procs
     finally:
         for p in reversed(procs):
