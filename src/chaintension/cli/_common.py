@@ -43,44 +43,27 @@ def say_conveyor_warnings(cfg: ConveyorConfig, model) -> None:
         print(f"warning: {line}", file=sys.stderr)
 
 
-def positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
-    return v
+def _number(kind: type, what: str, ok, bound: str):
+    """An argparse type: ``kind(text)`` that must satisfy ``ok`` (``bound`` says how)."""
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not ok(v):
+            shown = v if kind is int else f"{v:g}"
+            raise argparse.ArgumentTypeError(f"expected {bound}, got {shown}")
+        return v
+
+    return parse
 
 
-def nonnegative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
-
-
-def positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {v:g}")
-    return v
-
-
-def non_negative_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (v >= 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {v:g}")
-    return v
+positive_int = _number(int, "an integer", lambda v: v >= 1, "an integer >= 1")
+nonnegative_int = _number(int, "an integer", lambda v: v >= 0, "an integer >= 0")
+positive_float = _number(float, "a number", lambda v: v > 0, "a number > 0")
+non_negative_float = _number(float, "a number", lambda v: 0 <= v < float("inf"),
+                             "a finite number >= 0")
 
 
 def int_list(text: str) -> list[int]:

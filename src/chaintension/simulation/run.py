@@ -158,17 +158,8 @@ def read_result(path: str | Path) -> xr.Dataset:
     DataError
         If the file is missing or not a chaintension result.
     """
-    p = Path(path)
-    if not p.exists():
-        raise DataError(f"result file not found: {str(p)!r}")
-    try:
-        with xr.open_dataset(p, engine="netcdf4") as ds:
-            ds = ds.load()
-    except (OSError, ValueError) as exc:
-        raise DataError(f"cannot read {str(p)!r} as netCDF: {exc}") from None
-    if "tension" not in ds or "contact_point" not in ds.dims:
-        raise DataError(f"{str(p)!r} is not a chaintension result: no tension(time, contact_point)")
-    return ds
+    with open_result(path) as ds:
+        return ds.load()
 
 
 def open_result(path: str | Path) -> xr.Dataset:
