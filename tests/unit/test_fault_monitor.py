@@ -111,3 +111,57 @@ def test_new_fault_settings_are_validated(field: str, value) -> None:
 
     with pytest.raises(DataError, match=f"FaultSettings.{field}"):
         FaultSettings(**{field: value})
+
+
+def _isolated_outliers(data):
+    """Three single odd samples on two channels, far enough apart not to flag either."""
+    from chaintension.study.fault_table import inject
+
+    bad, _ = inject(data, "one sample 5 N", 2, 1.0)
+    bad, _ = inject(bad, "one sample 1e300", 5, 1.7)
+    bad, _ = inject(bad, "one sample 0", 2, 2.5)
+    return bad
+
+
+@pytest.mark.parametrize("name", ["one sample 5 N", "one sample 0", "one sample 1e300",
+                                  "three on two channels"])
+def test_vectorised_path_rejects_outliers_as_the_stream_does(setup, monkeypatch, name):
+    """A record with isolated outliers stays on the vectorised path (it used to fall back
+    to the sample-by-sample one) and gives the stream's numbers: the rejected samples
+    updated without the channel, their band wider, nothing flagged."""
+    from chaintension.observe import estimator as est_mod
+    from chaintension.study.fault_table import inject
+
+    design, data = setup
+    bad = _isolated_outliers(data) if name.startswith("three") else inject(data, name, 2,
+                                                                           1.0)[0]
+    stream = est_mod._streaming_batch(design, bad, FaultSettings(), False)
+
+    def no_stream(*_a, **_k):
+        raise AssertionError("the vectorised path fell back to the stream")
+
+    monkeypatch.setattr(est_mod, "_streaming_batch", no_stream)
+    fast = estimate(design, bad)
+    n_out = 3 if name.startswith("three") else 1
+    assert (~fast.measured).sum() == n_out
+    np.testing.assert_array_equal(fast.measured, stream.measured)
+    assert not stream.sensor_fault.any()
+    for attr in ("tension", "tension_std", "speed", "pretension", "resistance"):
+        np.testing.assert_allclose(getattr(fast, attr), getattr(stream, attr), rtol=1e-9,
+                                   atol=1e-6, err_msg=attr)
+    k = int(np.flatnonzero(~fast.measured.all(axis=1))[0])
+    assert (fast.tension_std[k] >= fast.tension_std[k - 1] - 1e-9).all()
+    assert (fast.tension_std[k] > fast.tension_std[k - 1] + 1e-6).any()
+
+
+def test_repeated_outliers_still_flag_the_channel(setup) -> None:
+    """Five odd samples within a second on one channel flag it (the stream's rule, reached
+    from the vectorised path by falling back)."""
+    from chaintension.study.fault_table import inject
+
+    design, data = setup
+    bad = data
+    for i in range(5):
+        bad, _ = inject(bad, "one sample 5 N", 2, 1.0 + 0.1 * i)
+    res = estimate(design, bad)
+    assert tuple(np.flatnonzero(res.sensor_fault)) == (2,)

@@ -24,7 +24,14 @@ from ..io.sensors import SensorData
 from ..model.drives import DRIVES
 from .availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
 from .design import ObserverDesign
-from .faults import FaultMonitor, FaultSettings, channel_limits, noisy_channels, would_flag
+from .faults import (
+    FaultMonitor,
+    FaultSettings,
+    channel_limits,
+    noisy_channels,
+    record_screen,
+    would_flag,
+)
 from .filter import FilterState, initial_state, innovation_variance, predict, update
 
 __all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate",
@@ -388,47 +395,95 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
     The prior obeys the LTI recursion ``x_{k+1} = Phi (I - K H) x_k + c_k`` with ``c_k``
     computed for all samples in one product, so the loop is one ``N x N`` matrix-vector
     product per sample; innovations, posteriors and the tension at every contact point then
-    come from matrix products over all samples (``O(T N n)`` in BLAS, chunked). The fault
-    monitor runs on the innovations afterwards with the same rules as :class:`Estimator`;
-    if it would flag a channel, ``None`` is returned and the streaming path (which drops
-    the channel from then on) takes over. Same numbers as :class:`Estimator` otherwise.
+    come from matrix products over all samples (``O(T N n)`` in BLAS, chunked).
+
+    The fault monitor's outlier screen runs inside the loop, only at the few samples where
+    the readings alone say a rejection is possible (out of range, or a jump beyond the gate:
+    :func:`~chaintension.observe.faults.record_screen`); a rejected sample is updated
+    without the channel, as :class:`Estimator` does. The monitor's other rules then run on
+    the innovations afterwards; if they would flag a channel, ``None`` is returned and the
+    streaming path (which drops the channel from then on) takes over. Same numbers as
+    :class:`Estimator` otherwise (tested), outliers included.
     """
     s, g = design.system, design.gain
-    n_t = data.time.size
-    y = data.measurements / s.y_sigma
+    n_t, p = data.time.size, s.n_outputs
+    raw = data.measurements
+    y = raw / s.y_sigma
     u = data.torque
     resid_in = y - s.y_offset - u @ s.Du.T  # innovation = resid_in - H x_prior
     phik = s.Phi @ g.K
     a_f = s.Phi - phik @ s.H
     c = resid_in @ phik.T + u @ s.Gamma.T
+    var = innovation_variance(s.H, g.P_prior)
+    inputs = _monitor_inputs(s, faults)
+    out_of_range, gate = record_screen(faults, raw, noisy_channels(s),
+                                       limits=inputs["limits"], sigma=inputs["sigma"])
+    check = out_of_range.any(axis=1)
+    with np.errstate(invalid="ignore"):
+        check[1:] |= (np.abs(np.diff(raw, axis=0)) > gate).any(axis=1)
+    z_gate = faults.z_gate
+    outliers = np.zeros((n_t, p), bool)
+    rejected: dict[int, np.ndarray] = {}  # sample -> its posterior without the outliers
+    cache: dict = {}
     prior = np.empty((n_t, s.n_states))
     x = s.x0.copy()
+    pending = np.zeros(p, bool)  # the channel's last reading was rejected
+    accepted = np.full(p, np.nan)  # its last accepted reading (where pending)
     for k in range(n_t):
         prior[k] = x
-        x = a_f @ x + c[k]
+        if not (check[k] or pending.any()):
+            x = a_f @ x + c[k]
+            continue
+        # FaultMonitor.screen: the previous update's innovation variance (1 where the
+        # channel was left out) gates the innovation
+        nu_k = resid_in[k] - s.H @ x
+        out = out_of_range[k].copy()
+        if k > 0:
+            last = np.where(pending, accepted, raw[k - 1])
+            var_prev = np.where(outliers[k - 1], 1.0, var)
+            with np.errstate(invalid="ignore"):
+                out |= (np.abs(raw[k] - last) > gate) & (np.abs(nu_k) > z_gate
+                                                         * np.sqrt(var_prev))
+        accepted = np.where(out & ~pending, raw[k - 1] if k > 0 else np.nan, accepted)
+        pending = out
+        if not out.any():
+            x = a_f @ x + c[k]
+            continue
+        outliers[k] = out
+        upd = update(s, g, FilterState(x=x, P=None), y[k], ~out, u=u[k], cache=cache)
+        rejected[k] = upd.x
+        x = s.Phi @ upd.x + s.Gamma @ u[k]
     nu = resid_in - prior @ s.H.T
     post = prior + nu @ g.K.T
+    for k, xk in rejected.items():
+        post[k] = xk
 
     if faults.enabled:
-        var = innovation_variance(s.H, g.P_prior)
         with np.errstate(over="ignore", invalid="ignore"):  # a 1e300 reading: an outlier
             e2 = nu**2 / var
-        if would_flag(faults, data.time, e2, data.measurements,
-                      noisy_channels(s), s.dt, nu=nu, var=var, **_monitor_inputs(s, faults)):
+        if would_flag(faults, data.time, e2, raw, noisy_channels(s), s.dt,
+                      outliers=outliers, sigma=inputs["sigma"], rest=inputs["rest"]):
             return None
 
     rows = s.tension_rows
     n_obs = rows.shape[0]
     tension = _bulk_tension(s, post, u)
-    std = np.broadcast_to(_TensionStd(rows)(g.P_post), (n_t, n_obs))
+    steady_std = _TensionStd(rows)
+    std = np.broadcast_to(steady_std(g.P_post), (n_t, n_obs))
+    if rejected and g.method == "kalman":  # one measurement fewer: a wider band there
+        std = np.array(std)
+        regimes = SteadyRegimes(s, g, steady_std)
+        for k in rejected:
+            std[k] = regimes.std(regimes.full, ~outliers[k])
     residual = nu * s.y_sigma
     speed = (post @ s.H[-2:].T + u @ s.Du[-2:].T) * s.y_sigma[-2:]
+    measured = ~outliers
 
     def finish(run_s: float) -> EstimateResult:
         return EstimateResult(design=design, time=data.time.copy(), tension=tension,
-                              tension_std=std, residual=residual,
-                              measured=np.ones((n_t, s.n_outputs), bool), speed=speed,
-                              pretension=s.pretension(post), resistance=s.resistance(post),
+                              tension_std=std, residual=residual, measured=measured,
+                              speed=speed, pretension=s.pretension(post),
+                              resistance=s.resistance(post),
                               sensor_fault=np.zeros(s.n_outputs, bool),
                               fault_time=np.full(s.n_outputs, -1.0), run_s=run_s)
 

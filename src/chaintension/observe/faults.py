@@ -61,7 +61,8 @@ import numpy as np
 
 from ..errors import DataError
 
-__all__ = ["FaultSettings", "FaultMonitor", "channel_limits", "would_flag", "noisy_channels"]
+__all__ = ["FaultSettings", "FaultMonitor", "channel_limits", "would_flag", "record_screen",
+           "noisy_channels"]
 
 
 @dataclass(frozen=True)
@@ -355,14 +356,73 @@ class FaultMonitor:
         self._base_count[:] = 0
 
 
+def record_screen(settings: FaultSettings, raw: np.ndarray, noisy: np.ndarray, *,
+                  limits: tuple[np.ndarray, np.ndarray] | None = None,
+                  sigma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """What :meth:`FaultMonitor.screen` can decide about a complete record from the
+    readings alone, vectorised.
+
+    Parameters
+    ----------
+    raw : ndarray, (T, p)
+        The readings (complete: no NaN).
+    noisy : ndarray of bool, (p,)
+    limits, sigma
+        As :class:`FaultMonitor`.
+
+    Returns
+    -------
+    out_of_range : ndarray of bool, (T, p)
+        Readings outside the channel's physical range: outliers whatever the filter says.
+    gate : ndarray, (p,)
+        The jump gate per channel (N or rad/s; ``inf`` where there is none). A reading is
+        an outlier also when it differs from the channel's last accepted reading by more
+        than ``gate`` while its innovation is beyond ``z_gate`` predicted standard
+        deviations; only the filter knows the innovation, so the caller decides those, at
+        the samples where ``|raw[k] - raw[k - 1]| > gate`` (and after an outlier, where the
+        last accepted reading is older than the previous sample).
+    """
+    n_t, p = raw.shape
+    with np.errstate(invalid="ignore", over="ignore"):
+        if limits is None or not settings.enabled:
+            out = np.zeros((n_t, p), bool)
+        else:
+            out = (raw < limits[0]) | (raw > limits[1])
+    gate = (np.where(noisy, settings.jump_gate * np.sqrt(2) * np.asarray(sigma, dtype=float),
+                     np.inf)
+            if sigma is not None and settings.enabled else np.full(p, np.inf))
+    return out, gate
+
+
+def _held_ewma(e2: np.ndarray, skip: np.ndarray, alpha: float) -> np.ndarray:
+    """The monitor's exponential moving average of ``e2`` (T, p), held (not updated) where
+    ``skip``; those rows are NaN in the result (they are no sample of the channel)."""
+    from scipy.signal import lfilter
+
+    b, a = [alpha], [1.0, alpha - 1.0]
+    ewma = lfilter(b, a, np.where(skip, 0.0, e2), axis=0)
+    for j in np.flatnonzero(skip.any(axis=0)):  # the few channels with outliers: by segment
+        col = np.empty(e2.shape[0])
+        prev = 0.0
+        start = 0
+        for k in [*np.flatnonzero(skip[:, j]), e2.shape[0]]:
+            if k > start:
+                seg, _ = lfilter(b, a, e2[start:k, j], zi=[(1 - alpha) * prev])
+                col[start:k] = seg
+                prev = seg[-1]
+            if k < e2.shape[0]:
+                col[k] = np.nan
+            start = k + 1
+        ewma[:, j] = col
+    return np.where(skip, np.nan, ewma)
+
+
 def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: np.ndarray,
-               noisy: np.ndarray, dt: float, *, nu: np.ndarray | None = None,
-               var: np.ndarray | None = None,
-               limits: tuple[np.ndarray, np.ndarray] | None = None,
+               noisy: np.ndarray, dt: float, *, outliers: np.ndarray | None = None,
                sigma: np.ndarray | None = None,
                rest: tuple[float, float] | None = None) -> bool:
-    """Whether :class:`FaultMonitor` would flag a channel or reject a sample over a
-    complete record (then the estimate must be run sample by sample).
+    """Whether :class:`FaultMonitor` would flag a channel over a complete record (then the
+    estimate must be run sample by sample).
 
     Parameters
     ----------
@@ -373,41 +433,65 @@ def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: n
         The readings.
     noisy : ndarray of bool, (p,)
     dt : float, s
-    nu, var : ndarray, (T, p) and (p,), optional
-        Innovations (noise units) and their predicted variance, for the jump gate.
-    limits, sigma, rest
-        As :class:`FaultMonitor`.
+    outliers : ndarray of bool, (T, p), optional
+        The samples :meth:`FaultMonitor.screen` rejected (see :func:`record_screen`); they
+        are left out of every rule, as the monitor leaves them out, and ``outlier_count``
+        of them within ``outlier_window_s`` on one channel flag it. None: no outlier.
+    sigma, rest
+        As :class:`FaultMonitor` (for the at-rest test).
 
-    Vectorised (before the first flag or outlier nothing is dropped, reset, held off or
-    rejected, so each rule can be evaluated over the whole record at once): the same answer
-    as feeding the record to the monitor.
+    Vectorised (before the first flag nothing is dropped, reset or held off, so each rule
+    can be evaluated over the whole record at once): the same answer as feeding the record
+    to the monitor.
     """
-    from scipy.signal import lfilter
-
     if not settings.enabled:
         return False
     n_t, p = raw.shape
-    with np.errstate(invalid="ignore", over="ignore"):
-        if limits is not None and ((raw < limits[0]) | (raw > limits[1])).any():
+    skip = np.zeros((n_t, p), bool) if outliers is None else np.asarray(outliers, bool)
+    c = settings.outlier_count
+    for j in np.flatnonzero(skip.sum(axis=0) >= c):  # repeated outliers flag the channel
+        times = time[skip[:, j]]
+        if (times[c - 1:] - times[:times.size - c + 1] < settings.outlier_window_s).any():
             return True
-        if sigma is not None and nu is not None and var is not None and n_t > 1:
-            gate = np.where(noisy, settings.jump_gate * np.sqrt(2) * sigma, np.inf)
-            jump = np.abs(np.diff(raw, axis=0)) > gate
-            big = np.abs(nu[1:]) > settings.z_gate * np.sqrt(var)
-            if (jump & big).any():
-                return True
     alpha = min(1.0, dt / settings.window_s)
-    ewma = lfilter([alpha], [1.0, alpha - 1.0], e2, axis=0)
+    ewma = _held_ewma(e2, skip, alpha)
     elapsed = time - time[0]
     in_base = settings.baseline_mask(elapsed)
     base = _baseline_level(ewma[in_base]) if in_base.any() else np.full(p, np.inf)
     late = settings.testing(elapsed)
+    with np.errstate(invalid="ignore"):
+        if ((ewma > settings.threshold * base) & late[:, None]).any():
+            return True
+    # stuck and saturated: a rejected sample neither extends nor breaks a run, so each
+    # channel's rule is evaluated on its accepted readings only
+    if not skip.any():
+        columns = [raw]
+    else:
+        columns = [raw[~skip[:, j], j][:, None] for j in range(p)]
+    for j0, col in enumerate(columns):
+        nz = noisy if len(columns) == 1 else noisy[j0:j0 + 1]
+        if _stuck_or_saturated(settings, col, nz):
+            return True
+    if rest is not None:
+        probe = FaultMonitor(settings, noisy, dt, sigma=sigma, rest=rest)
+        speeds = raw[:, -2:]
+        moving = np.flatnonzero(~np.all(np.abs(speeds) < settings.rest_speed * rest[1], axis=1))
+        if moving.size and moving[0] > 0:
+            for k in range(moving[0] + 1):  # the standstill, then the first moving sample
+                if probe._at_rest(raw[k], ~skip[k]).any():
+                    return True
+    return False
+
+
+def _stuck_or_saturated(settings: FaultSettings, raw: np.ndarray, noisy: np.ndarray) -> bool:
+    """The stuck and saturated rules over readings ``raw`` (T, p), vectorised."""
+    n_t, p = raw.shape
+    if n_t == 0:
+        return False
     same = np.vstack([np.zeros((1, p), bool), raw[1:] == raw[:-1]])
     # run length of equal consecutive readings
     idx = np.where(~same, np.arange(n_t)[:, None], 0)
     run = np.arange(n_t)[:, None] - np.maximum.accumulate(idx, axis=0)
-    if ((ewma > settings.threshold * base) & late[:, None]).any():
-        return True
     if ((run >= settings.flat_samples) & noisy).any():
         return True
     for extreme in (np.maximum, np.minimum):  # saturation: the running extreme recurs
@@ -419,12 +503,4 @@ def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: n
         before = np.take_along_axis(np.vstack([np.zeros((1, p), int), csum]), start, axis=0)
         if ((csum - before) >= settings.flat_samples).any():
             return True
-    if rest is not None:
-        probe = FaultMonitor(settings, noisy, dt, sigma=sigma, rest=rest)
-        speeds = raw[:, -2:]
-        moving = np.flatnonzero(~np.all(np.abs(speeds) < settings.rest_speed * rest[1], axis=1))
-        if moving.size and moving[0] > 0:
-            for k in range(moving[0] + 1):  # the standstill, then the first moving sample
-                if probe._at_rest(raw[k], np.ones(p, bool)).any():
-                    return True
     return False
