@@ -504,18 +504,40 @@ def _tension_rows(s):
 
 
 def _bulk_tension(s, post: np.ndarray, u: np.ndarray, rows=None) -> np.ndarray:
-    """Tension at every contact point for many posteriors, ``(T, n_obs)`` N, chunked;
-    ``rows`` as :func:`_tension_rows` gives them (made here when not given)."""
+    """Tension at every contact point for many posteriors, ``(T, n_obs)`` N; ``rows`` as
+    :func:`_tension_rows` gives them (made here when not given).
+
+    Dense rows (the modal observer of a whole face: thousands of points, a few hundred
+    states): one BLAS product written straight into the result, with the torque
+    feedthrough and the pretension offset as extra columns of the state, so the only large
+    array touched is the result itself (a temporary per term doubled the time on face-300).
+    """
     rows = _tension_rows(s) if rows is None else rows
     n_t, n_obs = post.shape[0], rows.shape[0]
-    rows_t = rows.T if isinstance(rows, np.ndarray) else None
+    pre = s.model.table.pretension
+    if isinstance(rows, np.ndarray):
+        n = post.shape[1]
+        coef = np.empty((n + 3, n_obs))
+        coef[:n] = rows.T
+        coef[n:n + 2] = np.asarray(s.tension_u).T
+        coef[n + 2] = pre
+        tension = np.empty((n_t, n_obs))
+        chunk = max(1, int(2**22 // max(n + 3, 1)))  # the augmented states: ~32 MB a chunk
+        aug = np.empty((min(chunk, n_t), n + 3))
+        for a in range(0, n_t, chunk):
+            b = min(n_t, a + chunk)
+            m = b - a
+            aug[:m, :n] = post[a:b]
+            aug[:m, n:n + 2] = u[a:b]
+            aug[:m, n + 2] = 1.0
+            np.matmul(aug[:m], coef, out=tension[a:b])
+        return tension
     tension = np.empty((n_t, n_obs))
     chunk = max(1, int(2e7 // max(n_obs, 1)))
     for a in range(0, n_t, chunk):
         b = min(n_t, a + chunk)
-        part = post[a:b] @ rows_t if rows_t is not None else (rows @ post[a:b].T).T
-        tension[a:b] = part + u[a:b] @ s.tension_u.T
-    tension += s.model.table.pretension
+        tension[a:b] = (rows @ post[a:b].T).T + u[a:b] @ s.tension_u.T
+    tension += pre
     return tension
 
 
