@@ -10,6 +10,7 @@ every bound. Out of ``config.py`` so that the schema module holds the schema.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -180,6 +181,48 @@ class _Allowed:
 
     def describe(self) -> str:
         return "a spacing in metres or a list of contact points (empty: every point)"
+
+
+#: The tags of a PLC's node map (:class:`_NodeMap`): ``tension_<contact point>`` and these.
+NODE_TAGS = ("time", "speed_head", "speed_tail", "torque_head", "torque_tail", "end_of_run")
+_TAG = re.compile(r"(tension_(0|[1-9][0-9]*)|" + "|".join(NODE_TAGS) + r")\Z")
+# an OPC UA node id in its string form (OPC 10000-6, 5.3.1.10): an optional namespace
+# (index or URI), then a numeric, string, GUID or opaque identifier
+_NODE_ID = re.compile(r"((ns=(0|[1-9][0-9]{0,4})|nsu=[^;]+);)?"
+                      r"(i=[0-9]{1,10}|s=.+|g=[0-9a-fA-F]{8}(-[0-9a-fA-F]{4}){3}-[0-9a-fA-F]{12}"
+                      r"|b=[A-Za-z0-9+/]+={0,2})\Z", re.DOTALL)
+
+
+@dataclass(frozen=True)
+class _NodeMap:
+    """A PLC's node ids by tag: a table ``{tag = "ns=3;s=Name", ...}``, stored as sorted
+    ``(tag, node id)`` pairs; tags are those of :data:`NODE_TAGS` and ``tension_<point>``,
+    node ids the OPC UA string form, no two tags on one node."""
+
+    def check(self, where: str, value: Any) -> tuple[tuple[str, str], ...]:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} = {value!r}: expected a table of tag = \"node id\" "
+                              f"(e.g. speed_head = \"ns=3;s=AFC.Speed\"), got {_typename(value)}")
+        seen: dict[str, str] = {}
+        for tag, node in value.items():
+            if not _TAG.match(tag):
+                raise ConfigError(f"{where}.{tag} = {node!r}: unknown tag; expected "
+                                  f"tension_<contact point> or one of {', '.join(NODE_TAGS)}")
+            if not isinstance(node, str) or not _NODE_ID.match(node):
+                raise ConfigError(f"{where}.{tag} = {node!r}: expected an OPC UA node id "
+                                  "such as \"ns=3;s=AFC.Speed\" or \"ns=2;i=1001\"")
+            if node in seen:
+                raise ConfigError(f"{where}.{tag} = {node!r}: the node of {seen[node]} too; "
+                                  "expected one node per tag")
+            seen[node] = tag
+        return tuple(sorted(value.items()))
+
+    def dump(self, value: tuple[tuple[str, str], ...]) -> dict[str, str]:
+        """The stored pairs as the TOML table they were read from."""
+        return dict(value)
+
+    def describe(self) -> str:
+        return "a table of tag = \"node id\""
 
 
 _REQUIRED = object()

@@ -32,6 +32,7 @@ from ._constraints import (  # the schema's constraint types
     _check_plausible,
     _Int,
     _Key,
+    _NodeMap,
     _OneOf,
     _Points,
     _Profile,
@@ -155,6 +156,21 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "on_delay": _Key(_Real(ge=0), 0.05),
         "off_delay": _Key(_Real(ge=0), 1.0),
         "deadband": _Key(_Real(ge=0, lt=1), 0.02),
+        # OPC UA security (the output server, the opcua: source, plc) and the PLC's tags
+        "opcua_security": _Key(_OneOf(("none", "Basic256Sha256")), "none"),
+        "opcua_certificate": _Key(_Text(), ""),
+        "opcua_private_key": _Key(_Text(), ""),
+        "opcua_trusted": _Key(_Text(), ""),
+        "opcua_user": _Key(_Text(), ""),
+        "opcua_password_file": _Key(_Text(), ""),
+        "opcua_nodes": _Key(_NodeMap(), ()),
+        # MQTT credentials and TLS (the mqtt:// source and publisher)
+        "mqtt_user": _Key(_Text(), ""),
+        "mqtt_password_file": _Key(_Text(), ""),
+        "mqtt_tls": _Key(_Bool(), False),
+        "mqtt_ca_file": _Key(_Text(), ""),
+        "mqtt_certificate": _Key(_Text(), ""),
+        "mqtt_private_key": _Key(_Text(), ""),
     },
 }
 
@@ -326,6 +342,33 @@ class MonitorSpec:
         An alarm condition must hold this long to raise, and be gone this long to clear.
     deadband : float
         Share of the limit the value must come back past to clear.
+    opcua_security : str
+        ``"none"`` or ``"Basic256Sha256"``: then the OPC UA servers (``--publish
+        opc.tcp://``, ``plc``) offer only a Basic256Sha256 SignAndEncrypt endpoint and the
+        ``opcua:`` source connects with it.
+    opcua_certificate, opcua_private_key : str
+        This application's certificate and private key (PEM or DER files; needed with a
+        security policy).
+    opcua_trusted : str
+        A directory of trusted certificates (PEM or DER): a peer's certificate must be one
+        of them or signed by one (empty: any peer certificate, still encrypted).
+    opcua_user, opcua_password_file : str
+        The user the ``opcua:`` source logs in to the PLC as, and a file whose first line
+        is the password (a file so that the conveyor file and its printouts hold no
+        secret). The servers accept the users of ``users_file`` and then refuse anonymous
+        sessions.
+    opcua_nodes : tuple of (str, str)
+        The PLC's node ids by tag (``time``, ``tension_<point>``, ``speed_head``,
+        ``speed_tail``, ``torque_head``, ``torque_tail``, ``end_of_run``), e.g.
+        ``speed_head = "ns=3;s=AFC.Drive1.Speed"``; a tag not listed is
+        ``nsu=urn:chaintension:plc;s=PLC.<tag>`` (what ``chaintension plc`` serves).
+    mqtt_user, mqtt_password_file : str
+        MQTT user name and a file whose first line is its password.
+    mqtt_tls : bool
+        Connect to the broker over TLS.
+    mqtt_ca_file, mqtt_certificate, mqtt_private_key : str
+        The CA file that signs the broker's certificate (empty: the system's), and a client
+        certificate and key where the broker asks for one (PEM files).
     """
 
     observer: str = "kalman"
@@ -352,6 +395,19 @@ class MonitorSpec:
     on_delay: float = 0.05
     off_delay: float = 1.0
     deadband: float = 0.02
+    opcua_security: str = "none"
+    opcua_certificate: str = ""
+    opcua_private_key: str = ""
+    opcua_trusted: str = ""
+    opcua_user: str = ""
+    opcua_password_file: str = ""
+    opcua_nodes: tuple[tuple[str, str], ...] = ()
+    mqtt_user: str = ""
+    mqtt_password_file: str = ""
+    mqtt_tls: bool = False
+    mqtt_ca_file: str = ""
+    mqtt_certificate: str = ""
+    mqtt_private_key: str = ""
 
 
 @dataclass(frozen=True)
@@ -632,6 +688,31 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
     if mon.alarm_window < 1 / cfg.sensors.rate:
         raise ConfigError(f"monitor.alarm_window = {mon.alarm_window!r}: expected at least one "
                           f"sample interval ({1 / cfg.sensors.rate:g} s)")
+    _check_security(mon)
+
+
+def _check_security(mon: MonitorSpec) -> None:
+    """The security keys of ``[monitor]`` that need each other (files are read where used)."""
+    if mon.opcua_security != "none":
+        for key in ("opcua_certificate", "opcua_private_key"):
+            if not getattr(mon, key):
+                raise ConfigError(f"monitor.opcua_security = {mon.opcua_security!r} needs "
+                                  f"monitor.{key} (a PEM or DER file)")
+    if bool(mon.opcua_certificate) != bool(mon.opcua_private_key):
+        raise ConfigError("monitor.opcua_certificate and monitor.opcua_private_key: expected "
+                          "both or neither")
+    for proto in ("opcua", "mqtt"):
+        user, pw = getattr(mon, f"{proto}_user"), getattr(mon, f"{proto}_password_file")
+        if bool(user) != bool(pw):
+            raise ConfigError(f"monitor.{proto}_user and monitor.{proto}_password_file: "
+                              "expected both or neither")
+    if bool(mon.mqtt_certificate) != bool(mon.mqtt_private_key):
+        raise ConfigError("monitor.mqtt_certificate and monitor.mqtt_private_key: expected "
+                          "both or neither")
+    tls_files = [k for k in ("mqtt_ca_file", "mqtt_certificate") if getattr(mon, k)]
+    if tls_files and not mon.mqtt_tls:
+        raise ConfigError(f"monitor.{tls_files[0]} is set but monitor.mqtt_tls = false: "
+                          "expected mqtt_tls = true")
 
 
 def config_from_toml(text: str, *, source: str = "<string>") -> ConveyorConfig:
@@ -697,7 +778,10 @@ def config_to_dict(cfg: ConveyorConfig) -> dict[str, Any]:
             continue
         d = dataclasses.asdict(getattr(cfg, section))
         for key, value in d.items():
-            if isinstance(value, tuple):
+            dump = getattr(SCHEMA[section][key].constraint, "dump", None)
+            if dump is not None:
+                d[key] = dump(value)
+            elif isinstance(value, tuple):
                 d[key] = [list(v) if isinstance(v, tuple) else v for v in value]
         out[section] = d
     if cfg.scenarios:

@@ -25,6 +25,7 @@ from chaintension.config import (
     _Allowed,
     _Bool,
     _Int,
+    _NodeMap,
     _OneOf,
     _Points,
     _Profile,
@@ -78,7 +79,22 @@ def _value(constraint: Any, preset: Any = None) -> st.SearchStrategy:
         return st.one_of(magnitudes, st.lists(st.integers(-3, 400), max_size=4), wrong_types)
     if isinstance(constraint, _Text):
         return st.one_of(st.text(max_size=8), wrong_types)
+    if isinstance(constraint, _NodeMap):
+        return st.one_of(st.dictionaries(st.one_of(tags, st.text(max_size=6)),
+                                         st.one_of(node_ids, st.text(max_size=8)), max_size=3),
+                         wrong_types)
     raise TypeError(constraint)
+
+
+tags = st.one_of(st.sampled_from(["time", "speed_head", "speed_tail", "torque_head",
+                                  "torque_tail", "end_of_run"]),
+                 st.integers(0, 400).map(lambda p: f"tension_{p}"))
+node_ids = st.one_of(
+    st.builds(lambda ns, i: f"ns={ns};i={i}", st.integers(0, 9), st.integers(0, 10**6)),
+    st.builds(lambda ns, name: f"ns={ns};s={name}", st.integers(0, 9),
+              st.text(min_size=1, max_size=12)),
+    st.builds(lambda name: f"nsu=urn:plant:afc;s={name}", st.text(min_size=1, max_size=12)),
+)
 
 
 KEYS = [(s, k, spec.constraint) for s, keys in SCHEMA.items() for k, spec in keys.items()]
@@ -145,3 +161,31 @@ def test_config_check_never_tracebacks(doc: dict[str, Any], tmp_path_factory,
     else:
         assert "nan" not in out and "inf" not in out, out
         assert all(line.startswith("warning: ") for line in err.splitlines()), err
+
+
+@settings(max_examples=60, deadline=None)
+@given(nodes=st.dictionaries(tags, node_ids, max_size=5))
+def test_a_valid_node_map_round_trips(nodes) -> None:
+    """Any map of known tags to distinct node ids loads, and TOML writes it back the same."""
+    from chaintension.config import config_to_toml
+
+    if len(set(nodes.values())) != len(nodes):
+        return  # two tags on one node: refused (the error-path test below)
+    doc = tomllib.loads(preset_text("paper"))
+    doc["monitor"]["opcua_nodes"] = nodes
+    cfg = config_from_toml(tomli_w.dumps(doc))
+    assert dict(cfg.monitor.opcua_nodes) == nodes
+    assert config_from_toml(config_to_toml(cfg)) == cfg
+
+
+@settings(max_examples=60, deadline=None)
+@given(tag=st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=12),
+       node=st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=16))
+def test_any_node_map_entry_loads_or_is_one_line(tag, node) -> None:
+    doc = tomllib.loads(preset_text("paper"))
+    doc["monitor"]["opcua_nodes"] = {tag: node}
+    try:
+        config_from_toml(tomli_w.dumps(doc))
+    except ConfigError as exc:
+        msg = str(exc)
+        assert "\n" not in msg and "monitor.opcua_nodes" in msg

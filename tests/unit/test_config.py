@@ -27,6 +27,7 @@ from chaintension.config import (
     _Allowed,
     _Bool,
     _Int,
+    _NodeMap,
     _OneOf,
     _Points,
     _Profile,
@@ -100,6 +101,9 @@ def _bad_values(constraint: Any) -> list[Any]:
         return [0, -10.0, math.inf, math.nan, True, "10", [1, 1], [-1], [1.5], [True]]
     if isinstance(constraint, _Text):
         return [1, True, *([""] if constraint.nonempty else [])]
+    if isinstance(constraint, _NodeMap):
+        return ["ns=2;s=X", [], {"speed": "ns=2;s=X"}, {"time": "x=1"}, {"time": 5},
+                {"tension_01": "ns=2;i=1"}, {"time": "ns=2;i=1", "speed_head": "ns=2;i=1"}]
     raise TypeError(f"no bad values for constraint {constraint!r}: extend _bad_values")
 
 
@@ -161,7 +165,8 @@ def test_every_schema_key_rejects_a_bad_value(section: str, key: str, bad: Any) 
     msg = error_of(doc)
     assert f"{section}.{key}" in msg
     assert "expected" in msg or "must" in msg
-    if not (isinstance(SCHEMA[section][key].constraint, _Profile) and isinstance(bad, list)):
+    if not (isinstance(SCHEMA[section][key].constraint, _Profile) and isinstance(bad, list)
+            or isinstance(SCHEMA[section][key].constraint, _NodeMap) and isinstance(bad, dict)):
         assert repr(bad) in msg  # the whole value is named (a profile names the bad pair)
 
 

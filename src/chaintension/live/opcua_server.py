@@ -26,7 +26,9 @@ change of state (``ConditionName``, ``Message``, ``Severity``, ``ActiveState/Id`
 method ``Acknowledge(alarm, user, password)`` acknowledges (``all`` for every alarm) and
 needs a user of the users file (:mod:`chaintension.live.auth`); a wrong one is refused
 with ``BadUserAccessDenied``. The server listens on ``[monitor] host`` (localhost by
-default).
+default); with ``[monitor] opcua_security`` it offers only a Basic256Sha256
+SignAndEncrypt endpoint, and with users only they may open a session
+(:mod:`chaintension.live.opcua_security`).
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ from asyncua import Server, ua
 from ..errors import DataError
 from ._opcua import MONITOR_NAMESPACE, parse_endpoint
 from .alarms import AlarmError
+from .auth import Users
+from .opcua_security import OpcUaSecurity, new_server
 
 __all__ = ["OpcUaOutput"]
 
@@ -55,12 +59,19 @@ class OpcUaOutput:
     ----------
     url : str
         ``opc.tcp://HOST:PORT`` to listen on.
+    security : OpcUaSecurity, optional
+        Security policy and certificates (default: none).
+    users : Users, optional
+        Who may open a session; when it has users, anonymous sessions are refused
+        (default: anyone).
     """
 
     name = "opcua"
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, *, security: OpcUaSecurity | None = None,
+                 users: Users | None = None) -> None:
         self.host, self.port = parse_endpoint(url)
+        self.security, self.users = security, users
         self.url = f"opc.tcp://{self.host}:{self.port}"
         self._server: Server | None = None
         self._vars: dict = {}
@@ -71,11 +82,7 @@ class OpcUaOutput:
 
     async def start(self, monitor) -> None:
         self.monitor = monitor
-        server = Server()
-        await server.init()
-        server.set_endpoint(self.url)
-        server.set_server_name("chaintension monitor")
-        server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+        server = await new_server(self.url, "chaintension monitor", self.security, self.users)
         idx = await server.register_namespace(MONITOR_NAMESPACE)
         afc = await server.nodes.objects.add_object(ua.NodeId("ArmouredFaceConveyor", idx),
                                                     "ArmouredFaceConveyor")

@@ -4,7 +4,15 @@ The tags are array variables holding a block of samples each (:mod:`.plc` serves
 a block is complete when every tag has a value with the same source time stamp, and its
 sample times are the PLC's ``time`` tag: the source's clock, not the arrival. The tension
 tags are those of the configured sensors (``[sensors] tension_points``), the rate the
-configured one.
+configured one. Where each tag is on the PLC is the node map (``[monitor] opcua_nodes``,
+tag -> node id); a tag it does not list is where ``chaintension plc`` serves it
+(``nsu=urn:chaintension:plc;s=PLC.<tag>``). A node the server does not have is one error
+line at the start; ``end_of_run`` is optional on a PLC that is not ``chaintension plc``.
+
+With ``[monitor] opcua_security`` the client connects through the server's Basic256Sha256
+SignAndEncrypt endpoint with the configured certificate, and logs in as ``opcua_user``
+(:mod:`chaintension.live.opcua_security`). A server that refuses the login, the policy or
+the certificate is one error line at once (retrying cannot help); no password is logged.
 
 The client checks the connection every 0.25 s (asyncua's watchdog every 0.5 s); a lost
 connection is retried with a doubling back-off (0.25 s to 8 s), the subscription made
@@ -25,6 +33,7 @@ from asyncua import Client, ua
 from ..errors import DataError
 from ..io.sensors import SensorData, layout_from_config
 from ._opcua import PLC_NAMESPACE, PLC_PREFIX, parse_endpoint, tags, to_wall
+from .opcua_security import OpcUaSecurity, refusal, secure_client
 from .sources import SourceBlock, SourceStats
 
 __all__ = ["OpcUaSource", "open_opcua"]
@@ -50,13 +59,18 @@ class OpcUaSource:
     points : sequence of int
         Contact points of the tension tags.
     rate : float, Hz
-    user, password : str, optional
+    security : OpcUaSecurity, optional
+        Policy, certificates and login (default: none, anonymous).
+    nodes : mapping of str to str, optional
+        Node ids (string form, ``ns=<index>`` or ``nsu=<uri>``) by tag; the others are
+        where ``chaintension plc`` serves them.
     connect_within : float, s
         Keep trying to reach the PLC this long at the start (it may still be starting).
     """
 
-    def __init__(self, url: str, *, points, rate: float, user: str | None = None,
-                 password: str | None = None, connect_within: float = 30.0) -> None:
+    def __init__(self, url: str, *, points, rate: float,
+                 security: OpcUaSecurity | None = None, nodes=None,
+                 connect_within: float = 30.0) -> None:
         self.connect_within = float(connect_within)
         parse_endpoint(url)
         self.url = url
@@ -64,8 +78,13 @@ class OpcUaSource:
         self.points = tuple(int(p) for p in points)
         self.rate = float(rate)
         self.stats = SourceStats()
-        self.user, self.password = user, password
+        self.security = security
+        self.nodes = dict(nodes or {})
         self._tags = tags(self.points)
+        unknown = sorted(set(self.nodes) - {*self._tags, "end_of_run"})
+        if unknown:
+            raise DataError(f"monitor.opcua_nodes.{unknown[0]}: no such tag for these sensors "
+                            f"(tension tags: {', '.join(t for t in self._tags if 'tension' in t)})")
         self._pending: dict = {}
         self._queue: asyncio.Queue = asyncio.Queue()
         self._node_tag: dict = {}
@@ -130,16 +149,58 @@ class OpcUaSource:
         self.stats.samples += t.size
         self._queue.put_nowait(SourceBlock(data=data, wall=np.asarray(wall_each)))
 
+    async def _node_ids(self, client: Client) -> dict:
+        """Each tag's node id on the server (``end_of_run`` left out where it has none)."""
+        ns_index: dict[str, int] = {}
+
+        async def index(uri: str) -> int:
+            if uri not in ns_index:
+                try:
+                    ns_index[uri] = await client.get_namespace_index(uri)
+                except ValueError:
+                    raise DataError(f"OPC UA source {self.url}: the server has no namespace "
+                                    f"{uri!r}") from None
+            return ns_index[uri]
+
+        out = {}
+        for tag in [*self._tags, "end_of_run"]:
+            text = self.nodes.get(tag)
+            if text is None:
+                try:
+                    out[tag] = ua.NodeId(PLC_PREFIX + tag, await index(PLC_NAMESPACE))
+                except DataError:
+                    if tag == "end_of_run":
+                        continue
+                    raise
+                continue
+            if text.startswith("nsu="):
+                uri, _, rest = text[4:].partition(";")
+                text = f"ns={await index(uri)};{rest}"
+            out[tag] = ua.NodeId.from_string(text)
+        # every node must be there: one line now rather than silent tags later
+        results = await client.uaclient.read(ua.ReadParameters(NodesToRead=[
+            ua.ReadValueId(NodeId=nid, AttributeId=ua.AttributeIds.NodeClass)
+            for nid in out.values()]))
+        for (tag, nid), res in zip(list(out.items()), results):
+            if not res.StatusCode.is_good():
+                if tag == "end_of_run" and tag not in self.nodes:
+                    del out[tag]
+                    continue
+                raise DataError(f"OPC UA source {self.url}: tag {tag} at node "
+                                f"{nid.to_string()!r}: {res.StatusCode.name}")
+        return out
+
     async def _connect(self) -> None:
         client = Client(self.url, timeout=4, watchdog_intervall=0.5)
-        if self.user:
-            client.set_user(self.user)
-            client.set_password(self.password or "")
+        await secure_client(client, self.security)
         await client.connect()
-        idx = await client.get_namespace_index(PLC_NAMESPACE)
-        nodes = [client.get_node(ua.NodeId(PLC_PREFIX + tag, idx))
-                 for tag in [*self._tags, "end_of_run"]]
-        self._node_tag = {n.nodeid: tag for n, tag in zip(nodes, [*self._tags, "end_of_run"])}
+        try:
+            ids = await self._node_ids(client)
+        except BaseException:
+            await client.disconnect()
+            raise
+        nodes = [client.get_node(nid) for nid in ids.values()]
+        self._node_tag = {n.nodeid: tag for n, tag in zip(nodes, ids)}
         sub = await client.create_subscription(5, _Handler(self))
         # every write is a new block, even where its values repeat the last block's (a
         # constant torque): trigger on the time stamp too, and queue what a slow publish
@@ -156,7 +217,7 @@ class OpcUaSource:
                 try:
                     await self._connect()
                     backoff = 0.25
-                except (TimeoutError, OSError, ua.UaError) as exc:
+                except (TimeoutError, OSError, ua.UaError, DataError) as exc:
                     _log.warning("OPC UA %s: %s; retry in %.2g s", self.url, exc, backoff)
                     await asyncio.sleep(backoff)
                     backoff = min(8.0, 2 * backoff)
@@ -175,20 +236,35 @@ class OpcUaSource:
                     pass
                 self._client = None
 
-    async def blocks(self):
+    async def connect(self) -> None:
+        """Connect and subscribe, trying for ``connect_within`` s (the PLC may be starting).
+
+        Raises
+        ------
+        DataError
+            The server refused the login, the policy or the certificate (at once), or could
+            not be reached in time, or lacks a node of the map.
+        """
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.connect_within
         backoff = 0.25
         while True:
             try:
                 await self._connect()
-                break
+                return
             except (TimeoutError, OSError, ua.UaError) as exc:
+                why = refusal(exc)
+                if why is not None:
+                    raise DataError(f"OPC UA source {self.url}: refused: {why}") from None
                 if loop.time() + backoff > deadline:
                     raise DataError(f"OPC UA source {self.url}: cannot connect within "
                                     f"{self.connect_within:g} s ({exc})") from None
                 await asyncio.sleep(backoff)
                 backoff = min(8.0, 2 * backoff)
+
+    async def blocks(self):
+        if self._client is None:
+            await self.connect()
         watcher = asyncio.create_task(self._watch())
         try:
             while not self._closed:
@@ -215,5 +291,7 @@ def open_opcua(where: str, *, cfg=None, **_: object) -> OpcUaSource:
     if cfg is None:
         raise DataError("the opcua source needs the conveyor configuration (its sensors)")
     layout = layout_from_config(cfg)
-    return OpcUaSource(where, points=layout.points, rate=layout.rate)
+    return OpcUaSource(where, points=layout.points, rate=layout.rate,
+                       security=OpcUaSecurity.from_config(cfg),
+                       nodes=dict(cfg.monitor.opcua_nodes))
 

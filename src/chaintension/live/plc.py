@@ -24,6 +24,8 @@ from ..io.sensors import SensorData, layout_from_config, synthesize
 from ..model.chain import build_model
 from ..simulation.run import simulate
 from ._opcua import PLC_NAMESPACE, PLC_PREFIX, tags, to_datetime
+from .auth import Users
+from .opcua_security import OpcUaSecurity, new_server
 
 __all__ = ["PlcServer", "plc_data"]
 
@@ -58,26 +60,28 @@ class PlcServer:
     block : float, s
         Stream time per update of the tags.
     speed : float
+    security : OpcUaSecurity, optional
+        Security policy and certificates (default: none).
+    users : Users, optional
+        Who may open a session; with users, anonymous sessions are refused.
     """
 
     def __init__(self, data: SensorData, *, host: str = "127.0.0.1", port: int = 4840,
-                 block: float = 0.02, speed: float = 1.0) -> None:
+                 block: float = 0.02, speed: float = 1.0,
+                 security: OpcUaSecurity | None = None, users: Users | None = None) -> None:
         if not speed > 0 or not block > 0:
             raise DataError(f"plc: speed = {speed!r} and block = {block!r} must be > 0")
         self.data, self.host, self.port = data, host, int(port)
         self.block, self.speed = float(block), float(speed)
         self.url = f"opc.tcp://{host}:{self.port}"
+        self.security, self.users = security, users
         self.blocks_sent = 0
         self._server: Server | None = None
         self._nodes: dict = {}
 
     async def start(self) -> None:
         """Bind the port and build the address space (no samples yet)."""
-        server = Server()
-        await server.init()
-        server.set_endpoint(self.url)
-        server.set_server_name("chaintension PLC")
-        server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+        server = await new_server(self.url, "chaintension PLC", self.security, self.users)
         idx = await server.register_namespace(PLC_NAMESPACE)
         obj = await server.nodes.objects.add_object(ua.NodeId("PLC", idx), "PLC")
         for tag in tags(self.data.points):

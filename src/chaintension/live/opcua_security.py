@@ -1,0 +1,309 @@
+"""OPC UA security for the service's servers and its client: policy, certificates, users.
+
+With ``[monitor] opcua_security = "Basic256Sha256"`` the servers (the monitor's output,
+``chaintension plc``) offer one endpoint, Basic256Sha256 with SignAndEncrypt, and no
+unsecured one; the ``opcua:`` source connects through it. Each side presents the
+application certificate ``opcua_certificate`` (key ``opcua_private_key``); with
+``opcua_trusted`` (a directory of certificates) a peer's certificate must be one of them
+or signed by one, else the secure channel is refused.
+
+Who may open a session: with a users file (``[monitor] users_file``, the salted hashes of
+:mod:`chaintension.live.auth`) only its users, by user name and password, and anonymous
+sessions are refused; without one, anyone (on localhost by default). The source logs in as
+``opcua_user`` with the first line of ``opcua_password_file``.
+
+The cryptography is asyncua's (on the ``cryptography`` package); this module only wires
+the configuration to it. No password is kept in an object's ``repr``, written to a log or
+put into an error message.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+from asyncua import Client, Server, ua
+from asyncua.crypto.permission_rules import User, UserRole
+from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+from asyncua.crypto.truststore import TrustStore
+from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
+from asyncua.server.user_managers import UserManager
+from cryptography import x509
+
+from ..errors import DataError
+from .auth import Users
+
+__all__ = ["OpcUaSecurity", "REFUSALS", "new_server", "secure_client", "refusal"]
+
+_log = logging.getLogger("chaintension.live.opcua")
+
+#: Status codes by which a server refuses a client's credentials or channel: retrying
+#: with the same settings cannot help, so the client stops with one line.
+REFUSALS = {
+    "BadUserAccessDenied": "wrong user name or password",
+    "BadIdentityTokenRejected": "this kind of login is not accepted (anonymous, while the "
+                                "server wants a user)",
+    "BadIdentityTokenInvalid": "the login could not be read",
+    "BadSecurityPolicyRejected": "the security policy is not offered",
+    "BadSecurityModeRejected": "the security mode is not offered",
+    "BadCertificateUntrusted": "the certificate is not trusted",
+    "BadCertificateInvalid": "the certificate is invalid",
+    "BadCertificateUriInvalid": "the certificate's application URI does not match",
+    "BadCertificateTimeInvalid": "the certificate has expired or is not yet valid",
+    "BadCertificateUseNotAllowed": "the certificate may not be used for this",
+    "BadSecurityChecksFailed": "the security checks failed",
+}
+
+
+class _RedactLogin(logging.Filter):
+    """asyncua's client logs every request it sends at DEBUG, the ActivateSession request
+    with the user's password in clear (the token is not encrypted itself when the channel
+    is); such a record is cut to its first words, whatever the log level."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        try:
+            text = record.getMessage()
+        except Exception:  # noqa: BLE001 - a record that cannot be formatted: let it be
+            return True
+        if "UserNameIdentityToken" in text or "Password=" in text:
+            record.msg, record.args = "%s (login details left out)", (text[:40],)
+        return True
+
+
+for _name in ("asyncua.client.ua_client.UASocketProtocol", "asyncua.client.ua_client",
+              "asyncua.client.client", "asyncua.client.ua_session.UaSession"):
+    _logger = logging.getLogger(_name)
+    if not any(isinstance(f, _RedactLogin) for f in _logger.filters):
+        _logger.addFilter(_RedactLogin())
+
+
+def refusal(exc: BaseException) -> str | None:
+    """What a refused connection means (a line), or ``None`` for another failure."""
+    text = f"{type(exc).__name__} {exc}"
+    for code, meaning in REFUSALS.items():
+        if code in text:
+            return f"{meaning} ({code})"
+    if isinstance(exc, ua.UaError) and "No matching endpoints" in str(exc):
+        return "the server offers no endpoint with this security policy"
+    return None
+
+
+@dataclass(frozen=True)
+class OpcUaSecurity:
+    """The OPC UA security settings of ``[monitor]`` (file names, never a password).
+
+    Attributes
+    ----------
+    policy : str
+        ``"none"`` or ``"Basic256Sha256"`` (SignAndEncrypt).
+    certificate, private_key : str
+        This application's certificate and key, PEM or DER files.
+    trusted : str
+        Directory of trusted peer certificates (empty: any peer certificate).
+    user, password_file : str
+        The client's login (a file whose first line is the password).
+    """
+
+    policy: str = "none"
+    certificate: str = ""
+    private_key: str = ""
+    trusted: str = ""
+    user: str = ""
+    password_file: str = ""
+
+    @classmethod
+    def from_config(cls, cfg) -> OpcUaSecurity:
+        """The settings of a :class:`~chaintension.config.ConveyorConfig`'s ``[monitor]``."""
+        m = cfg.monitor
+        return cls(policy=m.opcua_security, certificate=m.opcua_certificate,
+                   private_key=m.opcua_private_key, trusted=m.opcua_trusted,
+                   user=m.opcua_user, password_file=m.opcua_password_file)
+
+    @property
+    def secure(self) -> bool:
+        return self.policy != "none"
+
+    def password(self) -> str:
+        """The first line of :attr:`password_file` (read when connecting).
+
+        Raises
+        ------
+        DataError
+            The file cannot be read or is empty (the message names the file only).
+        """
+        return read_secret(self.password_file, "monitor.opcua_password_file")
+
+    def application_uri(self) -> str | None:
+        """The URI in the certificate's subject alternative names (``None``: none)."""
+        if not self.certificate:
+            return None
+        cert = _load_certificate(self.certificate)
+        try:
+            san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName)
+        except x509.ExtensionNotFound:
+            return None
+        uris = san.value.get_values_for_type(x509.UniformResourceIdentifier)
+        return uris[0] if uris else None
+
+
+def read_secret(path: str, key: str) -> str:
+    """The first line of the file ``path`` (a password), for the setting ``key``.
+
+    Raises
+    ------
+    DataError
+        Unreadable or empty; the message names the file, never its content.
+    """
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"{key} {path!r}: cannot read it "
+                        f"({getattr(exc, 'strerror', None) or type(exc).__name__})") from None
+    if not lines or not lines[0]:
+        raise DataError(f"{key} {path!r}: expected the password on its first line")
+    return lines[0]
+
+
+def _load_certificate(path: str) -> x509.Certificate:
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise DataError(f"monitor.opcua_certificate {path!r}: cannot read it "
+                        f"({exc.strerror or exc})") from None
+    try:
+        return (x509.load_pem_x509_certificate(data) if b"-----BEGIN" in data
+                else x509.load_der_x509_certificate(data))
+    except ValueError:
+        raise DataError(f"monitor.opcua_certificate {path!r}: not a PEM or DER "
+                        "certificate") from None
+
+
+def _check_key(path: str) -> None:
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise DataError(f"monitor.opcua_private_key {path!r}: cannot read it "
+                        f"({exc.strerror or exc})") from None
+    if not data:
+        raise DataError(f"monitor.opcua_private_key {path!r}: the file is empty")
+
+
+async def _validator(trusted: str, peer: CertificateValidatorOptions) -> CertificateValidator:
+    where = Path(trusted)
+    if not where.is_dir():
+        raise DataError(f"monitor.opcua_trusted {trusted!r}: expected a directory of "
+                        "trusted certificates")
+    store = TrustStore([where], [])
+    await store.load()
+    opts = (CertificateValidatorOptions.TIME_RANGE | CertificateValidatorOptions.TRUSTED
+            | peer)
+    return CertificateValidator(opts, store)
+
+
+class _Access(UserManager):
+    """Who may activate a session (asyncua asks this on every ActivateSession).
+
+    ``certificate`` is the client's certificate from the secure channel (for a user name or
+    anonymous login), proven by the channel's handshake: empty on an unsecured channel.
+    asyncua keeps the unsecured channel open on a server that offers only Basic256Sha256
+    (discovery needs it) and would let a session through it; with a security policy that
+    is refused here.
+    """
+
+    def __init__(self, users: Users | None, *, secure: bool) -> None:
+        self.users = users if users is not None and users.hashes else None
+        self.secure = secure
+
+    def get_user(self, iserver, username=None, password=None, certificate=None):
+        if self.secure and not certificate:
+            _log.warning("OPC UA session refused: not over a secure channel")
+            return None
+        if self.users is None:
+            return User(role=UserRole.User)
+        if username is None or password is None:
+            return None
+        if isinstance(password, bytes):
+            try:
+                password = password.decode("utf-8")
+            except UnicodeDecodeError:
+                return None
+        if not self.users.check(username, password):
+            _log.warning("OPC UA session refused: user %r, wrong user name or password",
+                         username)
+            return None
+        return User(role=UserRole.User, name=username)
+
+
+async def new_server(url: str, name: str, security: OpcUaSecurity | None = None,
+                     users: Users | None = None) -> Server:
+    """An initialised (not started) asyncua server at ``url`` with ``security``.
+
+    Parameters
+    ----------
+    url : str
+        ``opc.tcp://HOST:PORT``.
+    name : str
+        The server's name.
+    security : OpcUaSecurity, optional
+        Default: no security policy.
+    users : Users, optional
+        When it has users, only they may open a session (anonymous refused).
+
+    Raises
+    ------
+    DataError
+        A certificate, key or trust directory that cannot be read.
+    """
+    security = security or OpcUaSecurity()
+    login = users is not None and bool(users.hashes)
+    server = Server(user_manager=_Access(users, secure=security.secure))
+    await server.init()
+    server.set_endpoint(url)
+    server.set_server_name(name)
+    if security.secure:
+        _load_certificate(security.certificate)
+        _check_key(security.private_key)
+        uri = security.application_uri()
+        if uri:
+            await server.set_application_uri(uri)
+        await server.load_certificate(security.certificate)
+        await server.load_private_key(security.private_key)
+        server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt])
+        if security.trusted:
+            server.set_certificate_validator(
+                await _validator(security.trusted, CertificateValidatorOptions.PEER_CLIENT))
+    else:
+        server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+    server.set_identity_tokens([ua.UserNameIdentityToken] if login
+                               else [ua.AnonymousIdentityToken, ua.UserNameIdentityToken])
+    return server
+
+
+async def secure_client(client: Client, security: OpcUaSecurity | None) -> None:
+    """Set ``client`` up with ``security`` (before ``connect``).
+
+    Raises
+    ------
+    DataError
+        A certificate, key, trust directory or password file that cannot be read.
+    """
+    if security is None:
+        return
+    if security.secure:
+        _load_certificate(security.certificate)
+        _check_key(security.private_key)
+        uri = security.application_uri()
+        if uri:
+            client.application_uri = uri
+        if security.trusted:
+            client.certificate_validator = await _validator(
+                security.trusted, CertificateValidatorOptions.PEER_SERVER)
+        await client.set_security(SecurityPolicyBasic256Sha256,
+                                  certificate=security.certificate,
+                                  private_key=security.private_key,
+                                  mode=ua.MessageSecurityMode.SignAndEncrypt)
+    if security.user:
+        client.set_user(security.user)
+        client.set_password(security.password())
+
