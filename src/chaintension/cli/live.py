@@ -57,7 +57,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
                                 "or mqtt://HOST:PORT/TOPIC)")
     cfg = conveyor_config(args)
     users = load_users(cfg.monitor.users_file)
-    outputs = [_output(url) for url in args.publish]
+    outputs = [_output(url, cfg, users) for url in args.publish]
     source = open_source(args.source, n_contacts=cfg.n_elements, speed=args.speed,
                          block=cfg.monitor.block, cfg=cfg)
     if args.http:
@@ -80,29 +80,35 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     return 0
 
 
-def _output(url: str):
-    """The output a ``--publish`` URL names (``opc.tcp://HOST:PORT``)."""
+def _output(url: str, cfg, users):
+    """The output a ``--publish`` URL names (``opc.tcp://HOST:PORT``, ``mqtt://...``), with
+    the ``[monitor]`` security settings (the users file's users may log in to OPC UA)."""
     if url.startswith("opc.tcp://"):
+        from ..live.opcua_security import OpcUaSecurity
         from ..live.opcua_server import OpcUaOutput
 
-        return OpcUaOutput(url)
-    if url.startswith("mqtt://"):
-        from ..live.mqtt import MqttOutput
+        return OpcUaOutput(url, security=OpcUaSecurity.from_config(cfg), users=users)
+    if url.startswith(("mqtt://", "mqtts://")):
+        from ..live.mqtt import MqttOutput, MqttSecurity
 
-        return MqttOutput(url)
+        return MqttOutput(url, security=MqttSecurity.from_config(cfg))
     raise ChaintensionError(f"--publish {url!r}: expected opc.tcp://HOST:PORT or "
                             "mqtt://HOST:PORT/PREFIX")
 
 
 def _cmd_plc(args: argparse.Namespace) -> int:
+    from ..live import load_users
+    from ..live.opcua_security import OpcUaSecurity
     from ..live.plc import PlcServer, plc_data
 
     cfg = conveyor_config(args)
+    security = OpcUaSecurity.from_config(cfg)
+    users = load_users(cfg.monitor.users_file)
     _say(f"simulating {args.duration:g} s of the {args.plant} plant ...")
     data = plc_data(cfg, duration=args.duration, plant=args.plant, seed=args.seed)
     host = args.host or cfg.monitor.host
     plc = PlcServer(data, host=host, port=args.port, block=cfg.monitor.block,
-                    speed=args.speed)
+                    speed=args.speed, security=security, users=users)
 
     async def run():
         loop = asyncio.get_running_loop()

@@ -16,6 +16,13 @@ sample before and the first after is recorded as a gap.
 minima with positions, pretension, resistances, sensor health, lag) and ``PREFIX/alarms``
 (every alarm's state), as JSON; it reconnects the same way and skips snapshots while the
 broker is away (the history keeps them all).
+
+**Security** (:class:`MqttSecurity`, from ``[monitor]``). A user name and a password file
+(``mqtt_user``, ``mqtt_password_file``), and TLS (``mqtt_tls``, or the scheme
+``mqtts://``, port 8883 by default) verified against ``mqtt_ca_file`` (or the system's
+CAs) with the broker's host name checked, optionally with a client certificate. A broker
+that refuses the login or whose certificate does not verify is one error line at once
+(no retry: it cannot help); the password is never logged nor put into a message.
 """
 
 from __future__ import annotations
@@ -24,7 +31,9 @@ import asyncio
 import json
 import logging
 import math
+import ssl
 import time as _time
+from dataclasses import dataclass
 from urllib.parse import urlsplit
 
 import aiomqtt
@@ -34,14 +43,15 @@ from ..errors import DataError
 from ..io.sensors import SensorData, layout_from_config
 from .sources import SourceBlock, SourceStats
 
-__all__ = ["MqttOutput", "MqttSource", "open_mqtt", "parse_mqtt_url", "decode_samples"]
+__all__ = ["MqttOutput", "MqttSecurity", "MqttSource", "open_mqtt", "parse_mqtt_url",
+           "decode_samples"]
 
 _log = logging.getLogger("chaintension.live.mqtt")
 _MIN_BACKOFF, _MAX_BACKOFF = 0.25, 8.0
 
 
 def parse_mqtt_url(url: str) -> tuple[str, int, str]:
-    """``mqtt://HOST:PORT/TOPIC`` -> ``(host, port, topic)``.
+    """``mqtt://HOST:PORT/TOPIC`` (or ``mqtts://``, TLS) -> ``(host, port, topic)``.
 
     Raises
     ------
@@ -50,13 +60,111 @@ def parse_mqtt_url(url: str) -> tuple[str, int, str]:
     """
     parts = urlsplit(url)
     try:
-        port = parts.port or 1883
+        port = parts.port or (8883 if parts.scheme == "mqtts" else 1883)
     except ValueError:
         port = -1
     topic = parts.path.lstrip("/")
-    if parts.scheme != "mqtt" or not parts.hostname or not topic or not 0 < port < 65536:
-        raise DataError(f"MQTT {url!r}: expected mqtt://HOST:PORT/TOPIC")
+    if parts.scheme not in ("mqtt", "mqtts") or not parts.hostname or not topic \
+            or not 0 < port < 65536:
+        raise DataError(f"MQTT {url!r}: expected mqtt://HOST:PORT/TOPIC or "
+                        "mqtts://HOST:PORT/TOPIC")
     return parts.hostname, port, topic
+
+
+@dataclass(frozen=True)
+class MqttSecurity:
+    """MQTT login and TLS settings (file names, never a password; see the module docstring).
+
+    Attributes
+    ----------
+    user, password_file : str
+    tls : bool
+    ca_file, certificate, private_key : str
+        PEM files: the CA of the broker's certificate (empty: the system's), and a client
+        certificate and its key (empty: none).
+    """
+
+    user: str = ""
+    password_file: str = ""
+    tls: bool = False
+    ca_file: str = ""
+    certificate: str = ""
+    private_key: str = ""
+
+    @classmethod
+    def from_config(cls, cfg) -> MqttSecurity:
+        m = cfg.monitor
+        return cls(user=m.mqtt_user, password_file=m.mqtt_password_file, tls=m.mqtt_tls,
+                   ca_file=m.mqtt_ca_file, certificate=m.mqtt_certificate,
+                   private_key=m.mqtt_private_key)
+
+    def client_args(self, *, tls: bool = False) -> dict:
+        """Keyword arguments of :class:`aiomqtt.Client` (``tls``: the URL asks for it).
+
+        Raises
+        ------
+        DataError
+            A password, CA, certificate or key file that cannot be read (the message
+            names the file, never a password).
+        """
+        out: dict = {}
+        if self.user:
+            out["username"] = self.user
+            out["password"] = _read_secret(self.password_file)
+        if self.tls or tls:
+            try:
+                ctx = ssl.create_default_context(cafile=self.ca_file or None)
+            except (OSError, ssl.SSLError) as exc:
+                raise DataError(f"monitor.mqtt_ca_file {self.ca_file!r}: cannot read a CA "
+                                f"certificate from it ({_why(exc)})") from None
+            if self.certificate:
+                try:
+                    ctx.load_cert_chain(self.certificate, self.private_key)
+                except (OSError, ssl.SSLError) as exc:
+                    raise DataError(f"monitor.mqtt_certificate {self.certificate!r} with "
+                                    f"monitor.mqtt_private_key {self.private_key!r}: cannot "
+                                    f"load them ({_why(exc)})") from None
+            out["tls_context"] = ctx
+        return out
+
+
+def _why(exc: BaseException) -> str:
+    return getattr(exc, "strerror", None) or getattr(exc, "reason", None) or type(exc).__name__
+
+
+def _read_secret(path: str) -> str:
+    try:
+        lines = open(path, encoding="utf-8").read().splitlines()  # noqa: SIM115
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"monitor.mqtt_password_file {path!r}: cannot read it "
+                        f"({_why(exc)})") from None
+    if not lines or not lines[0]:
+        raise DataError(f"monitor.mqtt_password_file {path!r}: expected the password on its "
+                        "first line")
+    return lines[0]
+
+
+#: CONNACK reason codes (MQTT 3.1.1 and 5) by which a broker refuses the login.
+_REFUSED = {4: "bad user name or password", 5: "not authorised (wrong user name or "
+            "password, or no login)", 134: "bad user name or password",
+            135: "not authorised (wrong user name or password, or no login)", 138: "banned"}
+
+
+def refusal(exc: BaseException) -> str | None:
+    """What a refused connection means (a line), or ``None`` for another failure
+    (the broker away: retry)."""
+    rc = getattr(exc, "rc", None)
+    code = getattr(rc, "value", rc)
+    if isinstance(code, int) and code in _REFUSED:
+        return f"{_REFUSED[code]} (code {code})"
+    cause = exc.__cause__ or exc.__context__
+    text = str(exc)
+    if isinstance(cause, ssl.SSLCertVerificationError) or "CERTIFICATE_VERIFY_FAILED" in text:
+        reason = getattr(cause, "verify_message", None) or "certificate verify failed"
+        return f"TLS: the broker's certificate does not verify ({reason})"
+    if "Bad user name or password" in text or "Not authorized" in text:
+        return text.strip()
+    return None
 
 
 def decode_samples(payload: bytes, points) -> dict:
@@ -102,17 +210,18 @@ class MqttSource:
         ``mqtt://HOST:PORT/TOPIC``.
     points : sequence of int
     rate : float, Hz
-    username, password : str, optional
+    security : MqttSecurity, optional
+        Login and TLS (default: anonymous, plain TCP; ``mqtts://`` turns TLS on).
     """
 
-    def __init__(self, url: str, *, points, rate: float, username: str | None = None,
-                 password: str | None = None) -> None:
+    def __init__(self, url: str, *, points, rate: float,
+                 security: MqttSecurity | None = None) -> None:
         self.host, self.port, self.topic = parse_mqtt_url(url)
         self.name = url
         self.points = tuple(int(p) for p in points)
         self.rate = float(rate)
         self.stats = SourceStats()
-        self._auth = {"username": username, "password": password}
+        self._auth = (security or MqttSecurity()).client_args(tls=url.startswith("mqtts:"))
         self._closed = False
         self._last: float | None = None
         self._lost_at: float | None = None
@@ -161,6 +270,10 @@ class MqttSource:
                 self.subscribed.clear()
                 if self._closed:
                     return
+                why = refusal(exc)
+                if why is not None:
+                    raise DataError(f"MQTT source {self.host}:{self.port}: refused: {why}") \
+                        from None
                 if self._lost_at is None:
                     self._lost_at = self._last if self._last is not None else math.nan
                 self.stats.reconnects += 1
@@ -177,18 +290,26 @@ def open_mqtt(where: str, *, cfg=None, spec: str = "", **_: object) -> MqttSourc
     if cfg is None:
         raise DataError("the mqtt source needs the conveyor configuration (its sensors)")
     layout = layout_from_config(cfg)
-    return MqttSource(spec or f"mqtt:{where}", points=layout.points, rate=layout.rate)
+    return MqttSource(spec or f"mqtt:{where}", points=layout.points, rate=layout.rate,
+                      security=MqttSecurity.from_config(cfg))
 
 
 class MqttOutput:
-    """Publish snapshots and alarms as JSON under ``PREFIX/`` (see the module docstring)."""
+    """Publish snapshots and alarms as JSON under ``PREFIX/`` (see the module docstring).
+
+    :meth:`start` waits up to ``connect_within`` s for the first connection: a broker that
+    refuses the login or the TLS handshake is a :class:`DataError` there; one that is not
+    up yet is retried in the background.
+    """
 
     name = "mqtt"
 
-    def __init__(self, url: str, *, username: str | None = None,
-                 password: str | None = None) -> None:
+    def __init__(self, url: str, *, security: MqttSecurity | None = None,
+                 connect_within: float = 5.0) -> None:
         self.host, self.port, self.prefix = parse_mqtt_url(url)
-        self._auth = {"username": username, "password": password}
+        self._auth = (security or MqttSecurity()).client_args(tls=url.startswith("mqtts:"))
+        self.connect_within = float(connect_within)
+        self._first: asyncio.Future | None = None
         self._client: aiomqtt.Client | None = None
         self._task = None
         self._latest = None
@@ -199,13 +320,23 @@ class MqttOutput:
 
     async def start(self, monitor) -> None:
         self.monitor = monitor
+        self._first = asyncio.get_running_loop().create_future()
         self._task = asyncio.create_task(self._run())
+        done, _ = await asyncio.wait({self._first}, timeout=self.connect_within)
+        if done and self._first.result() is not None:
+            raise DataError(f"MQTT output {self.host}:{self.port}: refused: "
+                            f"{self._first.result()}")
+
+    def _connected(self, why: str | None) -> None:
+        if self._first is not None and not self._first.done():
+            self._first.set_result(why)
 
     async def _run(self) -> None:
         backoff = _MIN_BACKOFF
         while not self._closed:
             try:
                 async with aiomqtt.Client(self.host, self.port, **self._auth) as client:
+                    self._connected(None)
                     backoff = _MIN_BACKOFF
                     while not self._closed:
                         await self._wake.wait()
@@ -219,6 +350,11 @@ class MqttOutput:
                                              json.dumps(self.monitor.alarms.as_list()), qos=0)
                         self.published += 1
             except aiomqtt.MqttError as exc:
+                why = refusal(exc)
+                if why is not None:
+                    _log.error("MQTT output %s:%d: refused: %s", self.host, self.port, why)
+                    self._connected(why)
+                    return
                 self.reconnects += 1
                 _log.warning("MQTT output %s:%d: %s; retry in %.2g s", self.host, self.port,
                              exc, backoff)

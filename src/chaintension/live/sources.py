@@ -166,6 +166,7 @@ SOURCES: dict[str, Callable[..., Source] | str] = {
     "replay": _open_replay,
     "opcua": "chaintension.live.opcua_source:open_opcua",
     "mqtt": "chaintension.live.mqtt:open_mqtt",
+    "mqtts": "chaintension.live.mqtt:open_mqtt",
 }
 
 
