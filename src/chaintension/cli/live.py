@@ -108,7 +108,8 @@ def _cmd_plc(args: argparse.Namespace) -> int:
     data = plc_data(cfg, duration=args.duration, plant=args.plant, seed=args.seed)
     host = args.host or cfg.monitor.host
     plc = PlcServer(data, host=host, port=args.port, block=cfg.monitor.block,
-                    speed=args.speed, security=security, users=users)
+                    speed=args.speed, security=security, users=users,
+                    nodes=dict(cfg.monitor.opcua_nodes))
 
     async def run():
         loop = asyncio.get_running_loop()

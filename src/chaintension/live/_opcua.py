@@ -3,8 +3,9 @@
 The PLC (:mod:`.plc`) serves each sensor channel as one array variable holding the latest
 block of samples, all of a block's variables written with the same source time stamp, and
 ``time`` (the samples' times on the PLC's clock, s) with them. Tag node ids are
-``ns=<urn:chaintension:plc>;s=PLC.<tag>``: the node map of the ``[monitor]`` section
-(``opcua_nodes``) is that rule, the prefix before the tag name.
+``ns=<urn:chaintension:plc>;s=PLC.<tag>`` unless the node map of the ``[monitor]``
+section (``opcua_nodes``, tag -> node id) says otherwise; :func:`split_node_id` reads its
+entries.
 """
 
 from __future__ import annotations
@@ -28,6 +29,21 @@ def tags(points) -> list[str]:
     """The PLC's tags for tension sensors at ``points``, in the sensor table's order."""
     return ["time", *[f"tension_{int(p)}" for p in points], "speed_head", "speed_tail",
             "torque_head", "torque_tail"]
+
+
+def split_node_id(text: str) -> tuple[str | None, int, str]:
+    """A node id's string form -> ``(namespace URI or None, namespace index, identifier)``.
+
+    ``"nsu=urn:x;s=A"`` -> ``("urn:x", 0, "s=A")`` (the index is the server's, looked up by
+    the caller); ``"ns=3;i=7"`` -> ``(None, 3, "i=7")``; ``"s=A"`` -> ``(None, 0, "s=A")``.
+    The configuration has checked the syntax.
+    """
+    head, sep, rest = text.partition(";")
+    if sep and head.startswith("nsu="):
+        return head[4:], 0, rest
+    if sep and head.startswith("ns="):
+        return None, int(head[3:]), rest
+    return None, 0, text
 
 
 def to_datetime(wall: float) -> datetime:

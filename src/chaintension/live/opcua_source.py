@@ -32,7 +32,7 @@ from asyncua import Client, ua
 
 from ..errors import DataError
 from ..io.sensors import SensorData, layout_from_config
-from ._opcua import PLC_NAMESPACE, PLC_PREFIX, parse_endpoint, tags, to_wall
+from ._opcua import PLC_NAMESPACE, PLC_PREFIX, parse_endpoint, split_node_id, tags, to_wall
 from .opcua_security import OpcUaSecurity, refusal, secure_client
 from .sources import SourceBlock, SourceStats
 
@@ -173,10 +173,10 @@ class OpcUaSource:
                         continue
                     raise
                 continue
-            if text.startswith("nsu="):
-                uri, _, rest = text[4:].partition(";")
-                text = f"ns={await index(uri)};{rest}"
-            out[tag] = ua.NodeId.from_string(text)
+            uri, ns, rest = split_node_id(text)
+            if uri is not None:
+                ns = await index(uri)
+            out[tag] = ua.NodeId.from_string(f"ns={ns};{rest}")
         # every node must be there: one line now rather than silent tags later
         results = await client.uaclient.read(ua.ReadParameters(NodesToRead=[
             ua.ReadValueId(NodeId=nid, AttributeId=ua.AttributeIds.NodeClass)

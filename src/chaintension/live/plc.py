@@ -5,7 +5,8 @@
 :class:`PlcServer` serves it: every channel (``tension_<i>``, ``speed_head``, ...,
 ``torque_tail``, and ``time``) is one array variable of the ``PLC`` object holding the
 latest block of samples, all written with the same source time stamp (when the block's
-last sample was due); ``end_of_run`` becomes true after the last block. With it the
+last sample was due); ``end_of_run`` becomes true after the last block. A node map
+(``[monitor] opcua_nodes``) puts tags at other node ids, as a vendor's PLC would. With it the
 whole product runs on one machine: ``chaintension plc`` -> ``chaintension monitor
 --source opcua:...``.
 """
@@ -23,7 +24,7 @@ from ..errors import DataError
 from ..io.sensors import SensorData, layout_from_config, synthesize
 from ..model.chain import build_model
 from ..simulation.run import simulate
-from ._opcua import PLC_NAMESPACE, PLC_PREFIX, tags, to_datetime
+from ._opcua import PLC_NAMESPACE, PLC_PREFIX, split_node_id, tags, to_datetime
 from .auth import Users
 from .opcua_security import OpcUaSecurity, new_server
 
@@ -64,17 +65,21 @@ class PlcServer:
         Security policy and certificates (default: none).
     users : Users, optional
         Who may open a session; with users, anonymous sessions are refused.
+    nodes : mapping of str to str, optional
+        Node ids by tag (``[monitor] opcua_nodes``); the others are ``PLC.<tag>``.
     """
 
     def __init__(self, data: SensorData, *, host: str = "127.0.0.1", port: int = 4840,
                  block: float = 0.02, speed: float = 1.0,
-                 security: OpcUaSecurity | None = None, users: Users | None = None) -> None:
+                 security: OpcUaSecurity | None = None, users: Users | None = None,
+                 nodes=None) -> None:
         if not speed > 0 or not block > 0:
             raise DataError(f"plc: speed = {speed!r} and block = {block!r} must be > 0")
         self.data, self.host, self.port = data, host, int(port)
         self.block, self.speed = float(block), float(speed)
         self.url = f"opc.tcp://{host}:{self.port}"
         self.security, self.users = security, users
+        self.nodes = dict(nodes or {})
         self.blocks_sent = 0
         self._server: Server | None = None
         self._nodes: dict = {}
@@ -84,12 +89,27 @@ class PlcServer:
         server = await new_server(self.url, "chaintension PLC", self.security, self.users)
         idx = await server.register_namespace(PLC_NAMESPACE)
         obj = await server.nodes.objects.add_object(ua.NodeId("PLC", idx), "PLC")
-        for tag in tags(self.data.points):
-            self._nodes[tag] = await obj.add_variable(
-                ua.NodeId(PLC_PREFIX + tag, idx), tag,
-                ua.Variant([], ua.VariantType.Double))
-        self._nodes["end_of_run"] = await obj.add_variable(
-            ua.NodeId(PLC_PREFIX + "end_of_run", idx), "end_of_run", False)
+
+        async def node_id(tag: str) -> ua.NodeId:
+            text = self.nodes.get(tag)
+            if text is None:
+                return ua.NodeId(PLC_PREFIX + tag, idx)
+            uri, ns, rest = split_node_id(text)
+            if uri is not None:
+                ns = await server.register_namespace(uri)
+            while len(await server.get_namespace_array()) <= ns:  # ns=N of a vendor's PLC
+                await server.register_namespace(
+                    f"{PLC_NAMESPACE}:{len(await server.get_namespace_array())}")
+            return ua.NodeId.from_string(f"ns={ns};{rest}")
+
+        for tag in [*tags(self.data.points), "end_of_run"]:
+            value = False if tag == "end_of_run" else ua.Variant([], ua.VariantType.Double)
+            nid = await node_id(tag)
+            try:
+                self._nodes[tag] = await obj.add_variable(nid, tag, value)
+            except ua.UaStatusCodeError as exc:
+                raise DataError(f"plc: tag {tag} at node {nid.to_string()!r}: "
+                                f"{type(exc).__name__}") from None
         self._nodes["rate"] = await obj.add_variable(
             ua.NodeId(PLC_PREFIX + "rate", idx), "rate", 1.0 / self.data.dt)
         try:
