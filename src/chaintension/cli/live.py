@@ -1,4 +1,5 @@
-"""Live monitoring: ``monitor`` (the service) and ``plc`` (a simulated PLC to test it on).
+"""Live monitoring: ``monitor`` (the service), ``plc`` (a simulated PLC to test it on) and
+``ack`` (acknowledge an alarm on a running monitor over OPC UA, as an operator).
 
 Thin: ``monitor`` reads the conveyor, opens the source, the history and the outputs, and
 runs :class:`chaintension.live.Monitor` until the source ends, ``--duration`` is reached,
@@ -134,6 +135,37 @@ def _cmd_plc(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_ack(args: argparse.Namespace) -> int:
+    from ..live.opcua_security import OpcUaSecurity
+    from ..live.opcua_server import acknowledge_remote
+
+    security = OpcUaSecurity()
+    if args.config or args.preset:
+        # the [monitor] policy and certificate of the conveyor file, the login given here
+        base = OpcUaSecurity.from_config(conveyor_config(args))
+        security = OpcUaSecurity(policy=base.policy, certificate=base.certificate,
+                                 private_key=base.private_key, trusted=base.trusted)
+    password = _password(args)
+    state = asyncio.run(acknowledge_remote(args.server, args.alarm, user=args.user,
+                                           password=password, security=security))
+    print(f"ack: {args.alarm}: {state} (by {args.user})")
+    return 0
+
+
+def _password(args: argparse.Namespace) -> str:
+    """The operator's password: the first line of --password-file, else asked on the
+    terminal, else the first line of stdin (never an argument: a command line is public)."""
+    if args.password_file:
+        from ..live.opcua_security import read_secret
+
+        return read_secret(args.password_file, "--password-file")
+    pw = getpass.getpass("password: ") if sys.stdin.isatty() else sys.stdin.readline()
+    pw = pw.rstrip("\n")
+    if not pw:
+        raise ChaintensionError("ack: no password given (stdin or --password-file)")
+    return pw
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add this group's sub-commands to the ``chaintension`` parser."""
     p = sub.add_parser("monitor", help="live: estimate every link from a stream, raise "
@@ -173,3 +205,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--linger", type=float, default=2.0, metavar="S",
                    help="keep serving S s after the run")
     p.set_defaults(handler=_cmd_plc)
+
+    p = sub.add_parser("ack", help="acknowledge an alarm on a running monitor (OPC UA), "
+                                   "as a user of its users file")
+    add_source(p)
+    p.add_argument("--server", required=True, metavar="URL",
+                   help="the monitor's OPC UA server, opc.tcp://HOST:PORT (its --publish)")
+    p.add_argument("--alarm", default="all",
+                   help="alarm name, e.g. chain_break (default: all waiting)")
+    p.add_argument("--user", required=True, help="a user of the monitor's users_file")
+    p.add_argument("--password-file", default=None, metavar="FILE",
+                   help="read the password from FILE's first line (default: the terminal "
+                        "or stdin)")
+    p.set_defaults(handler=_cmd_ack)

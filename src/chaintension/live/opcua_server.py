@@ -44,7 +44,7 @@ from .alarms import AlarmError
 from .auth import Users
 from .opcua_security import OpcUaSecurity, new_server
 
-__all__ = ["OpcUaOutput"]
+__all__ = ["OpcUaOutput", "acknowledge_remote"]
 
 _SCALARS = {"MaxTension": "max_tension", "MaxTensionPosition": "max_position",
             "MaxTensionShare": "max_share", "MinTension": "min_tension",
@@ -202,3 +202,63 @@ class OpcUaOutput:
         if self._server is not None:
             await self._server.stop()
             self._server = None
+
+
+async def acknowledge_remote(url: str, alarm: str, *, user: str, password: str,
+                             security: OpcUaSecurity | None = None,
+                             timeout: float = 10.0) -> str:
+    """Acknowledge ``alarm`` (``"all"``: every one waiting) on a monitor's OPC UA server.
+
+    Logs in as ``user`` (the server may refuse anonymous sessions) and calls the
+    conveyor's ``Acknowledge(alarm, user, password)`` method.
+
+    Returns
+    -------
+    str
+        The alarm's state after it (``ACKED`` or ``NORMAL``).
+
+    Raises
+    ------
+    DataError
+        The server cannot be reached, refuses the login or the acknowledgement, or does
+        not know the alarm; the message never holds the password.
+    """
+    from asyncua import Client
+
+    from .opcua_security import refusal, secure_client
+
+    host, port = parse_endpoint(url)
+    security = security or OpcUaSecurity()
+    client = Client(f"opc.tcp://{host}:{port}", timeout=timeout)
+    # the session's login is the operator's too (read from the file the setting names)
+    await secure_client(client, security)
+    client.set_user(user)
+    client.set_password(password)
+    try:
+        await client.connect()
+    except (TimeoutError, OSError, ua.UaError) as exc:
+        why = refusal(exc)
+        raise DataError(f"ack: {url}: " + (f"refused: {why}" if why else
+                                           f"cannot connect ({type(exc).__name__})")) from None
+    try:
+        try:
+            idx = await client.get_namespace_index(MONITOR_NAMESPACE)
+        except ValueError:
+            raise DataError(f"ack: {url}: not a chaintension monitor (no namespace "
+                            f"{MONITOR_NAMESPACE})") from None
+        afc = client.get_node(ua.NodeId("ArmouredFaceConveyor", idx))
+        method = client.get_node(ua.NodeId("AFC.Acknowledge", idx))
+        try:
+            return str(await afc.call_method(method, alarm, user, password))
+        except ua.UaStatusCodeError as exc:
+            if "BadUserAccessDenied" in str(exc):
+                raise DataError(f"ack: {url}: refused: wrong user name or password for "
+                                f"acknowledging") from None
+            if "BadInvalidArgument" in str(exc):
+                raise DataError(f"ack: {url}: unknown alarm {alarm!r}") from None
+            raise DataError(f"ack: {url}: {type(exc).__name__}") from None
+    finally:
+        try:
+            await client.disconnect()
+        except Exception:  # noqa: BLE001 - closing a lost connection
+            pass
