@@ -11,7 +11,10 @@ One :class:`chaintension.observe.estimator.Estimator` runs over the stream in bl
 replayed record gives the numbers of ``chaintension estimate``); its observer is designed
 from the first block's sensors with the configured noise
 (:func:`chaintension.observe.pipeline.design_for_data`). The estimator runs in one worker
-thread so that the source keeps reading while a block is estimated.
+thread so that the source keeps reading while a block is estimated. When sensors are
+flagged or die, the steady Kalman design of the remaining ones (seconds of Riccati at full
+order) is made in another thread while the stream goes on with the current design
+(:mod:`chaintension.observe.availability`): the lag does not jump by the design time.
 
 The queue between the source and the estimator holds ``queue_blocks`` blocks; when it is
 full the source waits (a replay slows down, a live source buffers in its client), so no
@@ -325,7 +328,8 @@ class Monitor:
         design, _ = design_for_data(self.model, probe, sensors=self.cfg.sensors,
                                     method=self.cfg.monitor.observer)
         self.design = design
-        self._estimator = Estimator(design)
+        # new sensor sets (a sensor flagged or dead) are designed off the stream's path
+        self._estimator = Estimator(design, background_designs=True)
         self._conditions = Conditions(self.cfg, design)
         self.report.observer = design.name
         self._say(f"observer {design.name} ({design.system.kind}, "
@@ -396,6 +400,9 @@ class Monitor:
             await out.publish(snap)
 
     def _close_history(self) -> None:
+        regimes = getattr(self._estimator, "regimes", None)
+        if regimes is not None:
+            regimes.close()
         if self.history is not None:
             path = self.history.close()
             self.report.history = list(self.history.closed)

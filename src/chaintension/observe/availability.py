@@ -17,6 +17,15 @@ kinds of gaps, and each has a cheap treatment that stays close to it:
   remaining sensors, cached; the design time of the observer). It switches back when the
   channel returns.
 
+A new set's Riccati equation takes seconds at full order (5 s for the ``paper`` preset on
+one core); a live stream cannot wait for it. With ``background=True`` the design is made
+in a worker thread and, until it is ready, the filter goes on with the regime it was
+using, updated with the available subset of its outputs (the short-gap treatment above:
+exact for the update, from that regime's steady prior): the stream never stalls, and the
+new design takes over from the first sample after it is done. Without it (batch
+estimation) the design is made at once, so that a record's result does not depend on
+timing.
+
 What this leaves out is the covariance's transient at each switch (the exact filter's
 uncertainty grows over the filter's settling time after a sensor dies, and shrinks when it
 returns); the tests measure the difference against ``kalman-tv``.
@@ -24,7 +33,9 @@ returns); the tests measure the difference against ``kalman-tv``.
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,29 +106,74 @@ class SteadyRegimes:
         ``P -> (n_obs,)`` 1-sigma of the tension at every contact point from a covariance.
     """
 
-    def __init__(self, system: ObserverSystem, gain: Gain, tension_std) -> None:
+    def __init__(self, system: ObserverSystem, gain: Gain, tension_std, *,
+                 background: bool = False) -> None:
         self.system = system
         self._tension_std = tension_std
         self.full = Regime(keep=np.ones(system.n_outputs, bool), gain=gain)
         self._regimes: dict[bytes, Regime | None] = {self.full.keep.tobytes(): self.full}
         self.redesigns = 0
         self.design_s = 0.0
+        #: Make new designs in a worker thread (see the module docstring).
+        self.background = bool(background)
+        #: Samples updated with a stand-in regime while a design was being made.
+        self.stand_in_steps = 0
+        self._pending: dict[bytes, Future] = {}
+        self._pool: ThreadPoolExecutor | None = None
+        self._lock = threading.Lock()
+        self._current = self.full
+
+    def _design(self, keep: np.ndarray) -> Regime | None:
+        try:
+            gain = design_kalman(self.system, outputs=keep)
+        except ObserverError:
+            return None
+        return Regime(keep=np.array(keep, bool), gain=gain)
+
+    def _store(self, key: bytes, regime: Regime | None) -> None:
+        self._regimes[key] = regime
+        if regime is not None:
+            self.redesigns += 1
+            self.design_s += regime.gain.design_s
 
     def regime(self, keep: np.ndarray) -> Regime:
         """The steady design for the outputs ``keep``; the complete design when the
         remaining sensors cannot make the model detectable (then the frozen-covariance
-        subset update of the complete design is what is left)."""
+        subset update of the complete design is what is left). In the background mode a
+        set not designed yet gets the regime in use until its design is ready."""
         key = np.asarray(keep, bool).tobytes()
         if key not in self._regimes:
-            try:
-                gain = design_kalman(self.system, outputs=keep)
-            except ObserverError:
-                self._regimes[key] = None
+            if not self.background:
+                self._store(key, self._design(keep))
             else:
-                self._regimes[key] = Regime(keep=np.array(keep, bool), gain=gain)
-                self.redesigns += 1
-                self.design_s += gain.design_s
-        return self._regimes[key] or self.full
+                fut = self._pending.get(key)
+                if fut is None:
+                    with self._lock:
+                        if self._pool is None:
+                            self._pool = ThreadPoolExecutor(
+                                max_workers=1, thread_name_prefix="kalman-design")
+                    self._pending[key] = self._pool.submit(self._design,
+                                                           np.array(keep, bool))
+                    self.stand_in_steps += 1
+                    return self._current
+                if not fut.done():
+                    self.stand_in_steps += 1
+                    return self._current
+                del self._pending[key]
+                self._store(key, fut.result())
+        self._current = self._regimes[key] or self.full
+        return self._current
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Wait for the designs being made (tests; closing a stream)."""
+        for fut in list(self._pending.values()):
+            fut.result(timeout)
+
+    def close(self) -> None:
+        """Stop the worker thread (the designs being made are finished first)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
     def std(self, regime: Regime, mask: np.ndarray) -> np.ndarray:
         """Posterior 1-sigma of the tension after an update with the outputs ``mask``

@@ -100,6 +100,12 @@ class Estimator:
     ----------
     design : ObserverDesign
     faults : FaultSettings, optional
+    redesign_after_s : float, s
+        A channel missing this long leaves the steady design (:mod:`.availability`).
+    background_designs : bool
+        Make the steady design of a new set of sensors in a worker thread and go on with
+        the current one meanwhile (a live stream: no stall of seconds when sensors are
+        flagged); default: at once (a batch estimate, independent of timing).
 
     Examples
     --------
@@ -109,7 +115,8 @@ class Estimator:
     """
 
     def __init__(self, design: ObserverDesign, *, faults: FaultSettings | None = None,
-                 redesign_after_s: float = REDESIGN_AFTER_S) -> None:
+                 redesign_after_s: float = REDESIGN_AFTER_S,
+                 background_designs: bool = False) -> None:
         self.design = design
         self.faults = faults or FaultSettings()
         sysm = design.system
@@ -125,7 +132,8 @@ class Estimator:
         self._rows = _tension_rows(sysm)
         self._steady_std = None if design.time_varying else self._std(design.gain.P_post)
         # steady Kalman: one design per set of long-available sensors (observe.availability)
-        self.regimes = (SteadyRegimes(sysm, design.gain, self._std)
+        self.regimes = (SteadyRegimes(sysm, design.gain, self._std,
+                                      background=background_designs)
                         if not design.time_varying and design.gain.method == "kalman" else None)
         self._redesign_after = float(redesign_after_s)
         self._missing_since = np.full(p, np.nan)
