@@ -215,11 +215,16 @@ class Monitor:
         Stop after this many seconds of stream.
     say : callable, optional
         Called with a line of text for warnings and status.
+    background_designs : bool
+        Design the filter of a new sensor set in a worker thread (default); ``False``:
+        in the estimator's loop, which then stalls for the design time (the baseline of
+        ``benchmarks/live_redesign_stall.py``).
     """
 
     def __init__(self, cfg: ConveyorConfig, source: Source, *, history=None, outputs=(),
                  users: Users | None = None, model: ChainModel | None = None,
-                 duration: float | None = None, say=None) -> None:
+                 duration: float | None = None, say=None,
+                 background_designs: bool = True) -> None:
         self.cfg = cfg
         self.source = source
         self.model = model if model is not None else build_model(cfg)
@@ -230,6 +235,7 @@ class Monitor:
         self.outputs = list(outputs)
         self.alarms = AlarmBook(alarm_specs(cfg), users or Users({}))
         self.duration = duration
+        self.background_designs = bool(background_designs)
         self._say = say or (lambda line: None)
         self.latency = LatencyStats()
         self.report = MonitorReport()
@@ -329,7 +335,7 @@ class Monitor:
                                     method=self.cfg.monitor.observer)
         self.design = design
         # new sensor sets (a sensor flagged or dead) are designed off the stream's path
-        self._estimator = Estimator(design, background_designs=True)
+        self._estimator = Estimator(design, background_designs=self.background_designs)
         self._conditions = Conditions(self.cfg, design)
         self.report.observer = design.name
         self._say(f"observer {design.name} ({design.system.kind}, "
