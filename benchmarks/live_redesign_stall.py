@@ -3,14 +3,17 @@ design of the remaining sensors (a Riccati equation at full order, seconds).
 
 A lumped truth run of a preset is sampled by its sensors (1 kHz), and tension sensors die
 one after another (NaN from ``--die`` seconds on, one more each second); the record is
-replayed at real time through :class:`chaintension.live.Monitor`. Two runs on the same
+replayed at ``--speed`` times real time through :class:`chaintension.live.Monitor` (below
+1 on a loaded machine, so that the estimator keeps up and the lag shows the stall, not a
+lack of throughput). Two runs on the same
 data, in the same process: the baseline makes each design at once in the estimator's
 loop (``background_designs=False``, what the service did), the fix in a worker thread
-(what it does). Printed per run: the lag (sample due -> estimate) p50 / p99 / max, the
+(what it does). Printed per run: the estimator's time per block (p50 / max: the stall is
+one block that waits for a design), the lag (sample due -> estimate) p50 / p99 / max, the
 designs made and their total time, and the ratios against the baseline.
 
     nice -n 10 python benchmarks/live_redesign_stall.py                  # paper, 3 sensors
-    nice -n 10 python benchmarks/live_redesign_stall.py --preset face-300 --dead 2
+    nice -n 10 python benchmarks/live_redesign_stall.py --preset face-300 --speed 0.2
 """
 
 from __future__ import annotations
@@ -41,14 +44,26 @@ def record(preset: str, seconds: float, die: float, dead: int) -> tuple:
                            speed=data.speed, torque=data.torque)
 
 
-def run(cfg, data, *, background: bool) -> dict:
-    mon = Monitor(cfg, ReplaySource(data, speed=1.0, block=cfg.monitor.block),
+def run(cfg, data, *, background: bool, speed: float) -> dict:
+    mon = Monitor(cfg, ReplaySource(data, speed=speed, block=cfg.monitor.block),
                   background_designs=background)
+    blocks = []
+    process = mon._process
+
+    def timed(blk):  # the estimator thread's time per block
+        t = time.perf_counter()
+        try:
+            return process(blk)
+        finally:
+            blocks.append(time.perf_counter() - t)
+
+    mon._process = timed
     t0 = time.perf_counter()
     rep = asyncio.run(mon.run())
     wall = time.perf_counter() - t0
     reg = mon._estimator.regimes
-    return {"p50": rep.lag_p50, "p99": rep.lag_p99, "max": rep.lag_max, "wall": wall,
+    return {"block50": float(np.median(blocks)), "blockmax": float(np.max(blocks)),
+            "p50": rep.lag_p50, "p99": rep.lag_p99, "max": rep.lag_max, "wall": wall,
             "designs": reg.redesigns, "design_s": reg.design_s,
             "stand_in": reg.stand_in_steps, "samples": rep.samples}
 
@@ -59,21 +74,25 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--die", type=float, default=2.0, help="first sensor dies at (s)")
     ap.add_argument("--dead", type=int, default=3, help="sensors that die, 1 s apart")
+    ap.add_argument("--speed", type=float, default=0.25, help="replay speed (default 0.25)")
     args = ap.parse_args()
     cfg, data = record(args.preset, args.seconds, args.die, args.dead)
     print(f"{args.preset}: {data.time.size} samples at {cfg.sensors.rate:g} Hz, "
-          f"{args.dead} tension sensors die from {args.die:g} s, 1 s apart; "
+          f"{args.dead} tension sensors die from {args.die:g} s, 1 s apart; replay at "
+          f"{args.speed:g}x; "
           f"load average {os.getloadavg()[0]:.2f}")
-    base = run(cfg, data, background=False)
-    fix = run(cfg, data, background=True)
-    print(f"{'':22s}{'lag p50':>10s}{'p99':>10s}{'max':>10s}{'designs':>9s}{'design s':>10s}"
-          f"{'stand-in':>10s}")
+    base = run(cfg, data, background=False, speed=args.speed)
+    fix = run(cfg, data, background=True, speed=args.speed)
+    print(f"{'':22s}{'block p50':>11s}{'max':>10s}{'lag p50':>10s}{'p99':>10s}{'max':>10s}"
+          f"{'designs':>9s}{'design s':>10s}{'stand-in':>10s}")
     for name, r in (("in the loop (before)", base), ("worker thread (now)", fix)):
-        print(f"{name:22s}{1e3 * r['p50']:>8.1f}ms{1e3 * r['p99']:>8.1f}ms"
+        print(f"{name:22s}{1e3 * r['block50']:>9.1f}ms{1e3 * r['blockmax']:>8.1f}ms"
+              f"{1e3 * r['p50']:>8.1f}ms{1e3 * r['p99']:>8.1f}ms"
               f"{1e3 * r['max']:>8.1f}ms{r['designs']:>9d}{r['design_s']:>10.2f}"
               f"{r['stand_in']:>10d}")
-    print(f"ratios now/before: p50 {fix['p50'] / base['p50']:.3g}, "
-          f"p99 {fix['p99'] / base['p99']:.3g}, max {fix['max'] / base['max']:.3g}; "
+    print(f"ratios now/before: block max {fix['blockmax'] / base['blockmax']:.3g}, "
+          f"lag p50 {fix['p50'] / base['p50']:.3g}, p99 {fix['p99'] / base['p99']:.3g}, "
+          f"max {fix['max'] / base['max']:.3g}; "
           f"load average {os.getloadavg()[0]:.2f}")
 
 

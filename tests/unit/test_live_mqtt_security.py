@@ -203,3 +203,34 @@ def test_mqtt_settings_are_validated(edit, match):
     with pytest.raises(ConfigError, match=match) as info:
         config_from_dict(doc)
     assert "\n" not in str(info.value)
+
+
+@needs_broker
+def test_monitor_with_a_refused_publisher_is_one_line_exit_2(setup, tmp_path, capsys):
+    """``chaintension monitor --publish mqtt://...`` with a wrong MQTT password in the
+    conveyor file: one line naming the broker, exit code 2, no password anywhere."""
+    import dataclasses
+
+    from chaintension.cli import main
+    from chaintension.config import config_to_toml
+    from chaintension.io.sensors import write_sensor_table
+    from chaintension.live.plc import plc_data
+
+    s, b = setup, setup.broker
+    base = load_preset("paper")
+    cfg = base.replace(
+        conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
+        sensors=dataclasses.replace(base.sensors, tension_points=3, rate=500.0),
+        monitor=dataclasses.replace(base.monitor, mqtt_user="op",
+                                    mqtt_password_file=str(s.root / "wrong")))
+    conf = tmp_path / "c.toml"
+    conf.write_text(config_to_toml(cfg))
+    table = write_sensor_table(plc_data(cfg, duration=0.1), tmp_path / "s.csv")
+    rc = main(["monitor", str(conf), "--source", f"replay:{table}", "--status-every", "0",
+               "--publish", f"mqtt://127.0.0.1:{b.port}/face1"])
+    out, err = capsys.readouterr()
+    assert rc == 2, err
+    last = err.strip().splitlines()[-1]  # after the monitor's "observer ..." line
+    assert "Traceback" not in err and err.count("error") == 1
+    assert f"MQTT output 127.0.0.1:{b.port}: refused: not authorised" in last
+    assert PASSWORD not in out + err

@@ -275,8 +275,19 @@ class Monitor:
         loop = asyncio.get_running_loop()
         # the observer is designed before the stream starts (a replay's clock with it)
         await loop.run_in_executor(self._pool, self._start)
-        for out in self.outputs:
-            await out.start(self)
+        started = []
+        try:
+            for out in self.outputs:
+                await out.start(self)
+                started.append(out)
+        except BaseException:
+            # an output that cannot start (a refused login): undo the others, then say it
+            for out in reversed(started):
+                await out.stop()
+            await self.source.close()
+            await loop.run_in_executor(self._pool, self._close_history)
+            self._pool.shutdown(wait=True)
+            raise
         producer = asyncio.create_task(self._produce())
         stopper = asyncio.create_task(self._stop.wait())
         try:
