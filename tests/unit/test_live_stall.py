@@ -1,8 +1,9 @@
 """The stall after sensors are flagged: each new set of sensors needs the steady Kalman
 design of the remaining ones (seconds of Riccati at full order). A live stream makes it in
-a worker thread and goes on with the current design meanwhile, so its lag stays bounded;
+a worker process and goes on with the current design meanwhile, so its lag stays bounded;
 a batch estimate makes it at once. The design is slowed here on purpose (a sleep before
-the real one) so that the test measures the loop, not this machine's speed."""
+the real one, :func:`slow_design_job`, which the worker process imports from this module)
+so that the test measures the loop, not this machine's speed."""
 
 from __future__ import annotations
 
@@ -41,18 +42,14 @@ def record():
     return cfg, data
 
 
+def slow_design_job(system, keep):
+    time.sleep(SLOW)
+    return availability.design_job(system, keep)
+
+
 @pytest.fixture
 def slow_design(monkeypatch):
-    real = availability.design_kalman
-    calls = []
-
-    def slow(system, outputs=None):
-        calls.append(np.array(outputs, bool))
-        time.sleep(SLOW)
-        return real(system, outputs=outputs)
-
-    monkeypatch.setattr(availability, "design_kalman", slow)
-    return calls
+    monkeypatch.setattr(availability.SteadyRegimes, "designer", staticmethod(slow_design_job))
 
 
 def _steps(est: Estimator, data: SensorData) -> np.ndarray:
@@ -73,16 +70,16 @@ def test_new_sensor_set_is_designed_off_the_loop(record, slow_design, background
     est = Estimator(design, background_designs=background)
     took = _steps(est, data)
     est.regimes.wait(30)
-    assert len(slow_design) == 1 and not slow_design[0][0]  # the set without sensor 0
     if not background:
         assert took.max() >= SLOW  # the stall this is about: one step waits for Riccati
-        assert est.regimes.stand_in_steps == 0
+        assert est.regimes.stand_in_steps == 0 and est.regimes.redesigns == 1
         return
     assert took.max() < SLOW / 3, took.max()
     assert est.regimes.stand_in_steps > 0  # the old design carried on meanwhile ...
     keep = ~np.isnan(data.measurements[-1])
     assert est.regimes.regime(keep).keep.tolist() == keep.tolist()  # ... then the new one
-    assert est.regimes.redesigns == 1
+    assert est.regimes.redesigns == 1  # one design: the set without sensor 0
+    assert not est.regimes.regime(keep).keep[0]
     est.regimes.close()
 
 
@@ -93,6 +90,6 @@ def test_monitor_lag_stays_bounded_when_a_sensor_dies(record, slow_design):
     mon = Monitor(cfg, ReplaySource(data, speed=1.0, block=cfg.monitor.block))
     report = asyncio.run(asyncio.wait_for(mon.run(), 60))
     assert report.samples == data.time.size
-    assert len(slow_design) == 1
+    assert mon._estimator.regimes.stand_in_steps > 0  # the design was on its way
     assert report.lag_max < SLOW / 2, report.line()
     assert np.isfinite(mon.snapshot().tension).all()

@@ -13,7 +13,7 @@ from the first block's sensors with the configured noise
 (:func:`chaintension.observe.pipeline.design_for_data`). The estimator runs in one worker
 thread so that the source keeps reading while a block is estimated. When sensors are
 flagged or die, the steady Kalman design of the remaining ones (seconds of Riccati at full
-order) is made in another thread while the stream goes on with the current design
+order) is made in a worker process while the stream goes on with the current design
 (:mod:`chaintension.observe.availability`): the lag does not jump by the design time.
 
 The queue between the source and the estimator holds ``queue_blocks`` blocks; when it is
@@ -216,7 +216,7 @@ class Monitor:
     say : callable, optional
         Called with a line of text for warnings and status.
     background_designs : bool
-        Design the filter of a new sensor set in a worker thread (default); ``False``:
+        Design the filter of a new sensor set in a worker process (default); ``False``:
         in the estimator's loop, which then stalls for the design time (the baseline of
         ``benchmarks/live_redesign_stall.py``).
     """

@@ -19,12 +19,14 @@ kinds of gaps, and each has a cheap treatment that stays close to it:
 
 A new set's Riccati equation takes seconds at full order (5 s for the ``paper`` preset on
 one core); a live stream cannot wait for it. With ``background=True`` the design is made
-in a worker thread and, until it is ready, the filter goes on with the regime it was
+in a worker process and, until it is ready, the filter goes on with the regime it was
 using, updated with the available subset of its outputs (the short-gap treatment above:
 exact for the update, from that regime's steady prior): the stream never stalls, and the
-new design takes over from the first sample after it is done. Without it (batch
-estimation) the design is made at once, so that a record's result does not depend on
-timing.
+new design takes over from the first sample after it is done. A process, not a thread:
+SciPy's QZ solver holds the interpreter lock for most of its seconds (a thread stalled the
+stream as long as the design itself, ``benchmarks/live_redesign_stall.py``). Without it
+(batch estimation) the design is made at once, so that a record's result does not depend
+on timing.
 
 What this leaves out is the covariance's transient at each switch (the exact filter's
 uncertainty grows over the filter's settling time after a sensor dies, and shrinks when it
@@ -33,9 +35,8 @@ returns); the tests measure the difference against ``kalman-tv``.
 
 from __future__ import annotations
 
-import threading
+import multiprocessing
 from collections import OrderedDict
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -94,6 +95,15 @@ class Regime:
     _std: dict = field(default_factory=BoundedCache)
 
 
+def design_job(system: ObserverSystem, keep: np.ndarray) -> Gain | None:
+    """The steady Kalman gain for the outputs ``keep``, or ``None`` where they cannot make
+    the model detectable (module level: it runs in the worker process too)."""
+    try:
+        return design_kalman(system, outputs=keep)
+    except ObserverError:
+        return None
+
+
 class SteadyRegimes:
     """Steady designs of one observer by set of available outputs, made on first use.
 
@@ -114,65 +124,65 @@ class SteadyRegimes:
         self._regimes: dict[bytes, Regime | None] = {self.full.keep.tobytes(): self.full}
         self.redesigns = 0
         self.design_s = 0.0
-        #: Make new designs in a worker thread (see the module docstring).
+        #: Make new designs in a worker process (see the module docstring).
         self.background = bool(background)
         #: Samples updated with a stand-in regime while a design was being made.
         self.stand_in_steps = 0
-        self._pending: dict[bytes, Future] = {}
-        self._pool: ThreadPoolExecutor | None = None
-        self._lock = threading.Lock()
+        self._pending: dict = {}
+        self._pool = None
         self._current = self.full
+        if self.background:
+            # started now (a fresh interpreter takes a second or two), not when a sensor
+            # goes: spawn, not fork (the caller may run threads)
+            self._pool = multiprocessing.get_context("spawn").Pool(1)
 
-    def _design(self, keep: np.ndarray) -> Regime | None:
-        try:
-            gain = design_kalman(self.system, outputs=keep)
-        except ObserverError:
-            return None
-        return Regime(keep=np.array(keep, bool), gain=gain)
+    #: ``(system, keep) -> Gain or None``; a module-level function (it is sent to the
+    #: worker process by name).
+    designer = staticmethod(design_job)
 
-    def _store(self, key: bytes, regime: Regime | None) -> None:
-        self._regimes[key] = regime
-        if regime is not None:
-            self.redesigns += 1
-            self.design_s += regime.gain.design_s
+    def _store(self, key: bytes, keep: np.ndarray, gain: Gain | None) -> None:
+        if gain is None:
+            self._regimes[key] = None
+            return
+        self._regimes[key] = Regime(keep=np.array(keep, bool), gain=gain)
+        self.redesigns += 1
+        self.design_s += gain.design_s
 
     def regime(self, keep: np.ndarray) -> Regime:
         """The steady design for the outputs ``keep``; the complete design when the
         remaining sensors cannot make the model detectable (then the frozen-covariance
         subset update of the complete design is what is left). In the background mode a
         set not designed yet gets the regime in use until its design is ready."""
-        key = np.asarray(keep, bool).tobytes()
+        keep = np.asarray(keep, bool)
+        key = keep.tobytes()
         if key not in self._regimes:
-            if not self.background:
-                self._store(key, self._design(keep))
+            if self._pool is None:
+                self._store(key, keep, self.designer(self.system, keep))
             else:
-                fut = self._pending.get(key)
-                if fut is None:
-                    with self._lock:
-                        if self._pool is None:
-                            self._pool = ThreadPoolExecutor(
-                                max_workers=1, thread_name_prefix="kalman-design")
-                    self._pending[key] = self._pool.submit(self._design,
-                                                           np.array(keep, bool))
+                job = self._pending.get(key)
+                if job is None:
+                    self._pending[key] = self._pool.apply_async(
+                        self.designer, (self.system, keep.copy()))
                     self.stand_in_steps += 1
                     return self._current
-                if not fut.done():
+                if not job.ready():
                     self.stand_in_steps += 1
                     return self._current
                 del self._pending[key]
-                self._store(key, fut.result())
+                self._store(key, keep, job.get())
         self._current = self._regimes[key] or self.full
         return self._current
 
     def wait(self, timeout: float | None = None) -> None:
-        """Wait for the designs being made (tests; closing a stream)."""
-        for fut in list(self._pending.values()):
-            fut.result(timeout)
+        """Wait for the designs being made (tests)."""
+        for job in list(self._pending.values()):
+            job.wait(timeout)
 
     def close(self) -> None:
-        """Stop the worker thread (the designs being made are finished first)."""
+        """Stop the worker process (a design still being made is dropped)."""
         if self._pool is not None:
-            self._pool.shutdown(wait=True)
+            self._pool.terminate()
+            self._pool.join()
             self._pool = None
 
     def std(self, regime: Regime, mask: np.ndarray) -> np.ndarray:

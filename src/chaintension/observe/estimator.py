@@ -103,7 +103,7 @@ class Estimator:
     redesign_after_s : float, s
         A channel missing this long leaves the steady design (:mod:`.availability`).
     background_designs : bool
-        Make the steady design of a new set of sensors in a worker thread and go on with
+        Make the steady design of a new set of sensors in a worker process and go on with
         the current one meanwhile (a live stream: no stall of seconds when sensors are
         flagged); default: at once (a batch estimate, independent of timing).
 
