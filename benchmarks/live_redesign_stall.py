@@ -5,12 +5,13 @@ A lumped truth run of a preset is sampled by its sensors (1 kHz), and tension se
 one after another (NaN from ``--die`` seconds on, one more each second); the record is
 replayed at ``--speed`` times real time through :class:`chaintension.live.Monitor` (below
 1 on a loaded machine, so that the estimator keeps up and the lag shows the stall, not a
-lack of throughput). Two runs on the same
-data, in the same process: the baseline makes each design at once in the estimator's
-loop (``background_designs=False``, what the service did), the fix in a worker thread
-(what it does). Printed per run: the estimator's time per block (p50 / max: the stall is
-one block that waits for a design), the lag (sample due -> estimate) p50 / p99 / max, the
-designs made and their total time, and the ratios against the baseline.
+lack of throughput). Three runs on the same data, in the same process: the baseline
+makes each design at once in the estimator's loop (``background_designs=False``, what
+the service did); then in a worker thread (the first fix tried: SciPy's QZ holds the
+interpreter lock, so it stalls too); then in a worker process (what the service does).
+Printed per run: the estimator's time per block (p50 / max: the stall is one block that
+waits for a design), the lag (sample due -> estimate) p50 / p99 / max, the designs made
+and their total time, and the ratios against the baseline.
 
     nice -n 10 python benchmarks/live_redesign_stall.py                  # paper, 3 sensors
     nice -n 10 python benchmarks/live_redesign_stall.py --preset face-300 --speed 0.2
@@ -29,6 +30,7 @@ from chaintension.config import load_preset
 from chaintension.io.sensors import SensorData, layout_from_config, synthesize
 from chaintension.live import Monitor, ReplaySource
 from chaintension.model.chain import build_model
+from chaintension.observe.availability import SteadyRegimes
 from chaintension.simulation.run import simulate
 
 
@@ -44,7 +46,8 @@ def record(preset: str, seconds: float, die: float, dead: int) -> tuple:
                            speed=data.speed, torque=data.torque)
 
 
-def run(cfg, data, *, background: bool, speed: float) -> dict:
+def run(cfg, data, *, background: bool, speed: float, worker: str = "process") -> dict:
+    SteadyRegimes.worker = worker
     mon = Monitor(cfg, ReplaySource(data, speed=speed, block=cfg.monitor.block),
                   background_designs=background)
     blocks = []
@@ -82,10 +85,12 @@ def main() -> None:
           f"{args.speed:g}x; "
           f"load average {os.getloadavg()[0]:.2f}")
     base = run(cfg, data, background=False, speed=args.speed)
-    fix = run(cfg, data, background=True, speed=args.speed)
+    thread = run(cfg, data, background=True, speed=args.speed, worker="thread")
+    fix = run(cfg, data, background=True, speed=args.speed, worker="process")
     print(f"{'':22s}{'block p50':>11s}{'max':>10s}{'lag p50':>10s}{'p99':>10s}{'max':>10s}"
           f"{'designs':>9s}{'design s':>10s}{'stand-in':>10s}")
-    for name, r in (("in the loop (before)", base), ("worker thread (now)", fix)):
+    for name, r in (("in the loop (before)", base), ("worker thread", thread),
+                    ("worker process (now)", fix)):
         print(f"{name:22s}{1e3 * r['block50']:>9.1f}ms{1e3 * r['blockmax']:>8.1f}ms"
               f"{1e3 * r['p50']:>8.1f}ms{1e3 * r['p99']:>8.1f}ms"
               f"{1e3 * r['max']:>8.1f}ms{r['designs']:>9d}{r['design_s']:>10.2f}"

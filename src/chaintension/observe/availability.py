@@ -23,8 +23,9 @@ in a worker process and, until it is ready, the filter goes on with the regime i
 using, updated with the available subset of its outputs (the short-gap treatment above:
 exact for the update, from that regime's steady prior): the stream never stalls, and the
 new design takes over from the first sample after it is done. A process, not a thread:
-SciPy's QZ solver holds the interpreter lock for most of its seconds (a thread stalled the
-stream as long as the design itself, ``benchmarks/live_redesign_stall.py``). Without it
+SciPy's QZ solver holds the interpreter lock for most of its seconds (in a thread the
+design stalls the stream nearly as long as it takes: ``benchmarks/live_redesign_stall.py``
+compares the three). Without it
 (batch estimation) the design is made at once, so that a record's result does not depend
 on timing.
 
@@ -38,6 +39,7 @@ from __future__ import annotations
 import multiprocessing
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from multiprocessing.pool import ThreadPool
 
 import numpy as np
 
@@ -134,11 +136,14 @@ class SteadyRegimes:
         if self.background:
             # started now (a fresh interpreter takes a second or two), not when a sensor
             # goes: spawn, not fork (the caller may run threads)
-            self._pool = multiprocessing.get_context("spawn").Pool(1)
+            self._pool = (ThreadPool(1) if self.worker == "thread"
+                          else multiprocessing.get_context("spawn").Pool(1))
 
     #: ``(system, keep) -> Gain or None``; a module-level function (it is sent to the
     #: worker process by name).
     designer = staticmethod(design_job)
+    #: ``"process"``; ``"thread"`` only to measure why not (the benchmark's comparison).
+    worker = "process"
 
     def _store(self, key: bytes, keep: np.ndarray, gain: Gain | None) -> None:
         if gain is None:
