@@ -133,11 +133,6 @@ class SteadyRegimes:
         self._pending: dict = {}
         self._pool = None
         self._current = self.full
-        if self.background:
-            # started now (a fresh interpreter takes a second or two), not when a sensor
-            # goes: spawn, not fork (the caller may run threads)
-            self._pool = (ThreadPool(1) if self.worker == "thread"
-                          else multiprocessing.get_context("spawn").Pool(1))
 
     #: ``(system, keep) -> Gain or None``; a module-level function (it is sent to the
     #: worker process by name).
@@ -161,11 +156,17 @@ class SteadyRegimes:
         keep = np.asarray(keep, bool)
         key = keep.tobytes()
         if key not in self._regimes:
-            if self._pool is None:
+            if not self.background:
                 self._store(key, keep, self.designer(self.system, keep))
             else:
                 job = self._pending.get(key)
                 if job is None:
+                    if self._pool is None:
+                        # on first need (most streams never lose a sensor); spawn, not
+                        # fork: the caller runs threads. Its start (a second or two) is
+                        # covered by the stand-in like the design
+                        self._pool = (ThreadPool(1) if self.worker == "thread"
+                                      else multiprocessing.get_context("spawn").Pool(1))
                     self._pending[key] = self._pool.apply_async(
                         self.designer, (self.system, keep.copy()))
                     self.stand_in_steps += 1
