@@ -1,4 +1,5 @@
-"""Live monitoring: ``monitor`` (the service) and ``plc`` (a simulated PLC to test it on).
+"""Live monitoring: ``monitor`` (the service), ``plc`` (a simulated PLC to test it on) and
+``ack`` (acknowledge an alarm on a running monitor over OPC UA, as an operator).
 
 Thin: ``monitor`` reads the conveyor, opens the source, the history and the outputs, and
 runs :class:`chaintension.live.Monitor` until the source ends, ``--duration`` is reached,
@@ -57,7 +58,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
                                 "or mqtt://HOST:PORT/TOPIC)")
     cfg = conveyor_config(args)
     users = load_users(cfg.monitor.users_file)
-    outputs = [_output(url) for url in args.publish]
+    outputs = [_output(url, cfg, users) for url in args.publish]
     source = open_source(args.source, n_contacts=cfg.n_elements, speed=args.speed,
                          block=cfg.monitor.block, cfg=cfg)
     if args.http:
@@ -80,29 +81,36 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     return 0
 
 
-def _output(url: str):
-    """The output a ``--publish`` URL names (``opc.tcp://HOST:PORT``)."""
+def _output(url: str, cfg, users):
+    """The output a ``--publish`` URL names (``opc.tcp://HOST:PORT``, ``mqtt://...``), with
+    the ``[monitor]`` security settings (the users file's users may log in to OPC UA)."""
     if url.startswith("opc.tcp://"):
+        from ..live.opcua_security import OpcUaSecurity
         from ..live.opcua_server import OpcUaOutput
 
-        return OpcUaOutput(url)
-    if url.startswith("mqtt://"):
-        from ..live.mqtt import MqttOutput
+        return OpcUaOutput(url, security=OpcUaSecurity.from_config(cfg), users=users)
+    if url.startswith(("mqtt://", "mqtts://")):
+        from ..live.mqtt import MqttOutput, MqttSecurity
 
-        return MqttOutput(url)
+        return MqttOutput(url, security=MqttSecurity.from_config(cfg))
     raise ChaintensionError(f"--publish {url!r}: expected opc.tcp://HOST:PORT or "
                             "mqtt://HOST:PORT/PREFIX")
 
 
 def _cmd_plc(args: argparse.Namespace) -> int:
+    from ..live import load_users
+    from ..live.opcua_security import OpcUaSecurity
     from ..live.plc import PlcServer, plc_data
 
     cfg = conveyor_config(args)
+    security = OpcUaSecurity.from_config(cfg)
+    users = load_users(cfg.monitor.users_file)
     _say(f"simulating {args.duration:g} s of the {args.plant} plant ...")
     data = plc_data(cfg, duration=args.duration, plant=args.plant, seed=args.seed)
     host = args.host or cfg.monitor.host
     plc = PlcServer(data, host=host, port=args.port, block=cfg.monitor.block,
-                    speed=args.speed)
+                    speed=args.speed, security=security, users=users,
+                    nodes=dict(cfg.monitor.opcua_nodes))
 
     async def run():
         loop = asyncio.get_running_loop()
@@ -125,6 +133,37 @@ def _cmd_plc(args: argparse.Namespace) -> int:
     asyncio.run(run())
     print(f"plc: sent {plc.blocks_sent} blocks ({data.time.size} samples)")
     return 0
+
+
+def _cmd_ack(args: argparse.Namespace) -> int:
+    from ..live.opcua_security import OpcUaSecurity
+    from ..live.opcua_server import acknowledge_remote
+
+    security = OpcUaSecurity()
+    if args.config or args.preset:
+        # the [monitor] policy and certificate of the conveyor file, the login given here
+        base = OpcUaSecurity.from_config(conveyor_config(args))
+        security = OpcUaSecurity(policy=base.policy, certificate=base.certificate,
+                                 private_key=base.private_key, trusted=base.trusted)
+    password = _password(args)
+    state = asyncio.run(acknowledge_remote(args.server, args.alarm, user=args.user,
+                                           password=password, security=security))
+    print(f"ack: {args.alarm}: {state} (by {args.user})")
+    return 0
+
+
+def _password(args: argparse.Namespace) -> str:
+    """The operator's password: the first line of --password-file, else asked on the
+    terminal, else the first line of stdin (never an argument: a command line is public)."""
+    if args.password_file:
+        from ..live.opcua_security import read_secret
+
+        return read_secret(args.password_file, "--password-file")
+    pw = getpass.getpass("password: ") if sys.stdin.isatty() else sys.stdin.readline()
+    pw = pw.rstrip("\n")
+    if not pw:
+        raise ChaintensionError("ack: no password given (stdin or --password-file)")
+    return pw
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -166,3 +205,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--linger", type=float, default=2.0, metavar="S",
                    help="keep serving S s after the run")
     p.set_defaults(handler=_cmd_plc)
+
+    p = sub.add_parser("ack", help="acknowledge an alarm on a running monitor (OPC UA), "
+                                   "as a user of its users file")
+    add_source(p)
+    p.add_argument("--server", required=True, metavar="URL",
+                   help="the monitor's OPC UA server, opc.tcp://HOST:PORT (its --publish)")
+    p.add_argument("--alarm", default="all",
+                   help="alarm name, e.g. chain_break (default: all waiting)")
+    p.add_argument("--user", required=True, help="a user of the monitor's users_file")
+    p.add_argument("--password-file", default=None, metavar="FILE",
+                   help="read the password from FILE's first line (default: the terminal "
+                        "or stdin)")
+    p.set_defaults(handler=_cmd_ack)

@@ -26,7 +26,9 @@ change of state (``ConditionName``, ``Message``, ``Severity``, ``ActiveState/Id`
 method ``Acknowledge(alarm, user, password)`` acknowledges (``all`` for every alarm) and
 needs a user of the users file (:mod:`chaintension.live.auth`); a wrong one is refused
 with ``BadUserAccessDenied``. The server listens on ``[monitor] host`` (localhost by
-default).
+default); with ``[monitor] opcua_security`` it offers only a Basic256Sha256
+SignAndEncrypt endpoint, and with users only they may open a session
+(:mod:`chaintension.live.opcua_security`).
 """
 
 from __future__ import annotations
@@ -39,8 +41,10 @@ from asyncua import Server, ua
 from ..errors import DataError
 from ._opcua import MONITOR_NAMESPACE, parse_endpoint
 from .alarms import AlarmError
+from .auth import Users
+from .opcua_security import OpcUaSecurity, new_server
 
-__all__ = ["OpcUaOutput"]
+__all__ = ["OpcUaOutput", "acknowledge_remote"]
 
 _SCALARS = {"MaxTension": "max_tension", "MaxTensionPosition": "max_position",
             "MaxTensionShare": "max_share", "MinTension": "min_tension",
@@ -55,12 +59,19 @@ class OpcUaOutput:
     ----------
     url : str
         ``opc.tcp://HOST:PORT`` to listen on.
+    security : OpcUaSecurity, optional
+        Security policy and certificates (default: none).
+    users : Users, optional
+        Who may open a session; when it has users, anonymous sessions are refused
+        (default: anyone).
     """
 
     name = "opcua"
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, *, security: OpcUaSecurity | None = None,
+                 users: Users | None = None) -> None:
         self.host, self.port = parse_endpoint(url)
+        self.security, self.users = security, users
         self.url = f"opc.tcp://{self.host}:{self.port}"
         self._server: Server | None = None
         self._vars: dict = {}
@@ -71,11 +82,7 @@ class OpcUaOutput:
 
     async def start(self, monitor) -> None:
         self.monitor = monitor
-        server = Server()
-        await server.init()
-        server.set_endpoint(self.url)
-        server.set_server_name("chaintension monitor")
-        server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+        server = await new_server(self.url, "chaintension monitor", self.security, self.users)
         idx = await server.register_namespace(MONITOR_NAMESPACE)
         afc = await server.nodes.objects.add_object(ua.NodeId("ArmouredFaceConveyor", idx),
                                                     "ArmouredFaceConveyor")
@@ -195,3 +202,63 @@ class OpcUaOutput:
         if self._server is not None:
             await self._server.stop()
             self._server = None
+
+
+async def acknowledge_remote(url: str, alarm: str, *, user: str, password: str,
+                             security: OpcUaSecurity | None = None,
+                             timeout: float = 10.0) -> str:
+    """Acknowledge ``alarm`` (``"all"``: every one waiting) on a monitor's OPC UA server.
+
+    Logs in as ``user`` (the server may refuse anonymous sessions) and calls the
+    conveyor's ``Acknowledge(alarm, user, password)`` method.
+
+    Returns
+    -------
+    str
+        The alarm's state after it (``ACKED`` or ``NORMAL``).
+
+    Raises
+    ------
+    DataError
+        The server cannot be reached, refuses the login or the acknowledgement, or does
+        not know the alarm; the message never holds the password.
+    """
+    from asyncua import Client
+
+    from .opcua_security import refusal, secure_client
+
+    host, port = parse_endpoint(url)
+    security = security or OpcUaSecurity()
+    client = Client(f"opc.tcp://{host}:{port}", timeout=timeout)
+    # the session's login is the operator's too (read from the file the setting names)
+    await secure_client(client, security)
+    client.set_user(user)
+    client.set_password(password)
+    try:
+        await client.connect()
+    except (TimeoutError, OSError, ua.UaError) as exc:
+        why = refusal(exc)
+        raise DataError(f"ack: {url}: " + (f"refused: {why}" if why else
+                                           f"cannot connect ({type(exc).__name__})")) from None
+    try:
+        try:
+            idx = await client.get_namespace_index(MONITOR_NAMESPACE)
+        except ValueError:
+            raise DataError(f"ack: {url}: not a chaintension monitor (no namespace "
+                            f"{MONITOR_NAMESPACE})") from None
+        afc = client.get_node(ua.NodeId("ArmouredFaceConveyor", idx))
+        method = client.get_node(ua.NodeId("AFC.Acknowledge", idx))
+        try:
+            return str(await afc.call_method(method, alarm, user, password))
+        except ua.UaStatusCodeError as exc:
+            if "BadUserAccessDenied" in str(exc):
+                raise DataError(f"ack: {url}: refused: wrong user name or password for "
+                                f"acknowledging") from None
+            if "BadInvalidArgument" in str(exc):
+                raise DataError(f"ack: {url}: unknown alarm {alarm!r}") from None
+            raise DataError(f"ack: {url}: {type(exc).__name__}") from None
+    finally:
+        try:
+            await client.disconnect()
+        except Exception:  # noqa: BLE001 - closing a lost connection
+            pass

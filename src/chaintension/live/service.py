@@ -11,7 +11,10 @@ One :class:`chaintension.observe.estimator.Estimator` runs over the stream in bl
 replayed record gives the numbers of ``chaintension estimate``); its observer is designed
 from the first block's sensors with the configured noise
 (:func:`chaintension.observe.pipeline.design_for_data`). The estimator runs in one worker
-thread so that the source keeps reading while a block is estimated.
+thread so that the source keeps reading while a block is estimated. When sensors are
+flagged or die, the steady Kalman design of the remaining ones (seconds of Riccati at full
+order) is made in a worker process while the stream goes on with the current design
+(:mod:`chaintension.observe.availability`): the lag does not jump by the design time.
 
 The queue between the source and the estimator holds ``queue_blocks`` blocks; when it is
 full the source waits (a replay slows down, a live source buffers in its client), so no
@@ -212,11 +215,16 @@ class Monitor:
         Stop after this many seconds of stream.
     say : callable, optional
         Called with a line of text for warnings and status.
+    background_designs : bool
+        Design the filter of a new sensor set in a worker process (default); ``False``:
+        in the estimator's loop, which then stalls for the design time (the baseline of
+        ``benchmarks/live_redesign_stall.py``).
     """
 
     def __init__(self, cfg: ConveyorConfig, source: Source, *, history=None, outputs=(),
                  users: Users | None = None, model: ChainModel | None = None,
-                 duration: float | None = None, say=None) -> None:
+                 duration: float | None = None, say=None,
+                 background_designs: bool = True) -> None:
         self.cfg = cfg
         self.source = source
         self.model = model if model is not None else build_model(cfg)
@@ -227,6 +235,7 @@ class Monitor:
         self.outputs = list(outputs)
         self.alarms = AlarmBook(alarm_specs(cfg), users or Users({}))
         self.duration = duration
+        self.background_designs = bool(background_designs)
         self._say = say or (lambda line: None)
         self.latency = LatencyStats()
         self.report = MonitorReport()
@@ -266,8 +275,19 @@ class Monitor:
         loop = asyncio.get_running_loop()
         # the observer is designed before the stream starts (a replay's clock with it)
         await loop.run_in_executor(self._pool, self._start)
-        for out in self.outputs:
-            await out.start(self)
+        started = []
+        try:
+            for out in self.outputs:
+                await out.start(self)
+                started.append(out)
+        except BaseException:
+            # an output that cannot start (a refused login): undo the others, then say it
+            for out in reversed(started):
+                await out.stop()
+            await self.source.close()
+            await loop.run_in_executor(self._pool, self._close_history)
+            self._pool.shutdown(wait=True)
+            raise
         producer = asyncio.create_task(self._produce())
         stopper = asyncio.create_task(self._stop.wait())
         try:
@@ -325,7 +345,8 @@ class Monitor:
         design, _ = design_for_data(self.model, probe, sensors=self.cfg.sensors,
                                     method=self.cfg.monitor.observer)
         self.design = design
-        self._estimator = Estimator(design)
+        # new sensor sets (a sensor flagged or dead) are designed off the stream's path
+        self._estimator = Estimator(design, background_designs=self.background_designs)
         self._conditions = Conditions(self.cfg, design)
         self.report.observer = design.name
         self._say(f"observer {design.name} ({design.system.kind}, "
@@ -396,6 +417,9 @@ class Monitor:
             await out.publish(snap)
 
     def _close_history(self) -> None:
+        regimes = getattr(self._estimator, "regimes", None)
+        if regimes is not None:
+            regimes.close()
         if self.history is not None:
             path = self.history.close()
             self.report.history = list(self.history.closed)

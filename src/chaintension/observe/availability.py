@@ -17,6 +17,18 @@ kinds of gaps, and each has a cheap treatment that stays close to it:
   remaining sensors, cached; the design time of the observer). It switches back when the
   channel returns.
 
+A new set's Riccati equation takes seconds at full order (5 s for the ``paper`` preset on
+one core); a live stream cannot wait for it. With ``background=True`` the design is made
+in a worker process and, until it is ready, the filter goes on with the regime it was
+using, updated with the available subset of its outputs (the short-gap treatment above:
+exact for the update, from that regime's steady prior): the stream never stalls, and the
+new design takes over from the first sample after it is done. A process, not a thread:
+SciPy's QZ solver holds the interpreter lock for most of its seconds (in a thread the
+design stalls the stream nearly as long as it takes: ``benchmarks/live_redesign_stall.py``
+compares the three). Without it
+(batch estimation) the design is made at once, so that a record's result does not depend
+on timing.
+
 What this leaves out is the covariance's transient at each switch (the exact filter's
 uncertainty grows over the filter's settling time after a sensor dies, and shrinks when it
 returns); the tests measure the difference against ``kalman-tv``.
@@ -24,8 +36,10 @@ returns); the tests measure the difference against ``kalman-tv``.
 
 from __future__ import annotations
 
+import multiprocessing
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from multiprocessing.pool import ThreadPool
 
 import numpy as np
 
@@ -83,6 +97,15 @@ class Regime:
     _std: dict = field(default_factory=BoundedCache)
 
 
+def design_job(system: ObserverSystem, keep: np.ndarray) -> Gain | None:
+    """The steady Kalman gain for the outputs ``keep``, or ``None`` where they cannot make
+    the model detectable (module level: it runs in the worker process too)."""
+    try:
+        return design_kalman(system, outputs=keep)
+    except ObserverError:
+        return None
+
+
 class SteadyRegimes:
     """Steady designs of one observer by set of available outputs, made on first use.
 
@@ -95,29 +118,78 @@ class SteadyRegimes:
         ``P -> (n_obs,)`` 1-sigma of the tension at every contact point from a covariance.
     """
 
-    def __init__(self, system: ObserverSystem, gain: Gain, tension_std) -> None:
+    def __init__(self, system: ObserverSystem, gain: Gain, tension_std, *,
+                 background: bool = False) -> None:
         self.system = system
         self._tension_std = tension_std
         self.full = Regime(keep=np.ones(system.n_outputs, bool), gain=gain)
         self._regimes: dict[bytes, Regime | None] = {self.full.keep.tobytes(): self.full}
         self.redesigns = 0
         self.design_s = 0.0
+        #: Make new designs in a worker process (see the module docstring).
+        self.background = bool(background)
+        #: Samples updated with a stand-in regime while a design was being made.
+        self.stand_in_steps = 0
+        self._pending: dict = {}
+        self._pool = None
+        self._current = self.full
+
+    #: ``(system, keep) -> Gain or None``; a module-level function (it is sent to the
+    #: worker process by name).
+    designer = staticmethod(design_job)
+    #: ``"process"``; ``"thread"`` only to measure why not (the benchmark's comparison).
+    worker = "process"
+
+    def _store(self, key: bytes, keep: np.ndarray, gain: Gain | None) -> None:
+        if gain is None:
+            self._regimes[key] = None
+            return
+        self._regimes[key] = Regime(keep=np.array(keep, bool), gain=gain)
+        self.redesigns += 1
+        self.design_s += gain.design_s
 
     def regime(self, keep: np.ndarray) -> Regime:
         """The steady design for the outputs ``keep``; the complete design when the
         remaining sensors cannot make the model detectable (then the frozen-covariance
-        subset update of the complete design is what is left)."""
-        key = np.asarray(keep, bool).tobytes()
+        subset update of the complete design is what is left). In the background mode a
+        set not designed yet gets the regime in use until its design is ready."""
+        keep = np.asarray(keep, bool)
+        key = keep.tobytes()
         if key not in self._regimes:
-            try:
-                gain = design_kalman(self.system, outputs=keep)
-            except ObserverError:
-                self._regimes[key] = None
+            if not self.background:
+                self._store(key, keep, self.designer(self.system, keep))
             else:
-                self._regimes[key] = Regime(keep=np.array(keep, bool), gain=gain)
-                self.redesigns += 1
-                self.design_s += gain.design_s
-        return self._regimes[key] or self.full
+                job = self._pending.get(key)
+                if job is None:
+                    if self._pool is None:
+                        # on first need (most streams never lose a sensor); spawn, not
+                        # fork: the caller runs threads. Its start (a second or two) is
+                        # covered by the stand-in like the design
+                        self._pool = (ThreadPool(1) if self.worker == "thread"
+                                      else multiprocessing.get_context("spawn").Pool(1))
+                    self._pending[key] = self._pool.apply_async(
+                        self.designer, (self.system, keep.copy()))
+                    self.stand_in_steps += 1
+                    return self._current
+                if not job.ready():
+                    self.stand_in_steps += 1
+                    return self._current
+                del self._pending[key]
+                self._store(key, keep, job.get())
+        self._current = self._regimes[key] or self.full
+        return self._current
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Wait for the designs being made (tests)."""
+        for job in list(self._pending.values()):
+            job.wait(timeout)
+
+    def close(self) -> None:
+        """Stop the worker process (a design still being made is dropped)."""
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
 
     def std(self, regime: Regime, mask: np.ndarray) -> np.ndarray:
         """Posterior 1-sigma of the tension after an update with the outputs ``mask``
