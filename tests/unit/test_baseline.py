@@ -22,9 +22,12 @@ from chaintension.study.evaluate import (
 
 
 def _record(model, points, tension, dt=1e-3):
+    """A record of ``tension`` with the steady drives (so that it fits the conveyor)."""
     n_t = tension.shape[0]
+    ss = model.steady_state()
     return SensorData(time=np.arange(n_t) * dt, points=np.asarray(points), tension=tension,
-                      speed=np.zeros((n_t, 2)), torque=np.zeros((n_t, 2)))
+                      speed=np.tile(np.asarray(ss.sprocket_speed, float), (n_t, 1)),
+                      torque=np.tile(np.asarray(ss.torque, float), (n_t, 1)))
 
 
 def _layout(points, noise=0.01):

@@ -229,6 +229,56 @@ def test_cli_refuses_bad_readings_in_one_line_and_estimates_a_corrupt_cell(recor
     assert np.isfinite(t).all() and np.abs(t).max() < cfg.chain.breaking_force
 
 
+# ------------------------------------------------------------------ from Python
+def test_estimate_from_data_checks_readings_as_the_cli_does(record, full):
+    """The library entry point refuses what the command line refuses, in the same words."""
+    from chaintension.observe.pipeline import estimate_from_data
+
+    frame = record[1].copy()
+    frame["tension_18"] /= 1000
+    with pytest.raises(DataError, match=r"tension_18: median reading .*in kN, not N.*"
+                                        r"reading_check='warn'"):
+        estimate_from_data(full, data_of(frame))
+    with pytest.raises(DataError, match="milliseconds"):
+        f = record[1].copy()
+        f["time"] *= 1000
+        estimate_from_data(full, data_of(f))
+    with pytest.warns(DataWarning, match="tension_18: median reading"):  # the override
+        res = estimate_from_data(full, data_of(frame), reading_check="warn")
+    assert np.isfinite(res.tension).all()
+
+
+def test_estimate_from_data_screens_a_corrupt_cell(record, full, cfg):
+    from chaintension.observe.pipeline import estimate_from_data
+
+    frame = record[1].copy()
+    frame.loc[57, "tension_36"] = 1e300
+    with pytest.warns(DataWarning, match="tension_36: 1 of 1201 readings beyond physics"):
+        res = estimate_from_data(full, data_of(frame))
+    assert np.isfinite(res.tension).all()
+    assert np.abs(res.tension).max() < cfg.chain.breaking_force
+
+
+def test_checked_record_modes_and_their_errors(record, full):
+    from chaintension.model.chain import ChainModel
+    from chaintension.observe.pipeline import READING_CHECKS, checked_record
+
+    data = data_of(record[1])
+    assert READING_CHECKS == ("strict", "warn", "off")
+    assert checked_record(full, data, reading_check="off") is data
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DataWarning)  # a healthy record: not a word
+        checked = checked_record(full, data)
+    np.testing.assert_array_equal(checked.tension, data.tension)
+    with pytest.raises(DataError, match=r"reading_check = 'loose': expected one of strict, "
+                                        r"warn, off"):
+        checked_record(full, data, reading_check="loose")
+    bare = ChainModel(table=full.table, drive=full.drive, config=None)
+    with pytest.raises(DataError, match="no configuration to check the readings against"):
+        checked_record(bare, data)
+    assert checked_record(bare, data, reading_check="off") is data
+
+
 # ------------------------------------------------------------------ synthesis in blocks
 @pytest.mark.parametrize("rate", [1000.0, 700.0])
 def test_synthesis_in_blocks_equals_the_whole_and_is_reproducible(full, cfg, rate):

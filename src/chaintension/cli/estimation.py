@@ -55,15 +55,15 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
     """Estimate into ``out.partial``; the lines to print once the file is in place."""
     from ..io.ncappend import nc_encoding
-    from ..io.plausibility import check_readings
     from ..io.sensors import read_sensor_table
     from ..observe import streaming as estimate_stream
     from ..observe.estimator import estimate
-    from ..observe.pipeline import design_for_data
+    from ..observe.pipeline import checked_record, design_for_data
 
     cfg, model = _observer_model(args)
     data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
-    data, _ = check_readings(data, cfg, strict=not args.no_reading_check)
+    data = checked_record(model, data,
+                          reading_check="warn" if args.no_reading_check else "strict")
     if args.observer in BASELINES:
         return _baseline_estimate(args, cfg, model, data, out)
     noise = None
@@ -157,7 +157,8 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data, out) -> tuple
         raise ChaintensionError(f"--observer {args.observer} keeps the whole estimate in "
                                 f"memory ({size / 1e9:.1f} GB here): give it a shorter "
                                 "stretch of the record")
-    res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer)
+    res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer,
+                             reading_check="off")  # checked by _estimate_into
     ds = res.to_xarray()
     if model.table.I0 != 1:
         ds = to_full_resolution(ds, build_model(cfg))

@@ -308,7 +308,8 @@ def check_readings(data: SensorData, cfg: ConveyorConfig, *,
     if problems:
         more = f" (and {len(problems) - 1} more channels)" if len(problems) > 1 else ""
         if strict:
-            raise DataError(f"{problems[0]}{more} (to estimate anyway: --no-reading-check)")
+            raise DataError(f"{problems[0]}{more} (to estimate anyway: "
+                            "--no-reading-check, or reading_check='warn' from Python)")
         notes += problems
     for note in notes:
         warnings.warn(note, DataWarning, stacklevel=2)

@@ -33,7 +33,9 @@ from .pbh import ObservabilityReport, observability, q_min
 from .pipeline import (
     AUTO_MODAL_STATES,
     ESTIMATORS,
+    READING_CHECKS,
     auto_modes,
+    checked_record,
     design_for_data,
     estimate_from_data,
 )
@@ -46,6 +48,6 @@ __all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "ESTIMATORS",
            "EstimateResult", "EstimateSample", "Estimator", "FaultMonitor",
            "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS", "ObservabilityReport",
            "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
-           "auto_modes", "design_for_data", "design_observer", "estimate", "estimate_blocks",
+           "READING_CHECKS", "auto_modes", "checked_record", "design_for_data", "design_observer", "estimate", "estimate_blocks",
            "estimate_from_data", "estimate_to_file", "interpolate_estimate",
            "observability", "q_min", "to_full_resolution", "tune_force_noise"]

@@ -7,6 +7,12 @@ missing cells keep the steady filter with one design per set of available sensor
 :mod:`chaintension.observe.availability`), optionally fits the process noise to the record
 (:mod:`chaintension.observe.tuning`) and runs :func:`chaintension.observe.estimator.estimate`.
 
+Before anything is designed the record is checked against the model's conveyor
+(:func:`checked_record`, :func:`chaintension.io.plausibility.check_readings`): the one place
+both this call and the command line's ``estimate`` check readings, so a Python caller gets
+the refusals and warnings the command line gives (a kN column, a file from another
+conveyor, time in milliseconds, a corrupt cell).
+
 It sits above both the estimator and the tuner (the tuner runs the estimator), so neither
 imports the other's caller.
 """
@@ -18,6 +24,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import DataError
+from ..io.plausibility import check_readings
 from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel
 from ..model.elements import element_table
@@ -28,8 +35,8 @@ from .faults import FaultSettings
 from .modal import default_modes
 from .tuning import NoiseTuning, tune_force_noise
 
-__all__ = ["AUTO_MODAL_STATES", "ESTIMATORS", "auto_modes", "design_for_data",
-           "estimate_from_data", "record_layout"]
+__all__ = ["AUTO_MODAL_STATES", "ESTIMATORS", "READING_CHECKS", "auto_modes",
+           "checked_record", "design_for_data", "estimate_from_data", "record_layout"]
 
 #: Every estimator by name: the observers, then the model-free baselines.
 ESTIMATORS: tuple[str, ...] = (*OBSERVERS, *BASELINES)
@@ -38,6 +45,54 @@ ESTIMATORS: tuple[str, ...] = (*OBSERVERS, *BASELINES)
 #: (:func:`auto_modes` says how many modes, and when a lumped model's nodal observer, though
 #: under this size, would cost more than the full model's modal one).
 AUTO_MODAL_STATES = 1000
+
+
+#: What :func:`checked_record` does with readings that do not fit the conveyor: refuse the
+#: record (``"strict"``), say so and go on (``"warn"``, the command line's
+#: ``--no-reading-check``), or not look (``"off"``: records synthesized from the same
+#: configuration, as the studies make them). Cells beyond physics are treated as missing
+#: unless ``"off"``.
+READING_CHECKS: tuple[str, ...] = ("strict", "warn", "off")
+
+
+def checked_record(model: ChainModel, data: SensorData, *,
+                   reading_check: str = "strict") -> SensorData:
+    """The record checked against the model's conveyor, impossible cells made missing.
+
+    Parameters
+    ----------
+    model : ChainModel
+        Its configuration (``model.config``) is the conveyor the record must fit.
+    data : SensorData
+        Tension columns numbered on the full model (as the sensor tables are).
+    reading_check : str
+        One of :data:`READING_CHECKS`.
+
+    Returns
+    -------
+    SensorData
+        ``data`` itself (``"off"``, or nothing beyond physics), or a copy with the
+        impossible readings set to NaN. Warnings are issued as
+        :class:`~chaintension.errors.DataWarning` (the command line prints them).
+
+    Raises
+    ------
+    DataError
+        An unknown ``reading_check``; a model without a configuration to check against;
+        and what :func:`chaintension.io.plausibility.check_readings` refuses (too few
+        samples, time in milliseconds, a rate 100x off; with ``"strict"``, a channel that
+        does not fit the conveyor, by name and with the likely cause).
+    """
+    if reading_check not in READING_CHECKS:
+        raise DataError(f"reading_check = {reading_check!r}: expected one of "
+                        f"{', '.join(READING_CHECKS)}")
+    if reading_check == "off":
+        return data
+    if model.config is None:
+        raise DataError("the model has no configuration to check the readings against: "
+                        "build it with build_model(cfg), or pass reading_check='off'")
+    data, _ = check_readings(data, model.config, strict=reading_check == "strict")
+    return data
 
 
 def _modal_states(modes: int) -> int:
@@ -112,8 +167,9 @@ def record_layout(model: ChainModel, data: SensorData, *, sensors=None) -> Senso
 def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
                        method: str = "kalman", noise=None, faults: FaultSettings | None = None,
                        progress: bool = False, modes: int | str | None = "auto",
-                       tune_noise: bool = False, say=None) -> EstimateResult | BaselineResult:
-    """Design an observer for the data's sensors and run it.
+                       tune_noise: bool = False, say=None,
+                       reading_check: str = "strict") -> EstimateResult | BaselineResult:
+    """Check the record, design an observer for its sensors and run it.
 
     Parameters
     ----------
@@ -146,6 +202,9 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
         says how.
     say : callable, optional
         Called with a line of text at each tuning step.
+    reading_check : str
+        One of :data:`READING_CHECKS`: the readings are first checked against the model's
+        conveyor (:func:`checked_record`; cells beyond physics become missing samples).
 
     Returns
     -------
@@ -156,6 +215,8 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
     ------
     ObserverError
         On an unknown method.
+    DataError
+        Readings that do not fit the conveyor (see :func:`checked_record`).
 
     Examples
     --------
@@ -164,11 +225,12 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
     >>> cfg = ct.load_preset("paper")
     >>> model = ct.build_model(cfg)
     >>> truth = ct.simulate(model, duration=0.2).to_xarray()
-    >>> data = ct.synthesize(truth, ct.sensor_layout(cfg, q=8), rng=np.random.default_rng(0))
+    >>> data = ct.synthesize(truth, ct.layout_from_config(cfg, q=8), rng=np.random.default_rng(0))
     >>> est = ct.estimate_from_data(model, data)
     >>> est.tension.shape
     (201, 146)
     """
+    data = checked_record(model, data, reading_check=reading_check)
     if method in BASELINES:
         return BASELINES[method](model, data, record_layout(model, data, sensors=sensors))
     design, tuning = design_for_data(model, data, sensors=sensors, method=method, noise=noise,

@@ -144,8 +144,9 @@ def baseline_estimate(estimate: xr.Dataset, data: SensorData) -> xr.Dataset:
         raise DataError("the estimate carries no conveyor configuration: give the baseline "
                         "as an estimate file (estimate --observer interpolate)")
     cfg = config_from_toml(text, source="the estimate's config")
+    # the record was checked (or its check overridden) when it was estimated: say, not refuse
     return estimate_from_data(build_model(cfg), data, sensors=cfg.sensors,
-                              method="interpolate").to_xarray()
+                              method="interpolate", reading_check="warn").to_xarray()
 
 
 @dataclass(frozen=True)

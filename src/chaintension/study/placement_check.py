@@ -103,7 +103,9 @@ def check_placement(model: ChainModel, result: PlacementResult, *, qs: Sequence[
                                   speed_noise=speed_noise)
             rng = np.random.default_rng([seed, q, len(rows)])
             data = synthesize(truth, layout, rng=rng)
-            est = estimate_from_data(model, data, sensors=layout, noise=noise, modes=modes)
+            # synthesized from this configuration: nothing to check against it
+            est = estimate_from_data(model, data, sensors=layout, noise=noise, modes=modes,
+                                     reading_check="off")
             summary = rms_error(est.to_xarray(), truth, window=window)
             sig = result.sigma[0, q - 1]
             rows.append({"plant": plant, "q": q, "points": " ".join(map(str, pts)),

@@ -85,7 +85,8 @@ def _run(cell: CellSpec) -> dict:
         t0 = time.perf_counter()
         est = estimate_from_data(obs_model, data, method=opts["estimate.observer"],
                                  noise=ObserverNoise(force=opts["estimate.force_noise"]),
-                                 modes=modes, tune_noise=opts["estimate.tune_noise"])
+                                 modes=modes, tune_noise=opts["estimate.tune_noise"],
+                                 reading_check="off")  # synthesized from the cell's conveyor
         out["estimate_s"] = time.perf_counter() - t0
         out["design_s"] = float(est.design.design_s)
         out["n_states"] = float(est.design.system.n_states)
