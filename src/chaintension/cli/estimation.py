@@ -233,8 +233,11 @@ def _cmd_observability(args: argparse.Namespace) -> int:
         layout = equal_interval_layout(model, args.q, cfg.sensors)
     else:
         layout = layout_from_config(cfg, points=args.points)
-    rep = observability(model, layout)
-    qm = q_min(model, layout, q_max=args.q_max)
+    def say(msg: str) -> None:
+        print(msg, file=sys.stderr)
+
+    rep = observability(model, layout, say=say)
+    qm = q_min(model, layout, q_max=args.q_max, say=say)
     if args.json:
         print(json.dumps({"observable": rep.observable, "n_states": rep.n_states,
                           "points": list(rep.points), "condition": rep.condition,

@@ -48,6 +48,7 @@ __all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "ESTIMATORS",
            "EstimateResult", "EstimateSample", "Estimator", "FaultMonitor",
            "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS", "ObservabilityReport",
            "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
-           "READING_CHECKS", "auto_modes", "checked_record", "design_for_data", "design_observer", "estimate", "estimate_blocks",
+           "READING_CHECKS", "auto_modes", "checked_record", "design_for_data",
+           "design_observer", "estimate", "estimate_blocks",
            "estimate_from_data", "estimate_to_file", "interpolate_estimate",
            "observability", "q_min", "to_full_resolution", "tune_force_noise"]

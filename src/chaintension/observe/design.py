@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 from ..io.sensors import SensorLayout
 from ..model.chain import ChainModel
+from .cost import SAY_ABOVE_S, describe_seconds, design_seconds
 from .gains import Gain, ObserverError, design_kalman, design_luenberger
 from .modal import modal_observer_system
 from .system import ObserverNoise, ObserverSystem, observer_system
@@ -50,7 +51,7 @@ class ObserverDesign:
 
 def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "kalman",
                     noise: ObserverNoise | None = None,
-                    modes: int | None = None) -> ObserverDesign:
+                    modes: int | None = None, say=None) -> ObserverDesign:
     """Design an observer of ``model`` (full or lumped) for a sensor layout.
 
     Parameters
@@ -64,6 +65,11 @@ def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "k
     modes : int, optional
         Build a modal observer of ``model`` keeping this many flexible modes
         (:func:`chaintension.observe.modal.modal_observer_system`) instead of the nodal one.
+    say : callable, optional
+        Called with a line of text before a design estimated to take more than
+        :data:`chaintension.observe.cost.SAY_ABOVE_S` (its size, the estimate from
+        :func:`chaintension.observe.cost.design_seconds` and, for a slow ``luenberger``,
+        the suggestion of ``kalman``) and once it is done.
 
     Raises
     ------
@@ -73,6 +79,19 @@ def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "k
     if method not in OBSERVERS:
         raise ObserverError(f"unknown observer {method!r}; expected one of: "
                             f"{', '.join(OBSERVERS)}")
+    n_states = 2 * model.n + 2 if modes is None else 2 * modes + 4
+    expect = design_seconds(method, n_states, n=model.n, modes=modes)
+    loud = say is not None and expect > SAY_ABOVE_S
+    if loud:
+        kind = "nodal" if modes is None else f"modal, {modes} modes of {model.n} elements"
+        line = (f"designing the {method} observer ({n_states} states, {kind}): "
+                f"{describe_seconds(expect)}")
+        if method == "luenberger":
+            kalman = design_seconds("kalman", n_states, n=model.n, modes=modes)
+            line += (f"; pole placement grows fast with the states: the kalman observer "
+                     f"takes {describe_seconds(kalman)} (--observer kalman), or lump links "
+                     "with --I0")
+        say(line)
     t0 = time.perf_counter()
     if modes is None:
         system = observer_system(model, layout, noise=noise)
@@ -81,4 +100,6 @@ def design_observer(model: ChainModel, layout: SensorLayout, *, method: str = "k
     m = OBSERVERS[method]
     gain = m.design(system)
     gain = replace(gain, design_s=time.perf_counter() - t0)
+    if loud:
+        say(f"designed the {method} observer in {gain.design_s:.1f} s")
     return ObserverDesign(name=method, system=system, gain=gain, time_varying=m.time_varying)

@@ -31,6 +31,7 @@ import numpy as np
 from ..io.sensors import SensorLayout, equal_interval_layout
 from ..model.chain import ChainModel
 from ..model.modes import all_modes
+from .cost import SAY_ABOVE_S, describe_seconds, observability_seconds
 from .system import _measurement_sigma, sensor_rows
 
 __all__ = ["ObservabilityReport", "observability", "q_min", "OBSERVABILITY_TOL"]
@@ -67,8 +68,18 @@ class ObservabilityReport:
     points: tuple
 
 
+def _modes(model: ChainModel, say, what: str = "observability") -> tuple[np.ndarray, np.ndarray]:
+    """:func:`all_modes`, said first when it will take more than a few seconds."""
+    expect = observability_seconds(model.n)
+    if say is not None and expect > SAY_ABOVE_S:
+        say(f"{what}: dense eigenproblem of {model.n} elements, "
+            f"{describe_seconds(expect)} (lump links with --I0 for a quicker answer)")
+    return all_modes(model)
+
+
 def observability(model: ChainModel, layout: SensorLayout, *,
-                  tol: float = OBSERVABILITY_TOL, group_rtol: float = 1e-9) -> ObservabilityReport:
+                  tol: float = OBSERVABILITY_TOL, group_rtol: float = 1e-9,
+                  say=None) -> ObservabilityReport:
     """PBH observability of the estimation model (chain + resistance states) for a layout.
 
     Parameters
@@ -81,11 +92,20 @@ def observability(model: ChainModel, layout: SensorLayout, *,
         Relative threshold on ``mu``.
     group_rtol : float
         Eigenvalues closer than this (relative) are tested together.
+    say : callable, optional
+        Told the eigenproblem's estimated time first when it is above a few seconds
+        (:func:`chaintension.observe.cost.observability_seconds`; ``O(n**3)``).
 
     Returns
     -------
     ObservabilityReport
     """
+    return _report(model, layout, _modes(model, say), tol=tol, group_rtol=group_rtol)
+
+
+def _report(model: ChainModel, layout: SensorLayout, modes: tuple[np.ndarray, np.ndarray], *,
+            tol: float, group_rtol: float) -> ObservabilityReport:
+    """:func:`observability` on the model's modes ``(omega, phi)`` (of :func:`all_modes`)."""
     t = model.table
     n = t.n
     rows = sensor_rows(model, layout)
@@ -93,7 +113,7 @@ def observability(model: ChainModel, layout: SensorLayout, *,
     sig_t, sig_w = sigma[:-2], sigma[-2]
     spr = model.sprocket_rows()
     beta = float(np.max(t.damping / t.stiffness))
-    omega, phi = all_modes(model)
+    omega, phi = modes
     dphi = np.roll(phi, -1, axis=0) - phi  # (D phi)
     # flexible modes (omega > 0); the first is the rigid mode, handled below
     flex = np.argsort(omega)[1:]
@@ -150,13 +170,17 @@ def observability(model: ChainModel, layout: SensorLayout, *,
 
 
 def q_min(model: ChainModel, layout: SensorLayout, *, q_max: int | None = None,
-          tol: float = OBSERVABILITY_TOL) -> int | None:
+          tol: float = OBSERVABILITY_TOL, say=None) -> int | None:
     """Fewest equal-interval tension sensors (on the model's contact points) that make the
     model observable; ``None`` if none up to ``q_max`` (default: all contact points) do.
 
-    ``layout`` supplies the rate and noise levels; its points are replaced.
+    ``layout`` supplies the rate and noise levels; its points are replaced. The modes are
+    computed once for every ``q`` (they do not depend on the sensors); ``say`` as
+    :func:`observability`.
     """
+    modes = _modes(model, say, "q_min")
     for q in range(1, (q_max or model.n) + 1):
-        if observability(model, equal_interval_layout(model, q, layout), tol=tol).observable:
+        lay = equal_interval_layout(model, q, layout)
+        if _report(model, lay, modes, tol=tol, group_rtol=1e-9).observable:
             return q
     return None

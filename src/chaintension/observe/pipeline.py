@@ -29,6 +29,7 @@ from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel
 from ..model.elements import element_table
 from .baseline import BASELINES, BaselineResult
+from .cost import describe_seconds, tv_realtime_factor
 from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, estimate
 from .faults import FaultSettings
@@ -201,7 +202,10 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
         (:func:`chaintension.observe.tuning.tune_force_noise`); the result's ``tuning``
         says how.
     say : callable, optional
-        Called with a line of text at each tuning step.
+        Called with a line of text (the command line prints it on stderr): at each tuning
+        step, before and after a design estimated to take more than a few seconds (with
+        its estimate, :mod:`chaintension.observe.cost`), and when the time-varying filter
+        runs, with its estimated speed.
     reading_check : str
         One of :data:`READING_CHECKS`: the readings are first checked against the model's
         conveyor (:func:`checked_record`; cells beyond physics become missing samples).
@@ -246,7 +250,9 @@ def design_for_data(model: ChainModel, data: SensorData, *, sensors=None,
     """The observer :func:`estimate_from_data` runs, and its noise tuning (or ``None``).
 
     Same arguments as :func:`estimate_from_data`; tuning uses the record's first
-    :data:`chaintension.observe.tuning.TUNE_SECONDS` seconds.
+    :data:`chaintension.observe.tuning.TUNE_SECONDS` seconds. ``say`` is told the design's
+    estimated cost (when above a few seconds) and, for ``kalman-tv``, the real-time factor
+    to expect, since it propagates the covariance at every sample.
 
     Returns
     -------
@@ -262,4 +268,17 @@ def design_for_data(model: ChainModel, data: SensorData, *, sensors=None,
     if tune_noise:
         tuning = tune_force_noise(model, layout, data, noise=noise, modes=modes, progress=say)
         noise = tuning.noise
-    return design_observer(model, layout, method=method, noise=noise, modes=modes), tuning
+    design = design_observer(model, layout, method=method, noise=noise, modes=modes, say=say)
+    if say is not None and design.time_varying:
+        say(_tv_note(design.system.n_states, layout.rate, data))
+    return design, tuning
+
+
+def _tv_note(n_states: int, rate: float, data: SensorData) -> str:
+    """What the time-varying filter will cost on this record, said before it runs."""
+    factor = tv_realtime_factor(n_states, rate)
+    span = float(data.time[-1] - data.time[0]) if data.time.size > 1 else 0.0
+    return (f"kalman-tv propagates its {n_states} x {n_states} covariance at every "
+            f"sample: about {factor:.2g}x real time at {rate:g} Hz, "
+            f"{describe_seconds(span / factor)} for this {span:.3g} s record (the steady "
+            "kalman filter is 100x or more faster on a record without gaps)")

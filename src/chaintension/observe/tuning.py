@@ -43,6 +43,7 @@ import numpy as np
 from ..errors import DataError
 from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel
+from .cost import SAY_ABOVE_S, describe_seconds, design_seconds
 from .design import design_observer
 from .estimator import estimate
 from .faults import FaultSettings
@@ -156,6 +157,11 @@ def tune_force_noise(model: ChainModel, layout: SensorLayout, data: SensorData, 
         d = design_observer(model, layout, noise=replace(base, force=force), modes=modes)
         return mean_nis(d, estimate(d, data, faults=quiet), warmup_s=warmup_s)
 
+    n_states = 2 * model.n + 2 if modes is None else 2 * modes + 4
+    each = design_seconds("kalman", n_states, n=model.n, modes=modes)
+    if len(forces) * each > SAY_ABOVE_S:
+        say(f"tuning the process noise: {len(forces)} designs of {n_states} states, "
+            f"{describe_seconds(each)} each, and as many runs over {data.time.size} samples")
     values = []
     for f in forces:
         values.append(nis_at(f))
