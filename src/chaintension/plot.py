@@ -13,7 +13,8 @@ import xarray as xr
 
 from .simulation.run import PAPER_STEADY_WINDOW, run_windows
 
-__all__ = ["default_points", "plot_tension_surface", "plot_tension_trajectories",
+__all__ = ["default_points", "plot_tension_map", "plot_tension_surface",
+           "plot_tension_trajectories",
            "plot_drives", "plot_rms_along_loop", "simulation_figure", "estimate_figure",
            "face_figure", "plot_loop", "placement_curve_figure", "placement_layout_figure",
            "steady_window"]
@@ -31,10 +32,109 @@ def _decimate(size: int, limit: int) -> np.ndarray:
     return np.unique(np.linspace(0, size - 1, min(size, limit)).astype(int))
 
 
+#: Line styles cycled over the trajectories of one axes, so that crossing or overlapping
+#: lines stay apart by more than their colour.
+_STYLES = ("-", "--", "-.", ":")
+
+
+def _strand_bands(ds: xr.Dataset, ax, positions: np.ndarray) -> None:
+    """Thin lines between the strands of a map (position on y) and the strands' names."""
+    if "strand" not in ds.coords and "strand" not in ds:
+        return
+    strand = ds["strand"].values.astype(str)
+    edges = np.flatnonzero(strand[1:] != strand[:-1]) + 1
+    starts = np.concatenate([[0], edges])
+    ends = np.concatenate([edges, [strand.size]])
+    for k in edges:
+        ax.axhline((positions[k - 1] + positions[k]) / 2, color="w", lw=0.8, ls="--")
+    for a, b in zip(starts, ends):
+        if b - a < 2:
+            continue
+        ax.text(0.005, (positions[a] + positions[b - 1]) / 2, f"{strand[a]} strand",
+                transform=ax.get_yaxis_transform(), va="center", ha="left", fontsize=8,
+                bbox={"facecolor": "w", "alpha": 0.6, "lw": 0, "pad": 1.5})
+
+
+def plot_tension_map(ds: xr.Dataset, ax=None, *, truth: xr.Dataset | None = None,
+                     var: str = "tension", max_times: int = 1500, max_points: int = 1500,
+                     limits: tuple[float, float] | None = None, cmap: str | None = None,
+                     title: str | None = None, colorbar: bool = True):
+    """Heat map of tension over time (x) and position along the loop (y) with a colour bar;
+    with ``truth``, the difference estimate minus actual on a zero-centred diverging scale.
+
+    An engineer reads levels off a map and its colour bar, where a 3-D surface
+    (:func:`plot_tension_surface`) hides one side behind the other. The strands are
+    separated by dashed lines and named.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        With ``var(time, contact_point)`` in N and the ``position`` coordinate (m).
+    ax : matplotlib.axes.Axes, optional
+    truth : xarray.Dataset, optional
+        A simulation at (at least) ``ds``'s contact points: draw ``ds - truth`` (interpolated
+        to ``ds``'s times), in kN, on ``RdBu_r`` with limits +- the 99.5th percentile of
+        the absolute difference (colour bar extended where values are beyond).
+    var : str
+    max_times, max_points : int
+        At most this many columns and rows are drawn (evenly decimated).
+    limits : (float, float), optional, kN
+        Colour limits (e.g. shared between panels); default the data's range (or the
+        symmetric percentile of a difference).
+    cmap : str, optional
+        Default ``viridis`` (tension) or ``RdBu_r`` (difference).
+    title : str, optional
+    colorbar : bool
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        ax = plt.figure(figsize=(8, 4.5), layout="constrained").add_subplot()
+    ti = _decimate(ds.sizes["time"], max_times)
+    pi = _decimate(ds.sizes["contact_point"], max_points)
+    t = ds["time"].values[ti]
+    x = ds["position"].values[pi]
+    z = ds[var].values[np.ix_(ti, pi)] / 1e3
+    extend = "neither"
+    if truth is not None:
+        act = _truth_on(ds, truth).values[np.ix_(ti, pi)] / 1e3
+        z = z - act
+        if limits is None:
+            finite = np.abs(z[np.isfinite(z)])
+            top = float(np.percentile(finite, 99.5)) if finite.size else 1.0
+            top = top if top > 0 else 1.0
+            limits = (-top, top)
+            extend = "both" if finite.size and finite.max() > top else "neither"
+        cmap = cmap or "RdBu_r"
+        label = "estimate − actual (kN)"
+    else:
+        cmap = cmap or "viridis"
+        label = "tension (kN)"
+    vmin, vmax = limits if limits is not None else (None, None)
+    order = np.argsort(x, kind="stable")
+    mesh = ax.pcolormesh(t, x[order], z[:, order].T, shading="nearest", cmap=cmap,
+                         vmin=vmin, vmax=vmax, rasterized=True)
+    _strand_bands(ds.isel(contact_point=pi[order]), ax, x[order])
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("position along loop (m)")
+    if colorbar:
+        ax.figure.colorbar(mesh, ax=ax, label=label, extend=extend)
+    ax.set_title(title or ("estimate minus actual tension" if truth is not None
+                           else f"{var} over time and loop position"))
+    return ax
+
+
 def plot_tension_surface(ds: xr.Dataset, ax=None, *, var: str = "tension",
                          max_times: int = 300, max_points: int = 300, cmap: str = "viridis",
                          title: str | None = None):
     """3D surface of tension over time and position along the loop (paper's Figure 13).
+
+    For reading values, :func:`plot_tension_map` (a heat map with a colour bar) is the
+    figure the commands draw; this one reproduces the paper's view.
 
     Parameters
     ----------
@@ -87,15 +187,18 @@ def plot_tension_trajectories(ds: xr.Dataset, points: Sequence[int] | None = Non
     for j, p in enumerate(points):
         y = ds["tension"].sel(contact_point=p).values / 1e3
         pos = float(ds["position"].sel(contact_point=p))
-        line, = ax.plot(t, y, lw=1, color=f"C{j}", label=f"point {p} ({pos:.1f} m)")
+        # each point its own colour and dash: lines that cross or meet stay apart
+        line, = ax.plot(t, y, lw=1.2, color=f"C{j}", ls=_STYLES[j % len(_STYLES)],
+                        alpha=0.75 if truth is not None else 1.0,
+                        label=f"point {p} ({pos:.1f} m)")
         if band is not None and band in ds:
             s = 2 * ds[band].sel(contact_point=p).values / 1e3
             ax.fill_between(t, y - s, y + s, color=line.get_color(), alpha=0.2, lw=0)
-        if truth is not None:
+        if truth is not None:  # the actual on top: a noisy estimate would hide it
             ax.plot(truth["time"].values, truth["tension"].sel(contact_point=p).values / 1e3,
-                    color="k", lw=0.8, ls="--")
+                    color="k", lw=1.0, zorder=3)
     if truth is not None:
-        ax.plot([], [], color="k", lw=0.8, ls="--", label="actual")
+        ax.plot([], [], color="k", lw=1.0, label="actual")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("tension (kN)")
     ax.legend(fontsize="small", loc="best")
@@ -110,9 +213,15 @@ def plot_drives(ds: xr.Dataset, axes=None):
     if axes is None:
         _, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     t = ds["time"].values
-    for d in ds["drive"].values:
-        axes[0].plot(t, ds["torque"].sel(drive=d).values / 1e3, lw=1, label=str(d))
-        axes[1].plot(t, ds["speed"].sel(drive=d).values, lw=1, label=str(d))
+    # head wide and solid under tail narrow and dashed: equal drives (load sharing, one
+    # speed) would otherwise draw one line over the other
+    styles = ({"lw": 2.4, "ls": "-", "alpha": 0.6}, {"lw": 1.1, "ls": "--"})
+    for k, d in enumerate(ds["drive"].values):
+        style = styles[min(k, 1)]
+        axes[0].plot(t, ds["torque"].sel(drive=d).values / 1e3, color=f"C{k}", label=str(d),
+                     **style)
+        axes[1].plot(t, ds["speed"].sel(drive=d).values, color=f"C{k}", label=str(d),
+                     **style)
     axes[0].set_ylabel("torque per strand (kN m)")
     axes[1].set_ylabel("sprocket speed (rad/s)")
     axes[1].set_xlabel("time (s)")
@@ -123,12 +232,12 @@ def plot_drives(ds: xr.Dataset, axes=None):
 
 
 def simulation_figure(ds: xr.Dataset, points: Sequence[int] | None = None):
-    """One figure: tension surface, trajectories at a few points, torque and speed."""
+    """One figure: tension map, trajectories at a few points, torque and speed."""
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=(13, 8), layout="constrained")
     grid = fig.add_gridspec(3, 2, width_ratios=[1.2, 1])
-    plot_tension_surface(ds, fig.add_subplot(grid[:, 0], projection="3d"))
+    plot_tension_map(ds, fig.add_subplot(grid[:, 0]))
     plot_tension_trajectories(ds, points, fig.add_subplot(grid[0, 1]))
     ax_t = fig.add_subplot(grid[1, 1])
     ax_s = fig.add_subplot(grid[2, 1], sharex=ax_t)
@@ -169,6 +278,10 @@ def plot_rms_along_loop(ds: xr.Dataset, truth: xr.Dataset, ax=None, *,
         ax = plt.figure(figsize=(7, 3)).add_subplot()
     window = steady_window(ds) if window is None else window
     sel = (ds["time"] >= window[0]) & (ds["time"] <= window[1])
+    if not bool(sel.any()):  # a record shorter than the window: judge the whole of it
+        t = ds["time"].values
+        window = (float(t[0]), float(t[-1]))
+        sel = ds["time"] >= window[0]
     rms = _rms_on(ds, truth, window) / 1e3
     ax.plot(ds["position"].values, rms, lw=1,
             label=f"RMS error ({ds.attrs.get('observer', 'estimate')})")
@@ -193,23 +306,51 @@ def estimate_figure(ds: xr.Dataset, truth: xr.Dataset | None = None,
                     points: Sequence[int] | None = None, *,
                     window: tuple[float, float] | None = None,
                     baseline: xr.Dataset | None = None):
-    """Estimated against actual tension at a few points with the +-2 sigma band (the
-    paper's Figure 14), and the RMS error along the loop over ``window`` (default
-    :func:`steady_window`) when ``truth`` is given, beside ``baseline``'s if given."""
+    """An estimate at a glance: estimated against actual tension at a few points, one panel
+    each with its +-2 sigma band (the paper's Figure 14, apart so that no trajectory hides
+    another); the estimate's tension map; with ``truth``, the map of estimate minus actual
+    and the RMS error along the loop over ``window`` (default :func:`steady_window`),
+    beside ``baseline``'s if given.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import matplotlib.pyplot as plt
 
-    rows = 2 if truth is not None else 1
-    fig, axes = plt.subplots(rows, 1, figsize=(10, 4 * rows), layout="constrained",
-                             squeeze=False)
     if points is None:
         pts = default_points(ds.assign_coords(contact_point=np.arange(ds.sizes["contact_point"])))
         points = [int(ds["contact_point"].values[p]) for p in pts]
-    plot_tension_trajectories(ds, points, axes[0, 0], truth=truth, band="tension_std")
-    axes[0, 0].set_title("estimated (solid, +-2 sigma band) and actual (dashed) tension")
+    points = list(points)
+    traj_rows = max(1, (len(points) + 1) // 2)
+    ratios = [1.0] * traj_rows + [1.4] + ([1.1] if truth is not None else [])
+    fig = plt.figure(figsize=(12, 2.6 * traj_rows + 3.6 + (3.0 if truth is not None else 0)),
+                     layout="constrained")
+    grid = fig.add_gridspec(len(ratios), 2, height_ratios=ratios)
+    first = None
+    for k, p in enumerate(points):
+        r, c = divmod(k, 2)
+        span = grid[r, :] if len(points) == 1 else grid[r, c]
+        ax = fig.add_subplot(span, sharex=first)
+        first = first or ax
+        plot_tension_trajectories(ds, [p], ax, truth=truth, band="tension_std")
+        pos = float(ds["position"].sel(contact_point=p))
+        ax.set_title(f"point {p} ({pos:.1f} m)", loc="left", fontsize="medium")
+        if k:
+            ax.get_legend().remove()
+
+    row = traj_rows
     if truth is not None:
-        plot_rms_along_loop(ds, truth, axes[1, 0], window=window, baseline=baseline)
+        plot_tension_map(ds, fig.add_subplot(grid[row, 0]), title="estimated tension")
+        plot_tension_map(ds, fig.add_subplot(grid[row, 1]), truth=truth)
+        plot_rms_along_loop(ds, truth, fig.add_subplot(grid[row + 1, :]), window=window,
+                            baseline=baseline)
+    else:
+        plot_tension_map(ds, fig.add_subplot(grid[row, :]), title="estimated tension")
     obs = ds.attrs.get("observer", "")
-    fig.suptitle(f"chaintension estimate ({obs}, I0 = {ds.attrs.get('I0', 1)})")
+    actual = " and actual (black)" if truth is not None else ""
+    fig.suptitle(f"chaintension estimate ({obs}, I0 = {ds.attrs.get('I0', 1)}): estimated "
+                 f"tension (colour, +-2 sigma band){actual}")
     return fig
 
 

@@ -108,7 +108,7 @@ def test_study_table_and_report(full, tmp_path):
     from chaintension.study.report import write_report
 
     path = write_report(res, tmp_path)
-    for f in ("report.md", "table.csv", "table.md", "surfaces.png", "trajectories.png",
+    for f in ("report.md", "table.csv", "table.md", "maps.png", "trajectories.png",
               "rms_cost.png", "drives.png"):
         assert (tmp_path / f).exists(), f
     assert "![RMS and cost" in path.read_text()

@@ -3,8 +3,9 @@
 :func:`write_report` writes into a folder:
 
 - ``table.csv``, ``table.md``: one row per ``I0`` and reduction;
-- ``surfaces.png`` (the paper's Figure 13), ``trajectories.png`` (Figure 14),
-  ``rms_cost.png`` (Figure 15), ``drives.png`` (torque and sprocket speed);
+- ``maps.png`` (the paper's Figure 13 as heat maps, with estimate minus actual),
+  ``trajectories.png`` (Figure 14), ``rms_cost.png`` (Figure 15), ``drives.png`` (torque
+  and sprocket speed);
 - ``report.md``: the figures, the table and statements computed from them, including where
   the result differs from the paper's qualitative claims;
 - ``truth.nc``: the truth simulation.
@@ -150,26 +151,30 @@ def _figures(result: StudyResult, out: Path) -> dict[str, str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..plot import plot_drives, plot_tension_surface
+    from ..plot import plot_drives, plot_tension_map
 
     files = {}
     i0s = list(result.settings.I0s)
     method = result.settings.methods[0]
     truth = result.truth
-    # Figure 13: surfaces
+    # Figure 13 as maps: the actual tension, then per I0 the estimate and estimate - actual
+    # (heat maps with colour bars: the paper's 3-D surfaces hide one strand behind the other)
     cols = 4
-    nplots = len(i0s) + 1
-    rows = int(np.ceil(nplots / cols))
-    fig = plt.figure(figsize=(4.2 * cols, 3.6 * rows), layout="constrained")
-    ax = fig.add_subplot(rows, cols, 1, projection="3d")
-    plot_tension_surface(truth, ax, max_times=120, max_points=146, title="actual")
+    rows = int(np.ceil((len(i0s) + 1) / cols))
+    t_kn = truth["tension"].values / 1e3
+    limits = (float(np.nanmin(t_kn)), float(np.nanmax(t_kn)))
+    fig = plt.figure(figsize=(4.4 * cols, 3.3 * rows * 2), layout="constrained")
+    ax = fig.add_subplot(2 * rows, cols, 1)
+    plot_tension_map(truth, ax, limits=limits, title="actual")
     for k, i0 in enumerate(i0s, start=2):
-        ax = fig.add_subplot(rows, cols, k, projection="3d")
-        plot_tension_surface(result.estimates[(i0, method)], ax, max_times=120, max_points=146,
-                             title=f"estimated, I0 = {i0} ({method})")
-    write_figure(fig, out / "surfaces.png", dpi=90)
+        est = result.estimates[(i0, method)]
+        plot_tension_map(est, fig.add_subplot(2 * rows, cols, k), limits=limits,
+                         title=f"estimated, I0 = {i0} ({method})")
+        plot_tension_map(est, fig.add_subplot(2 * rows, cols, rows * cols + k), truth=truth,
+                         title=f"estimate - actual, I0 = {i0}")
+    write_figure(fig, out / "maps.png", dpi=90)
     plt.close(fig)
-    files["surfaces"] = "surfaces.png"
+    files["maps"] = "maps.png"
 
     # Figure 14: trajectories at a few points, per I0
     n = truth.sizes["contact_point"]
@@ -272,7 +277,7 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         "",
         "## Figures",
         "",
-        f"![actual and estimated tension surfaces]({files['surfaces']})",
+        f"![actual and estimated tension maps, and estimate minus actual]({files['maps']})",
         "",
         f"![trajectories]({files['trajectories']})",
         "",
