@@ -96,7 +96,10 @@ def test_estimate_from_data_reports_the_tuning(model, cfg, layout, truths):
     lines = []
     res = estimate_from_data(model, data, sensors=cfg.sensors, tune_noise=True,
                              say=lines.append)
-    assert res.tuning is not None and len(lines) == len(res.tuning.forces)
+    assert res.tuning is not None
+    n = len(res.tuning.forces)  # the cost first (n designs of a few seconds), then each step
+    assert lines[0].startswith(f"tuning the process noise: {n} designs of 78 states, about ")
+    assert len(lines) == 1 + n and all(m.startswith("force ") for m in lines[1:])
     assert res.design.system.noise == res.tuning.noise
     assert res.to_xarray().attrs["process_noise_force"] == res.tuning.noise.force
 
