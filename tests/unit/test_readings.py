@@ -72,6 +72,8 @@ def test_a_file_from_another_conveyor_is_refused(record, cfg):
            "units"),
     (1000.0, r"torque_head: 1200 of 1201 readings beyond physics .*not usable"),
     (1e-3, r"torque_head: median reading \d\.\d+ N m per strand, .*in kN m, not N m"),
+    (-1.0, r"torque_head: median reading -\d+\.?\d* N m per strand, the steady torque is "
+           r"\d+\.?\d* N m: the sign is reversed"),
 ])
 def test_absurd_torques_are_refused(record, cfg, scale, match):
     frame = record[1].copy()

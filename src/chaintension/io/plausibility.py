@@ -78,6 +78,8 @@ class ReadingLimits:
     rate : float, Hz
         The configured sample rate.
     strands : int
+    torque_sign : ndarray, shape (2,), optional
+        Sign of each drive's steady torque (+1 driving, -1 braking, 0 undriven).
     """
 
     points: np.ndarray
@@ -90,6 +92,7 @@ class ReadingLimits:
     speed_max: float
     rate: float
     strands: int
+    torque_sign: np.ndarray | None = None
 
 
 def reading_limits(cfg: ConveyorConfig, points) -> ReadingLimits:
@@ -117,7 +120,8 @@ def reading_limits(cfg: ConveyorConfig, points) -> ReadingLimits:
         torque_ref=torque_ref, torque_rated=rated,
         torque_max=CELL_FACTOR * max(rated, float(torque_ref.max())),
         speed_ref=speed_ref, speed_max=CELL_FACTOR * max(float(speed_ref.max()), 1e-9),
-        rate=float(cfg.sensors.rate), strands=int(cfg.chain.strands))
+        rate=float(cfg.sensors.rate), strands=int(cfg.chain.strands),
+        torque_sign=np.sign(np.asarray(ss.torque, dtype=float)))
 
 
 def _names(data: SensorData) -> list[str]:
@@ -284,6 +288,13 @@ def check_readings(data: SensorData, cfg: ConveyorConfig, *,
         ref = float(limits.torque_ref[d])
         low = ref / f if ref > 0 else -limits.torque_rated * f
         high = max(ref, limits.torque_rated) * f
+        sign = 0.0 if limits.torque_sign is None else float(limits.torque_sign[d])
+        flipped = ref > 0 and sign * m < 0 and abs(m) >= ref / f
+        if flipped:
+            problems.append(f"{name}: median reading {m:.4g} N m per strand, the steady "
+                            f"torque is {sign * ref:.4g} N m: the sign is reversed (the "
+                            "drive would be braking the loaded conveyor)")
+            continue
         if low <= abs(m) <= high or (ref == 0 and abs(m) <= high):
             continue
         hint = _ratio_hint(abs(m), low, high, unit="N m",
