@@ -48,8 +48,8 @@ def _outside(constraint: Any) -> list[float]:
         out.append(lo / 10)
     if isinstance(hi, int) and not isinstance(hi, bool) and not isinstance(lo, float):
         out = [int(v) for v in out if v >= 1 and v == int(v)] or [hi + 1]
-    lt = getattr(constraint, "lt", None)
-    return [v for v in out if lt is None or v < lt]
+    lt, gt = getattr(constraint, "lt", None), getattr(constraint, "gt", None)
+    return [v for v in out if (lt is None or v < lt) and (gt is None or v > gt)]
 
 
 RANGE_CASES = [

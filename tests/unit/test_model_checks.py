@@ -159,3 +159,20 @@ def test_values_are_plain_numbers_in_check_output(capsys: pytest.CaptureFixture[
     assert main(["config", "check", "--preset", "paper"]) == 0
     out, _ = capsys.readouterr()
     assert "np." not in out and not math.isnan(float(out.split("chain speed ")[1].split()[0]))
+
+
+@pytest.mark.parametrize("mode", ["droop", "torque"])
+@pytest.mark.parametrize("ramp", [5e-324, 1e-308, 1e-12])
+def test_a_subnormal_ramp_is_an_instant_start(mode: str, ramp: float) -> None:
+    """``drive.ramp_time = 5e-324`` (within its plausible range) overflowed to an infinite
+    ramp slope with a RuntimeWarning on stderr (the fuzz campaign): it is a ramp of 0."""
+    from chaintension.model.drives import INSTANT_RAMP
+
+    assert ramp < INSTANT_RAMP
+    drive = model_of({("drive", "ramp_time"): ramp, ("drive", "mode"): mode}).drive
+    instant = model_of({("drive", "ramp_time"): 0.0, ("drive", "mode"): mode}).drive
+    assert drive.ramp_time == 0.0
+    t = np.array([0.0, 1e-3, 1.0])
+    np.testing.assert_array_equal(drive.sync_speed(t), instant.sync_speed(t))
+    np.testing.assert_array_equal(drive.torque_accel, instant.torque_accel)
+    assert np.isfinite(drive.torque_accel).all()

@@ -17,6 +17,9 @@ __all__ = ["DriveModel", "drive_model", "DRIVES"]
 #: Drive names in the order used by every ``(.., 2)`` drive array.
 DRIVES = ("head", "tail")
 
+#: A ``drive.ramp_time`` below this (s) starts the drive at once (a ramp of 0).
+INSTANT_RAMP = 1e-9
+
 
 @dataclass(frozen=True, eq=False)
 class DriveModel:
@@ -86,8 +89,11 @@ def drive_model(cfg: ConveyorConfig, *, total_resistance: float, total_mass: flo
     gain = np.where(driven, np.float64(per_strand) / (np.float64(d.rated_slip) * d.speed), 0.0)
     # torque mode: identical drives share the load equally in force, F_j = M_j / R_j
     share_force = np.where(driven, 1.0 / driven.sum(), 0.0)
-    accel = 0.0 if d.ramp_time == 0 else d.speed * radii.mean() / d.ramp_time
+    # a ramp shorter than any integrator step is an instant start: dividing by a
+    # subnormal ramp_time (5e-324) would overflow to an infinite ramp slope and torque
+    ramp = 0.0 if d.ramp_time < INSTANT_RAMP else float(d.ramp_time)
+    accel = 0.0 if ramp == 0 else d.speed * radii.mean() / ramp
     return DriveModel(mode=d.mode, driven=driven, gain=gain, speed=d.speed,
-                      ramp_time=d.ramp_time,
+                      ramp_time=ramp,
                       torque_steady=share_force * total_resistance * radii,
                       torque_accel=share_force * total_mass * accel * radii)
