@@ -172,32 +172,39 @@ def _figures(result: StudyResult, out: Path) -> dict[str, str]:
                          title=f"estimated, I0 = {i0} ({method})")
         plot_tension_map(est, fig.add_subplot(2 * rows, cols, rows * cols + k), truth=truth,
                          title=f"estimate - actual, I0 = {i0}")
+    diffs = [ax.collections[0] for ax in fig.axes if ax.get_title().startswith("estimate -")]
+    top = max(abs(m.get_clim()[1]) for m in diffs)
+    for m in diffs:  # one scale for every I0: the panels compare
+        m.set_clim(-top, top)
     write_figure(fig, out / "maps.png", dpi=90)
     plt.close(fig)
     files["maps"] = "maps.png"
 
-    # Figure 14: trajectories at a few points, per I0
+    # Figure 14: trajectories, one row per point and one column per I0 (apart: points of
+    # equal tension would hide each other), the actual drawn over the estimate
     n = truth.sizes["contact_point"]
     ns = (n - 2) // 2
     pts = [ns // 2, ns + 1 + ns // 2, n - 1]
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), layout="constrained",
-                             squeeze=False, sharey=True)
+    fig, axes = plt.subplots(len(pts), len(i0s), figsize=(4.4 * len(i0s), 2.4 * len(pts)),
+                             layout="constrained", squeeze=False, sharex=True, sharey="row")
     t = truth["time"].values
     for k, i0 in enumerate(i0s):
-        ax = axes.flat[k]
         est = result.estimates[(i0, method)]
         for j, p in enumerate(pts):
+            ax = axes[j, k]
             ax.plot(est["time"], est["tension"].sel(contact_point=p) / 1e3, lw=0.6,
-                    color=f"C{j}", label=f"point {p}")
-            ax.plot(t, truth["tension"].sel(contact_point=p) / 1e3, lw=0.9, color="k", ls="--")
-        ax.set_title(f"I0 = {i0}")
-        ax.set_xlabel("time (s)")
-        ax.grid(alpha=0.3)
-    axes.flat[0].set_ylabel("tension (kN)")
-    axes.flat[0].legend(fontsize="x-small")
-    for ax in axes.flat[len(i0s):]:
-        ax.axis("off")
-    fig.suptitle("estimated (colour) and actual (dashed) tension")
+                    color=f"C{j}", alpha=0.8, label="estimated")
+            ax.plot(t, truth["tension"].sel(contact_point=p) / 1e3, lw=1.0, color="k",
+                    label="actual")
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.set_title(f"I0 = {i0}")
+            if k == 0:
+                pos = float(truth["position"].sel(contact_point=p))
+                ax.set_ylabel(f"point {p} ({pos:.1f} m)\ntension (kN)")
+        axes[-1, k].set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize="x-small")
+    fig.suptitle("estimated (colour) and actual (black) tension")
     write_figure(fig, out / "trajectories.png", dpi=90)
     plt.close(fig)
     files["trajectories"] = "trajectories.png"
