@@ -138,3 +138,19 @@ def test_cli_observability_says_on_stderr_only(loud, capsys):
     out, err = capsys.readouterr()
     assert out.startswith("{") and "eigenproblem" not in out
     assert err.count("dense eigenproblem of 20 elements") == 2, err  # observability, q_min
+
+
+def test_cli_estimate_says_the_design_cost_on_stderr(full, cfg, loud, tmp_path, capsys):
+    from chaintension.io.sensors import layout_from_config, write_sensor_table
+
+    truth = simulate(full, duration=1.2).to_xarray()
+    data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(1))
+    csv = write_sensor_table(data, tmp_path / "s.csv")
+    argv = ["estimate", "--preset", "paper", "--I0", "8", "--data", str(csv), "--out",
+            str(tmp_path / "e.nc")]
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    assert "designing the kalman observer (42 states, nodal): about " in err
+    assert "designing" not in out and out.startswith("wrote ")
+    assert main([*argv, "--quiet"]) == 0  # --quiet: no progress, no estimates
+    assert "designing" not in capsys.readouterr().err
