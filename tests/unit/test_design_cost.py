@@ -60,9 +60,9 @@ def test_modal_design_adds_the_sparse_eigensolve():
 
 
 def test_observability_and_tv_estimates():
-    a, b = cost.OBSERVABILITY_SECONDS
-    assert observability_seconds(3950) == pytest.approx(a + b * 3950.0**3)
-    assert 50 < observability_seconds(3950) < 300  # 111 s measured on face-300
+    for n, s in cost.OBSERVABILITY_SECONDS:
+        assert observability_seconds(n) == pytest.approx(s)
+    assert observability_seconds(7900) == pytest.approx(8 * 111.0)  # n**3 beyond
     # the 0.05x real time on the paper preset (294 states at 1 kHz): same order
     assert 0.005 < tv_realtime_factor(294, 1000.0) < 0.1
     assert tv_realtime_factor(1000, 1000.0) < tv_realtime_factor(294, 1000.0)
@@ -119,8 +119,9 @@ def test_observability_says_its_eigenproblem_and_q_min_solves_it_once(small, cfg
     lay = equal_interval_layout(small, 8, cfg.sensors)
     rep = observability(small, lay, say=lines.append)
     assert rep.observable
-    assert lines == ["observability: dense eigenproblem of 20 elements, about 1 s (lump "
-                     "links with --I0 for a quicker answer)"]
+    assert lines == [f"observability: dense eigenproblem of 20 elements, "
+                     f"{describe_seconds(observability_seconds(20))} (lump links with --I0 "
+                     "for a quicker answer)"]
     calls = []
     real = pbh.all_modes
     monkeypatch.setattr(pbh, "all_modes", lambda m: calls.append(1) or real(m))

@@ -33,9 +33,10 @@ DESIGN_SECONDS: dict[str, tuple[tuple[int, float], ...]] = {
 #: The modal observer's sparse eigensolve (ARPACK shift-invert): seconds per element and
 #: kept mode (2.3 s for 79 modes of face-300's 3,950 elements).
 MODES_SECONDS_PER_ELEMENT_MODE = 7.4e-6
-#: The PBH test's dense eigenproblem: ``a + b n**3`` seconds (1.2 s at n = 146, 111 s at
-#: n = 3,950).
-OBSERVABILITY_SECONDS = (1.0, 1.8e-9)
+#: Measured seconds of the PBH test (its dense eigenproblem and the per-mode tests) at ``n``
+#: elements: ``((n, s), ...)`` (the paper preset, face-300 at ``I0`` 4, 2 and 1).
+OBSERVABILITY_SECONDS: tuple[tuple[int, float], ...] = (
+    (146, 0.03), (990, 13.6), (1976, 20.1), (3950, 111.0))
 #: One time-varying filter step: ``a + b N**3`` seconds (50 ms at 150 states, 53 ms at 294).
 TV_STEP_SECONDS = (0.0496, 1.3e-10)
 #: Steps estimated to take longer than this many seconds are said before they start.
@@ -83,8 +84,7 @@ def design_seconds(method: str, n_states: int, *, n: int | None = None,
 def observability_seconds(n: int) -> float:
     """Estimated wall time of :func:`chaintension.observe.pbh.observability` on ``n``
     elements (its dense eigenproblem), s."""
-    a, b = OBSERVABILITY_SECONDS
-    return a + b * float(n) ** 3
+    return _interpolate(OBSERVABILITY_SECONDS, n)
 
 
 def tv_realtime_factor(n_states: int, rate: float) -> float:
