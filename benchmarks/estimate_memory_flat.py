@@ -6,7 +6,8 @@ Run on demand: ``python benchmarks/estimate_memory_flat.py [MINUTES ...]`` (defa
 into a netCDF file (:func:`chaintension.observe.streaming.estimate_to_file`) while a thread
 samples the process's resident memory every 0.5 s. Prints the resident memory after the
 record was made, the peak during the estimate, and the growth from the first to the last
-tenth of the run: flat means a growth of a few MiB whatever the length.
+tenth of the run: flat means a growth of a few MiB whatever the length; then the largest
+resident memory in each tenth of the run, in MiB (the profile over the record).
 """
 
 from __future__ import annotations
@@ -74,6 +75,9 @@ def main(argv: list[str]) -> int:
         first, last = float(rss[:tenth].max()), float(rss[-tenth:].max())
         print(f"{minutes:7g} {data.time.size:9d} {before:14.0f} {rss.max():9.0f} "
               f"{first:11.0f} {last:10.0f} {last - first:10.1f} {res.realtime_factor:10.3g}")
+        tenths = [float(part.max()) for part in np.array_split(rss, 10) if part.size]
+        print("        rss by tenth of the run (MiB): "
+              + " ".join(f"{r:.0f}" for r in tenths), flush=True)
         del data
     return 0
 
