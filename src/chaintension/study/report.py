@@ -3,8 +3,9 @@
 :func:`write_report` writes into a folder:
 
 - ``table.csv``, ``table.md``: one row per ``I0`` and reduction;
-- ``surfaces.png`` (the paper's Figure 13), ``trajectories.png`` (Figure 14),
-  ``rms_cost.png`` (Figure 15), ``drives.png`` (torque and sprocket speed);
+- ``maps.png`` (the paper's Figure 13 as heat maps, with estimate minus actual),
+  ``trajectories.png`` (Figure 14), ``rms_cost.png`` (Figure 15), ``drives.png`` (torque
+  and sprocket speed);
 - ``report.md``: the figures, the table and statements computed from them, including where
   the result differs from the paper's qualitative claims;
 - ``truth.nc``: the truth simulation.
@@ -150,49 +151,60 @@ def _figures(result: StudyResult, out: Path) -> dict[str, str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..plot import plot_drives, plot_tension_surface
+    from ..plot import plot_drives, plot_tension_map
 
     files = {}
     i0s = list(result.settings.I0s)
     method = result.settings.methods[0]
     truth = result.truth
-    # Figure 13: surfaces
+    # Figure 13 as maps: the actual tension, then per I0 the estimate and estimate - actual
+    # (heat maps with colour bars: the paper's 3-D surfaces hide one strand behind the other)
     cols = 4
-    nplots = len(i0s) + 1
-    rows = int(np.ceil(nplots / cols))
-    fig = plt.figure(figsize=(4.2 * cols, 3.6 * rows), layout="constrained")
-    ax = fig.add_subplot(rows, cols, 1, projection="3d")
-    plot_tension_surface(truth, ax, max_times=120, max_points=146, title="actual")
+    rows = int(np.ceil((len(i0s) + 1) / cols))
+    t_kn = truth["tension"].values / 1e3
+    limits = (float(np.nanmin(t_kn)), float(np.nanmax(t_kn)))
+    fig = plt.figure(figsize=(4.4 * cols, 3.3 * rows * 2), layout="constrained")
+    ax = fig.add_subplot(2 * rows, cols, 1)
+    plot_tension_map(truth, ax, limits=limits, title="actual")
     for k, i0 in enumerate(i0s, start=2):
-        ax = fig.add_subplot(rows, cols, k, projection="3d")
-        plot_tension_surface(result.estimates[(i0, method)], ax, max_times=120, max_points=146,
-                             title=f"estimated, I0 = {i0} ({method})")
-    write_figure(fig, out / "surfaces.png", dpi=90)
+        est = result.estimates[(i0, method)]
+        plot_tension_map(est, fig.add_subplot(2 * rows, cols, k), limits=limits,
+                         title=f"estimated, I0 = {i0} ({method})")
+        plot_tension_map(est, fig.add_subplot(2 * rows, cols, rows * cols + k), truth=truth,
+                         title=f"estimate - actual, I0 = {i0}")
+    diffs = [ax.collections[0] for ax in fig.axes if ax.get_title().startswith("estimate -")]
+    top = max(abs(m.get_clim()[1]) for m in diffs)
+    for m in diffs:  # one scale for every I0: the panels compare
+        m.set_clim(-top, top)
+    write_figure(fig, out / "maps.png", dpi=90)
     plt.close(fig)
-    files["surfaces"] = "surfaces.png"
+    files["maps"] = "maps.png"
 
-    # Figure 14: trajectories at a few points, per I0
+    # Figure 14: trajectories, one row per point and one column per I0 (apart: points of
+    # equal tension would hide each other), the actual drawn over the estimate
     n = truth.sizes["contact_point"]
     ns = (n - 2) // 2
     pts = [ns // 2, ns + 1 + ns // 2, n - 1]
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), layout="constrained",
-                             squeeze=False, sharey=True)
+    fig, axes = plt.subplots(len(pts), len(i0s), figsize=(4.4 * len(i0s), 2.4 * len(pts)),
+                             layout="constrained", squeeze=False, sharex=True, sharey="row")
     t = truth["time"].values
     for k, i0 in enumerate(i0s):
-        ax = axes.flat[k]
         est = result.estimates[(i0, method)]
         for j, p in enumerate(pts):
+            ax = axes[j, k]
             ax.plot(est["time"], est["tension"].sel(contact_point=p) / 1e3, lw=0.6,
-                    color=f"C{j}", label=f"point {p}")
-            ax.plot(t, truth["tension"].sel(contact_point=p) / 1e3, lw=0.9, color="k", ls="--")
-        ax.set_title(f"I0 = {i0}")
-        ax.set_xlabel("time (s)")
-        ax.grid(alpha=0.3)
-    axes.flat[0].set_ylabel("tension (kN)")
-    axes.flat[0].legend(fontsize="x-small")
-    for ax in axes.flat[len(i0s):]:
-        ax.axis("off")
-    fig.suptitle("estimated (colour) and actual (dashed) tension")
+                    color=f"C{j}", alpha=0.8, label="estimated")
+            ax.plot(t, truth["tension"].sel(contact_point=p) / 1e3, lw=1.0, color="k",
+                    label="actual")
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.set_title(f"I0 = {i0}")
+            if k == 0:
+                pos = float(truth["position"].sel(contact_point=p))
+                ax.set_ylabel(f"point {p} ({pos:.1f} m)\ntension (kN)")
+        axes[-1, k].set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize="x-small")
+    fig.suptitle("estimated (colour) and actual (black) tension")
     write_figure(fig, out / "trajectories.png", dpi=90)
     plt.close(fig)
     files["trajectories"] = "trajectories.png"
@@ -272,7 +284,7 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         "",
         "## Figures",
         "",
-        f"![actual and estimated tension surfaces]({files['surfaces']})",
+        f"![actual and estimated tension maps, and estimate minus actual]({files['maps']})",
         "",
         f"![trajectories]({files['trajectories']})",
         "",
