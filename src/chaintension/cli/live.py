@@ -212,7 +212,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--server", required=True, metavar="URL",
                    help="the monitor's OPC UA server, opc.tcp://HOST:PORT (its --publish)")
     p.add_argument("--alarm", default="all",
-                   help="alarm name, e.g. chain_break (default: all waiting)")
+                   help="alarm name, e.g. chain_break, or all for every one waiting "
+                        "(default: all)")
     p.add_argument("--user", required=True, help="a user of the monitor's users_file")
     p.add_argument("--password-file", default=None, metavar="FILE",
                    help="read the password from FILE's first line (default: the terminal "
