@@ -9,10 +9,23 @@ the configured coal) and ``q`` equal-interval tension sensors with the configure
 worst one (% of the mean tension), the 2-sigma coverage, the baseline's RMS, the skill
 ``1 - RMS / RMS_baseline`` and the contact points where the baseline is better, for every
 process-noise setting in ``NOISES`` (the default and the structured one: a pretension and
-per-strand uniform random walk, :class:`chaintension.observe.ObserverNoise`).
+per-strand uniform random walk, :class:`chaintension.observe.ObserverNoise`), and for the
+``calibrated`` estimator (:mod:`chaintension.observe.calibration`: the baseline plus a
+model-error correction fitted on 7 virtual-prototype runs made from the *observer's*
+configuration, fitted once per observer configuration and reused across the cases that
+share it). Beside the overall figures: the lowest and highest 2-sigma coverage over the
+contact points, and whether the issue's bars hold (RMS <= 1 %, every point <= 2 %, no point
+worse than the baseline, RMS <= 0.5 x baseline, coverage 90-99 % at every point).
 
-Run ``python benchmarks/prototype_variants.py [--cases paper,pockets-6] [--duration 5]``
-(about 20 s per case on one core).
+Which cases test what: where the truth's configuration equals the observer's (``paper``,
+``pockets-*``, ``pretension-*``, ``centre-*``, ``speed-0.75``) the calibration's virtual
+runs include the truth's own conveyor (its sensor noise differs); the ``*-off`` cases
+(coal 0.7 x, pretension 0.8 x, speed 0.85 x, and all three moved at once the other way)
+are truths the configuration does not describe, outside the calibration's design points.
+
+Run ``python benchmarks/prototype_variants.py [--cases paper,pockets-6] [--duration 5]
+[--estimators default,structured,calibrated]`` (about 20 s per case on one core, plus
+about 30 s per calibration).
 """
 
 from __future__ import annotations
@@ -31,8 +44,10 @@ from chaintension import (
     simulate,
     synthesize,
 )
+from chaintension.config import config_to_toml
 from chaintension.memory import avoid_hugepage_stalls
-from chaintension.observe import ObserverNoise
+from chaintension.observe import ObserverNoise, fit_calibration
+from chaintension.observe.pipeline import record_layout
 from chaintension.simulation.run import run_windows
 from chaintension.study.evaluate import compare_to_baseline
 
@@ -61,7 +76,32 @@ def _cases(base):
     out["speed-0.75"] = (c, c)
     truth = with_(base, "load", coal_per_metre=0.7 * base.load.coal_per_metre)
     out["coal-30%-off"] = (truth, base)
+    out["pretension-20%-off"] = (with_(base, "conveyor",
+                                       pretension=0.8 * base.conveyor.pretension), base)
+    out["speed-15%-off"] = (with_(base, "drive", speed=0.85 * base.drive.speed), base)
+    both = with_(with_(with_(base, "load", coal_per_metre=1.2 * base.load.coal_per_metre),
+                       "conveyor", pretension=1.15 * base.conveyor.pretension),
+                 "drive", speed=0.9 * base.drive.speed)
+    out["all-off"] = (both, base)
     return out
+
+
+def _bars(c) -> str:
+    """The issue's bars on one comparison: which fail ('ok' if none)."""
+    e, b = c.estimate, c.baseline
+    miss = []
+    if e.rms_relative > 0.01:
+        miss.append("rms>1%")
+    if e.max_rms_relative > 0.02:
+        miss.append("point>2%")
+    if c.baseline_wins.size:
+        miss.append("baseline-wins")
+    if e.rms_overall > 0.5 * b.rms_overall:
+        miss.append(">0.5xbase")
+    cp = e.coverage_points
+    if cp is not None and (cp.min() < 0.90 or cp.max() > 0.99):
+        miss.append("coverage")
+    return ",".join(miss) or "ok"
 
 
 def main() -> None:
@@ -69,12 +109,16 @@ def main() -> None:
     ap.add_argument("--cases", default=None, help="comma-separated case names (default all)")
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--q", type=int, default=8)
+    ap.add_argument("--estimators", default="default,structured,calibrated",
+                    help="comma-separated: default, structured, calibrated")
     args = ap.parse_args()
+    which = args.estimators.split(",")
+    calibrations = {}
     avoid_hugepage_stalls()
     cases = _cases(load_preset("paper"))
     names = args.cases.split(",") if args.cases else list(cases)
-    print("case | noise | RMS % | worst % | cover 2s | baseline RMS % | skill | "
-          "baseline wins")
+    print("case | estimator | RMS % | worst % | cover 2s (min-max over points) | "
+          "baseline RMS % | skill | baseline wins | bars")
     for name in names:
         truth_cfg, obs_cfg = cases[name]
         t0 = time.perf_counter()
@@ -85,15 +129,27 @@ def main() -> None:
         data = synthesize(truth, layout_from_config(obs_cfg, q=args.q),
                           rng=np.random.default_rng(1))
         base = estimate_from_data(model, data, method="interpolate").to_xarray()
-        for label, noise in NOISES.items():
-            est = estimate_from_data(model, data, noise=noise).to_xarray()
+        for label in which:
+            if label == "calibrated":
+                key = config_to_toml(obs_cfg)
+                if key not in calibrations:
+                    calibrations[key] = fit_calibration(model, record_layout(model, data))
+                    print(f"# calibration for {name}'s configuration: "
+                          f"{calibrations[key].fit_s:.0f} s wall", flush=True)
+                est = calibrations[key].apply(model, data,
+                                              record_layout(model, data)).to_xarray()
+            else:
+                est = estimate_from_data(model, data, noise=NOISES[label]).to_xarray()
             win = run_windows(est)["steady"]
             c = compare_to_baseline(est, base, truth, window=win)
             e, b = c.estimate, c.baseline
+            cp = e.coverage_points
             print(f"{name} | {label} | {100 * e.rms_relative:.2f} | "
                   f"{100 * e.max_rms_relative:.2f} (pt {e.as_dict()['max_rms_point']}) | "
-                  f"{e.coverage_2sigma:.3f} | {100 * b.rms_relative:.2f} | {c.skill:.3f} | "
-                  f"{c.baseline_wins.size}/{e.contact_point.size}", flush=True)
+                  f"{e.coverage_2sigma:.3f} ({cp.min():.3f} pt {e.contact_point[cp.argmin()]}-"
+                  f"{cp.max():.3f} pt {e.contact_point[cp.argmax()]}) | "
+                  f"{100 * b.rms_relative:.2f} | {c.skill:.3f} | "
+                  f"{c.baseline_wins.size}/{e.contact_point.size} | {_bars(c)}", flush=True)
         print(f"# {name}: truth {sim_s:.0f} s wall, window {win[0]:g}-{win[1]:g} s",
               flush=True)
 

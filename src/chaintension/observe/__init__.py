@@ -22,9 +22,18 @@ name             what
 ``interpolate``  no model: the steady profile plus straight-line interpolation of the
                  readings' deviation between neighbouring sensors (:mod:`.baseline`), the
                  baseline every observer must beat
+``calibrated``   the baseline plus a static linear model-error correction fitted on
+                 virtual-prototype runs made from the configuration (:mod:`.calibration`)
 ===============  ===========================================================================
 """
 from .baseline import BASELINES, BaselineResult, interpolate_estimate
+from .calibration import (
+    Calibration,
+    CalibrationSettings,
+    calibrated_estimate,
+    calibration_configs,
+    fit_calibration,
+)
 from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, EstimateSample, Estimator, estimate
 from .faults import FaultMonitor, FaultSettings
@@ -42,10 +51,11 @@ from .streaming import estimate_blocks, estimate_to_file
 from .system import ObserverNoise, ObserverSystem
 from .tuning import NoiseTuning, tune_force_noise
 
-__all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "ESTIMATORS",
+__all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "Calibration",
+           "CalibrationSettings", "ESTIMATORS",
            "EstimateResult", "EstimateSample", "Estimator", "FaultMonitor",
            "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS", "ObservabilityReport",
            "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
-           "auto_modes", "design_for_data", "design_observer", "estimate", "estimate_blocks",
-           "estimate_from_data", "estimate_to_file", "interpolate_estimate",
+           "auto_modes", "calibrated_estimate", "calibration_configs", "design_for_data", "design_observer", "estimate", "estimate_blocks",
+           "estimate_from_data", "estimate_to_file", "fit_calibration", "interpolate_estimate",
            "observability", "q_min", "to_full_resolution", "tune_force_noise"]

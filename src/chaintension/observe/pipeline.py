@@ -22,6 +22,7 @@ from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel
 from ..model.elements import element_table
 from .baseline import BASELINES, BaselineResult
+from .calibration import calibrated_estimate  # noqa: F401  (registers "calibrated")
 from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, estimate
 from .faults import FaultSettings
