@@ -157,7 +157,8 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data, out) -> tuple
         raise ChaintensionError(f"--observer {args.observer} keeps the whole estimate in "
                                 f"memory ({size / 1e9:.1f} GB here): give it a shorter "
                                 "stretch of the record")
-    res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer)
+    res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer,
+                             say=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
     ds = res.to_xarray()
     if model.table.I0 != 1:
         ds = to_full_resolution(ds, build_model(cfg))
@@ -262,7 +263,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output netCDF")
     p.add_argument("--observer", choices=[*OBSERVERS, *BASELINES], default="kalman",
                    help="an observer, or the model-free baseline 'interpolate' (the steady "
-                        "profile plus interpolation between sensors)")
+                        "profile plus interpolation between sensors), or 'calibrated' (that "
+                        "plus a model-error correction fitted first on 7 virtual-prototype "
+                        "runs of the configuration: minutes)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--force-noise", type=positive_float, default=None, metavar="F",
                    help="process force noise, N/sqrt(Hz) per element (default 20)")

@@ -128,8 +128,10 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
     method : str
         A key of :data:`ESTIMATORS`: an observer of :data:`chaintension.observe.OBSERVERS`
         or a baseline of :data:`chaintension.observe.baseline.BASELINES` (``interpolate``:
-        the steady profile plus interpolation between the sensors; ``noise``, ``faults``,
-        ``modes`` and ``tune_noise`` do not apply to it). ``kalman`` is replaced by
+        the steady profile plus interpolation between the sensors; ``calibrated``: that
+        plus a model-error correction fitted on virtual-prototype runs of the configuration,
+        :mod:`chaintension.observe.calibration`; ``noise``, ``faults``, ``modes`` and
+        ``tune_noise`` do not apply to them). ``kalman`` is replaced by
         ``kalman-tv`` when whole rows are absent (a gap in the time stamps: the steady
         filter would predict across it with the steady covariance).
     noise : ObserverNoise, optional
@@ -146,7 +148,8 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
         (:func:`chaintension.observe.tuning.tune_force_noise`); the result's ``tuning``
         says how.
     say : callable, optional
-        Called with a line of text at each tuning step.
+        Called with a line of text at each tuning step (and each virtual run of the
+        ``calibrated`` estimator).
 
     Returns
     -------
@@ -171,7 +174,8 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
     (201, 146)
     """
     if method in BASELINES:
-        return BASELINES[method](model, data, record_layout(model, data, sensors=sensors))
+        return BASELINES[method](model, data, record_layout(model, data, sensors=sensors),
+                                 say=say)
     design, tuning = design_for_data(model, data, sensors=sensors, method=method, noise=noise,
                                      modes=modes, tune_noise=tune_noise, say=say)
     res = estimate(design, data, faults=faults, progress=progress)
