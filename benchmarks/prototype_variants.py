@@ -21,7 +21,9 @@ Which cases test what: where the truth's configuration equals the observer's (``
 ``pockets-*``, ``pretension-*``, ``centre-*``, ``speed-0.75``) the calibration's virtual
 runs include the truth's own conveyor (its sensor noise differs); the ``*-off`` cases
 (coal 0.7 x, pretension 0.8 x, speed 0.85 x, and all three moved at once the other way)
-are truths the configuration does not describe, outside the calibration's design points.
+are truths the configuration does not describe, outside the calibration's design points;
+the last two (``pockets-9-coal+30%-off``, ``centre-15.2m-pretension-15%-off``) were added
+after the calibration's features had been chosen on the others.
 
 Run ``python benchmarks/prototype_variants.py [--cases paper,pockets-6] [--duration 5]
 [--estimators default,structured,calibrated]`` (about 20 s per case on one core, plus
@@ -83,6 +85,14 @@ def _cases(base):
                        "conveyor", pretension=1.15 * base.conveyor.pretension),
                  "drive", speed=0.9 * base.drive.speed)
     out["all-off"] = (both, base)
+    # Two truths off their configuration on other conveyors, added after the calibration's
+    # features were chosen (not looked at while choosing them).
+    z9 = out["pockets-9"][0]
+    out["pockets-9-coal+30%-off"] = (with_(z9, "load",
+                                           coal_per_metre=1.3 * z9.load.coal_per_metre), z9)
+    long_ = out["centre-15.2m"][0]
+    out["centre-15.2m-pretension-15%-off"] = (
+        with_(long_, "conveyor", pretension=0.85 * long_.conveyor.pretension), long_)
     return out
 
 

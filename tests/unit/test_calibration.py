@@ -149,6 +149,7 @@ def test_calibrated_beats_the_baseline_on_a_truth_off_the_configuration(short_fa
     assert cal.runs == ("configured", "pretension x0.75", "pretension x1.25")
     est = cal.apply(model, data, layout).to_xarray()
     assert est.attrs["observer"] == "calibrated"
+    assert "model-error correction" in est["tension"].attrs["long_name"]
     base = estimate_from_data(model, data, method="interpolate").to_xarray()
     c = compare_to_baseline(est, base, truth, window=(1.0, 1.6))
     assert c.estimate.rms_overall <= 0.5 * c.baseline.rms_overall, c

@@ -51,11 +51,11 @@ from .streaming import estimate_blocks, estimate_to_file
 from .system import ObserverNoise, ObserverSystem
 from .tuning import NoiseTuning, tune_force_noise
 
-__all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "Calibration",
-           "CalibrationSettings", "ESTIMATORS",
-           "EstimateResult", "EstimateSample", "Estimator", "FaultMonitor",
+__all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "Calibration", "CalibrationSettings",
+           "ESTIMATORS", "EstimateResult", "EstimateSample", "Estimator", "FaultMonitor",
            "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS", "ObservabilityReport",
-           "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
-           "auto_modes", "calibrated_estimate", "calibration_configs", "design_for_data", "design_observer", "estimate", "estimate_blocks",
-           "estimate_from_data", "estimate_to_file", "fit_calibration", "interpolate_estimate",
-           "observability", "q_min", "to_full_resolution", "tune_force_noise"]
+           "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem", "auto_modes",
+           "calibrated_estimate", "calibration_configs", "design_for_data", "design_observer",
+           "estimate", "estimate_blocks", "estimate_from_data", "estimate_to_file",
+           "fit_calibration", "interpolate_estimate", "observability", "q_min",
+           "to_full_resolution", "tune_force_noise"]

@@ -83,6 +83,8 @@ class BaselineResult:
         The encoders' readings (NaN where missing).
     run_s : float
         Wall time, s.
+    description : str
+        What the tension is (the netCDF ``long_name``).
     """
 
     name: str
@@ -95,6 +97,8 @@ class BaselineResult:
     measured: np.ndarray
     speed: np.ndarray
     run_s: float
+    description: str = ("estimated link tension (steady profile plus interpolation between "
+                        "sensors)")
 
     @property
     def sensor_fault(self) -> np.ndarray:
@@ -134,8 +138,7 @@ class BaselineResult:
         p = len(names)
         data = {
             "tension": (("time", "contact_point"), self.tension,
-                        {"units": "N", "long_name": "estimated link tension (steady profile "
-                                                    "plus interpolation between sensors)"}),
+                        {"units": "N", "long_name": self.description}),
             "tension_std": (("time", "contact_point"), self.tension_std,
                             {"units": "N", "long_name": "1-sigma of the estimated tension"}),
             "residual": (("time", "sensor"), self.residual,

@@ -272,8 +272,11 @@ class Calibration:
         std = np.broadcast_to(self.sigma, tension.shape).copy()
         if missing.any():
             std[missing] = np.maximum(std[missing], base.tension_std[missing])
-        return dataclasses.replace(base, name="calibrated", tension=tension, tension_std=std,
-                                   run_s=base.run_s + _time.perf_counter() - t0)
+        return dataclasses.replace(
+            base, name="calibrated", tension=tension, tension_std=std,
+            run_s=base.run_s + _time.perf_counter() - t0,
+            description="estimated link tension (interpolation between sensors plus a "
+                        "model-error correction fitted on virtual-prototype runs)")
 
 
 def _sensor_columns(model: ChainModel, points) -> np.ndarray | None:
