@@ -29,6 +29,7 @@ from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel
 from ..model.elements import element_table
 from .baseline import BASELINES, BaselineResult
+from .calibration import calibrated_estimate  # noqa: F401  (registers "calibrated")
 from .cost import describe_seconds, tv_realtime_factor
 from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, estimate
@@ -184,8 +185,10 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
     method : str
         A key of :data:`ESTIMATORS`: an observer of :data:`chaintension.observe.OBSERVERS`
         or a baseline of :data:`chaintension.observe.baseline.BASELINES` (``interpolate``:
-        the steady profile plus interpolation between the sensors; ``noise``, ``faults``,
-        ``modes`` and ``tune_noise`` do not apply to it). ``kalman`` is replaced by
+        the steady profile plus interpolation between the sensors; ``calibrated``: that
+        plus a model-error correction fitted on virtual-prototype runs of the configuration,
+        :mod:`chaintension.observe.calibration`; ``noise``, ``faults``, ``modes`` and
+        ``tune_noise`` do not apply to them). ``kalman`` is replaced by
         ``kalman-tv`` when whole rows are absent (a gap in the time stamps: the steady
         filter would predict across it with the steady covariance).
     noise : ObserverNoise, optional
@@ -203,7 +206,8 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
         says how.
     say : callable, optional
         Called with a line of text (the command line prints it on stderr): at each tuning
-        step, before and after a design estimated to take more than a few seconds (with
+        step, at each virtual run of the ``calibrated`` estimator, before and after a design
+        estimated to take more than a few seconds (with
         its estimate, :mod:`chaintension.observe.cost`), and when the time-varying filter
         runs, with its estimated speed.
     reading_check : str
@@ -236,7 +240,8 @@ def estimate_from_data(model: ChainModel, data: SensorData, *, sensors=None,
     """
     data = checked_record(model, data, reading_check=reading_check)
     if method in BASELINES:
-        return BASELINES[method](model, data, record_layout(model, data, sensors=sensors))
+        return BASELINES[method](model, data, record_layout(model, data, sensors=sensors),
+                                 say=say)
     design, tuning = design_for_data(model, data, sensors=sensors, method=method, noise=noise,
                                      modes=modes, tune_noise=tune_noise, say=say)
     res = estimate(design, data, faults=faults, progress=progress)
