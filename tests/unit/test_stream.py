@@ -221,7 +221,8 @@ def _schedule(t: float) -> np.ndarray:
 PLANT_MODES = [("linear", "droop"), ("linear", "torque"), ("linear", "schedule"),
                ("lumped", "droop"), ("lumped", "torque"), ("lumped", "schedule"),
                ("prototype", "droop"), ("prototype", "torque"), ("prototype", "schedule"),
-               ("prototype", "speed")]
+               ("prototype", "speed"), ("multibody", "droop"), ("multibody", "torque"),
+               ("multibody", "schedule"), ("multibody", "speed")]
 
 
 @pytest.mark.parametrize(("plant", "mode"), PLANT_MODES)
