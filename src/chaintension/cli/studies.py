@@ -76,7 +76,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reproduce", help="the paper's study: reduced observers for I0 = 1..9")
     add_source(p)
     p.add_argument("--truth", default="lumped", help="truth plant: lumped (default), "
-                   "prototype (the multibody virtual prototype) or linear")
+                   "prototype (the multibody virtual prototype), multibody (rigid links) or "
+                   "linear")
     p.add_argument("--q", type=positive_int, default=None, help="tension sensors (default 8)")
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--duration", type=positive_float, default=5.0, help="s")

@@ -1,6 +1,7 @@
 """Simulation: the truth plants, the integrators, a run and its result, block-wise runs.
 
-Layer 3. A plant (:mod:`.plants`: ``linear``, ``lumped``, ``prototype``) is stepped by an
+Layer 3. A plant (:mod:`.plants`: ``linear``, ``lumped``, ``prototype``, ``multibody``) is
+stepped by an
 integrator (:mod:`.integrate`: ``rk4``, ``exact``, ``bdf``, ``radau``, ``modal``);
 :func:`simulate` keeps a whole run in memory (:class:`SimulationResult`, netCDF layout in
 :func:`result_dataset`), :func:`simulate_blocks` / :func:`simulate_to_file` run block by

@@ -147,7 +147,8 @@ def run_study(full: ChainModel, settings: StudySettings | None = None, *,
         full.lumped(i0)  # validate every I0 before the long work
     t_start = time.perf_counter()
     say(f"truth: {settings.truth} plant, {full.n} elements, {settings.duration:g} s ...")
-    solver = settings.solver or ("rk4" if settings.truth == "prototype" else "bdf")
+    solver = settings.solver or ("rk4" if settings.truth in ("prototype", "multibody")
+                                  else "bdf")
     truth = simulate(full, duration=settings.duration, plant=settings.truth,
                      solver=solver, sample_rate=cfg.sensors.rate).to_xarray()
     say(f"truth done in {time.perf_counter() - t_start:.1f} s")

@@ -23,8 +23,8 @@ class DriveForces:
         if torque is None and model.drive.mode == "speed" and not allow_speed:
             raise SimulationError(
                 "drive.mode = 'speed' (prescribed sprocket speed, torque read from the "
-                "constraint) is built into the 'prototype' plant only; the linear and lumped "
-                "plants take droop or torque drives")
+                "constraint) is built into the 'prototype' and 'multibody' plants only; the "
+                "linear and lumped plants take droop or torque drives")
         self.mode = ("torque" if torque is not None else
                      model.drive.mode if model.drive.mode in ("torque", "speed") else "droop")
         self.rows = model.sprocket_rows()
