@@ -23,13 +23,15 @@ Model (choices)
   bearing: a joint articulates by the wire rolling round the arc.
 - **Sprocket contact.** Only the horizontal links touch the wheels (the vertical links run
   in the teeth's groove): each of their two end wires, a circle of radius ``d / 2``, against
-  the nearest pocket's floor (the chord of the pitch points' ``2z``-gon, the wheel body
-  solid below it), its tooth flanks (arcs about the neighbouring pocket's nearest pitch
-  point through the seated end wire, less a clearance of
-  :data:`~._multibody_kernel.FLANK_CLEARANCE` ``d``) or the tooth tips
-  (:data:`~._multibody_kernel.TOOTH_TIP` ``d`` above the link centre-line) where the arcs
-  reach that high (where the arcs of a tooth's two sides meet lower, as on 7 pockets of
-  ``paper``, the tooth is pointed there), each surface offset by the wire radius; the force acts at the contact point on the wire's surface
+  the nearest pocket's floor (the seated horizontal link's chord, :func:`seat_angles`; the
+  wheel body solid below it), its tooth flanks (arcs about the neighbouring pocket's
+  nearest end wire through the seated one, less a clearance of
+  :data:`~._multibody_kernel.FLANK_CLEARANCE` ``d``: the path of a wire that swings in on
+  its vertical link) or the tooth tips (:data:`~._multibody_kernel.TOOTH_TIP` ``d`` above
+  the link centre-line) where the arcs reach that high (where the arcs of a tooth's two
+  sides meet lower, as on 7 pockets of ``paper``, the tooth is pointed there), each
+  surface offset by the wire radius; the force acts at the contact point on the wire's
+  surface
   (so it turns the link). Normal law (Hunt-Crossley, linear stiffness): ``F_n = k_c pen
   (1 + alpha pen')``, never pulling, ``k_c = k``: a normal impact at speed ``v`` rebounds
   with the restitution :func:`restitution` ``(alpha v)`` (about ``1 - 2 alpha v / 3`` for
