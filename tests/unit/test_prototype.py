@@ -246,7 +246,7 @@ def test_prescribed_speed_drive_reads_the_torque_from_the_constraint():
     assert fx.shape == ds["joint_x"].shape == (res.time.size, 158)
     touching = (np.hypot(fx, fy) > 0).mean(axis=1)
     assert 0 < touching[-1] < 0.2  # only the joints on the two sprockets
-    with pytest.raises(SimulationError, match="prototype' plant only"):
+    with pytest.raises(SimulationError, match="'prototype' and 'multibody' plants only"):
         simulate(model, duration=0.01, plant="lumped")
     with pytest.raises(ConfigError, match="drive.mode = 'bogus'"):
         cfg.replace(drive=dataclasses.replace(cfg.drive, mode="bogus"))
