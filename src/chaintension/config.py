@@ -51,7 +51,9 @@ __all__ = [
     "SensorSpec",
     "MonitorSpec",
     "ScenarioSpec",
+    "SCENARIO_KINDS",
     "SCENARIO_SCHEMA",
+    "SPEED_RATIO_RANGE",
     "ConveyorConfig",
     "SCHEMA",
     "PRESETS",
@@ -148,7 +150,13 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "break_drop": _Key(_Real(gt=0, lt=1), 0.5),
         "break_speed_difference": _Key(_Real(gt=0), 0.1),
         "jam_torque_rise": _Key(_Real(gt=0), 0.5),
-        "jam_speed_fall": _Key(_Real(gt=0), 0.2),
+        "jam_speed_fall": _Key(_Real(gt=0), 0.005),
+        "heap_resistance_rise": _Key(_Real(gt=0), 0.3),
+        "heap_window": _Key(_Real(gt=0), 1.0),
+        "pretension_low": _Key(_Real(gt=0, lt=1), 0.8),
+        "pretension_high": _Key(_Real(gt=1), 1.2),
+        "pretension_window": _Key(_Real(gt=0), 10.0),
+        "pretension_horizon": _Key(_Real(ge=0), 60.0),
         "imbalance_share": _Key(_Real(gt=0, lt=1), 0.3),
         "degraded_nis": _Key(_Real(gt=1), 10.0),
         "alarm_window": _Key(_Real(gt=0), 0.2),
@@ -166,15 +174,23 @@ MAX_LINKS_PER_STRAND = 1_000_000
 _SPROCKET_ENDS = ("head", "tail")
 
 #: Events of a truth run, ``[[scenario]]`` tables (an array: any number, in any order);
-#: the plants that honour a kind say so (``lumped``: ``chain_break``).
+#: the ``lumped`` and ``prototype`` plants honour every kind
+#: (:mod:`chaintension.simulation.plants.events`).
+SCENARIO_KINDS = ("chain_break", "jam", "coal_heap", "pretension_loss", "unequal_speeds",
+                  "load_profile")
 SCENARIO_SCHEMA: dict[str, _Key] = {
-    "kind": _Key(_OneOf(("chain_break", "jam", "coal_heap", "pretension_loss"))),
+    "kind": _Key(_OneOf(SCENARIO_KINDS)),
     "time": _Key(_Real(ge=0)),
     "link": _Key(_Int(ge=0), 0),
     "factor": _Key(_Real(gt=0), 50.0),
     "length": _Key(_Real(gt=0), 3.0),
     "rate": _Key(_Real(gt=0), 0.05),
+    "profile": _Key(_Profile(), ()),
 }
+
+#: Tail / head speed ratios an ``unequal_speeds`` event may ask for (beyond them one drive
+#: would brake the chain against the other at several times its rated torque).
+SPEED_RATIO_RANGE = (0.9, 1.1)
 
 
 # --------------------------------------------------------------------------- dataclasses
@@ -314,8 +330,18 @@ class MonitorSpec:
     break_speed_difference : float, rad/s
         ... the head and tail encoders differ by more than this (equal sprockets).
     jam_torque_rise, jam_speed_fall : float
-        Jam: over ``alarm_window`` the torque rises by this share of the rated torque
-        while the speed falls by this share of the nominal speed.
+        Jam or stall: over ``alarm_window`` the drive torque rises by this share of the
+        rated torque while the speed falls by this share of the nominal speed (a droop
+        drive of 2 % rated slip falls 1 % at a rise of half its rated torque; a torque
+        rise without a fall of speed is a commanded acceleration, no jam).
+    heap_resistance_rise, heap_window : float, -, s
+        Coal heap (a load step): a strand's estimated resistance multiplier rises by this
+        within ``heap_window`` s.
+    pretension_low, pretension_high, pretension_window, pretension_horizon : float
+        Pretension band, shares of the configured pretension: the estimated pretension,
+        its linear trend over the last ``pretension_window`` s carried ``pretension_horizon``
+        s ahead, below ``pretension_low`` (a take-up losing pressure) or above
+        ``pretension_high``.
     imbalance_share : float
         Load-sharing imbalance: ``|T_head - T_tail| / (|T_head| + |T_tail|)`` above this.
     degraded_nis : float
@@ -345,7 +371,13 @@ class MonitorSpec:
     break_drop: float = 0.5
     break_speed_difference: float = 0.1
     jam_torque_rise: float = 0.5
-    jam_speed_fall: float = 0.2
+    jam_speed_fall: float = 0.005
+    heap_resistance_rise: float = 0.3
+    heap_window: float = 1.0
+    pretension_low: float = 0.8
+    pretension_high: float = 1.2
+    pretension_window: float = 10.0
+    pretension_horizon: float = 60.0
     imbalance_share: float = 0.3
     degraded_nis: float = 10.0
     alarm_window: float = 0.2
@@ -365,7 +397,11 @@ class ScenarioSpec:
         ``jam``, element ``link`` (a stuck scraper) resists ``factor`` times its trough
         resistance; ``coal_heap``, the elements over ``length`` m from ``link`` on resist
         ``factor`` times theirs (the heap's mass is not added); ``pretension_loss``, the
-        pretension falls by ``rate`` of its value per second (to zero at most).
+        pretension falls by ``rate`` of its value per second (to zero at most);
+        ``unequal_speeds``, the tail drive's synchronous speed is ``factor`` times the
+        head's (droop drives, ``factor`` within :data:`SPEED_RATIO_RANGE`);
+        ``load_profile``, the coal on the carrying strand follows ``profile`` (as
+        ``[load] profile``).
     time : float, s
     link : int
         Contact point or element (full-model numbering) the event happens at.
@@ -380,6 +416,7 @@ class ScenarioSpec:
     factor: float = 50.0
     length: float = 3.0
     rate: float = 0.05
+    profile: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -617,10 +654,17 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
     if isinstance(allowed, tuple) and allowed and allowed[-1] >= n:
         raise ConfigError(f"sensors.allowed = {list(allowed)!r}: contact point {allowed[-1]} "
                           f"is outside the loop (0..{n - 1})")
+    lo, hi = SPEED_RATIO_RANGE
     for j, sc in enumerate(cfg.scenarios):
         if sc.link >= n:
             raise ConfigError(f"scenario[{j}].link = {sc.link}: contact point outside the "
                               f"loop (0..{n - 1})")
+        if sc.kind == "unequal_speeds" and not lo <= sc.factor <= hi:
+            raise ConfigError(f"scenario[{j}].factor = {sc.factor!r}: expected a tail / head "
+                              f"speed ratio from {lo:g} to {hi:g} for unequal_speeds")
+        if sc.kind == "load_profile" and not sc.profile:
+            raise ConfigError(f"scenario[{j}].profile = []: expected [[distance_m, kg_per_m], "
+                              "...] pairs for load_profile")
     mon = cfg.monitor
     if mon.over_tension_warning >= mon.over_tension_alarm:
         raise ConfigError(f"monitor.over_tension_warning = {mon.over_tension_warning!r}: "
@@ -629,9 +673,10 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
     if mon.over_tension_alarm >= 1:
         raise ConfigError(f"monitor.over_tension_alarm = {mon.over_tension_alarm!r}: expected "
                           "a share of the breaking force < 1")
-    if mon.alarm_window < 1 / cfg.sensors.rate:
-        raise ConfigError(f"monitor.alarm_window = {mon.alarm_window!r}: expected at least one "
-                          f"sample interval ({1 / cfg.sensors.rate:g} s)")
+    for key in ("alarm_window", "heap_window", "pretension_window"):
+        if getattr(mon, key) < 1 / cfg.sensors.rate:
+            raise ConfigError(f"monitor.{key} = {getattr(mon, key)!r}: expected at least one "
+                              f"sample interval ({1 / cfg.sensors.rate:g} s)")
 
 
 def config_from_toml(text: str, *, source: str = "<string>") -> ConveyorConfig:
@@ -701,7 +746,8 @@ def config_to_dict(cfg: ConveyorConfig) -> dict[str, Any]:
                 d[key] = [list(v) if isinstance(v, tuple) else v for v in value]
         out[section] = d
     if cfg.scenarios:
-        out["scenario"] = [dataclasses.asdict(sc) for sc in cfg.scenarios]
+        out["scenario"] = [{**dataclasses.asdict(sc), "profile": [list(v) for v in sc.profile]}
+                           for sc in cfg.scenarios]
     return out
 
 

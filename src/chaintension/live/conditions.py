@@ -22,9 +22,19 @@ sample; :class:`chaintension.live.book.AlarmBook` feeds them through the state m
 ``jam``                  the speed falls by ``jam_speed_fall`` of the nominal speed over
                          ``alarm_window`` while the torque rises by ``jam_torque_rise`` of
                          the rated torque (the value is the speed's fall while the torque
-                         rises, else 0); placed at the largest step of tension between
-                         neighbouring links away from the sprockets (a stuck scraper
-                         carries the step)
+                         rises, else 0); placed in the stretch between neighbouring
+                         tension sensors that took up the most added resistance (below),
+                         at its middle
+``coal_heap``            a strand's estimated resistance multiplier risen by
+                         ``heap_resistance_rise`` within ``heap_window`` (a load step: the
+                         drives pull harder and the tension's slope along the strand is
+                         steeper); placed like the jam
+``pretension_low``       the estimated pretension (N), a least-squares line over the last
+                         ``pretension_window`` carried ``pretension_horizon`` s ahead, as a
+                         share of the configured pretension, below ``pretension_low``: the
+                         take-up is losing pressure and will leave its band (a slow loss is
+                         seen before the chain goes slack)
+``pretension_high``      the same above ``pretension_high``
 ``load_imbalance``       ``|T_head - T_tail| / (|T_head| + |T_tail|)`` of the measured
                          torques, judged once the torques exceed 5 % of the rated one
                          (never with one driven sprocket)
@@ -34,6 +44,17 @@ sample; :class:`chaintension.live.book.AlarmBook` feeds them through the state m
 ``estimator_degraded``   the mean normalised innovation squared over ``alarm_window``
                          (1 when the observer's model holds) above ``degraded_nis``
 =======================  ============================================================
+
+Where resistance was added: the force balance of each stretch of chain between two
+neighbouring tension sensors. Element ``i`` carries ``T_i - T_{i-1} = W_i - F_i`` in
+running (``W`` its trough resistance, ``F`` a drive's force ``M / R`` on a sprocket), so
+over ``alarm_window`` the resistance added to the stretch from sensor ``a`` to sensor
+``b`` is ``dW = d(T_b - T_a) + dF`` (the drives' force changes of the sprockets inside
+it), with the estimate's tension at the sensors and the measured torques. A stuck
+scraper or a heap is in the stretch with the largest ``dW``; the observer's model, whose
+resistance is uniform along each strand, spreads such a step between the sensors, so its
+estimate cannot place it closer than the stretch (the error is at most half the sensor
+spacing; measured in ``benchmarks/live_scenarios.py``).
 
 The windowed quantities (the value ``alarm_window`` earlier, the window's mean) run across
 block boundaries: the last window of rows is carried from block to block, so the values
@@ -57,7 +78,8 @@ __all__ = ["ALARMS", "Conditions", "alarm_specs"]
 
 #: The alarms, in the order they are reported.
 ALARMS = ("over_tension_warning", "over_tension", "slack_chain", "chain_break", "jam",
-          "load_imbalance", "sensor_fault", "estimator_degraded")
+          "coal_heap", "pretension_low", "pretension_high", "load_imbalance", "sensor_fault",
+          "estimator_degraded")
 
 
 def alarm_specs(cfg: ConveyorConfig) -> dict[str, AlarmSpec]:
@@ -82,6 +104,16 @@ def alarm_specs(cfg: ConveyorConfig) -> dict[str, AlarmSpec]:
         "jam": AlarmSpec(
             "jam", m.jam_speed_fall, severity=900, unit="1",
             message="jam or stall: torque rising while speed falls", **common),
+        "coal_heap": AlarmSpec(
+            "coal_heap", m.heap_resistance_rise, severity=600, unit="1",
+            message="coal heap: a strand's resistance stepped up", **common),
+        "pretension_low": AlarmSpec(
+            "pretension_low", m.pretension_low, direction="low", severity=600, unit="1",
+            message="pretension (with its trend) below the band: the take-up is losing "
+                    "pressure", **common),
+        "pretension_high": AlarmSpec(
+            "pretension_high", m.pretension_high, severity=400, unit="1",
+            message="pretension (with its trend) above the band", **common),
         "load_imbalance": AlarmSpec(
             "load_imbalance", m.imbalance_share, severity=300, unit="1",
             message="load-sharing imbalance between head and tail drives", **common),
@@ -139,6 +171,40 @@ class _Ring:
         return out
 
 
+class _Trend:
+    """Least-squares line through the last ``w`` samples of a uniformly sampled scalar,
+    at every sample of a stream of blocks: its value at the sample and its slope per
+    sample (NaN until ``w`` samples were seen). Running sums over the carried window, so
+    ``O(b + w)`` per block."""
+
+    def __init__(self, w: int) -> None:
+        self.w = max(2, w)
+        self.rows = np.empty(0)
+        self.seen = 0
+
+    def fit(self, block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w, b = self.w, block.size
+        ext = np.concatenate([self.rows, block])
+        n_old = self.rows.size
+        j = np.arange(ext.size, dtype=float)
+        c0 = np.concatenate([[0.0], np.cumsum(ext)])
+        c1 = np.concatenate([[0.0], np.cumsum(j * ext)])
+        end = np.arange(n_old, n_old + b) + 1  # window [end - w, end)
+        start = np.maximum(end - w, 0)
+        n = (end - start).astype(float)
+        sy, sjy = c0[end] - c0[start], c1[end] - c1[start]
+        sj = (start + end - 1) * n / 2
+        sjj = ((end - 1) * end * (2 * end - 1) - (start - 1) * start * (2 * start - 1)) / 6
+        den = n * sjj - sj**2
+        with np.errstate(invalid="ignore", divide="ignore"):
+            slope = (n * sjy - sj * sy) / den
+        value = sy / n + slope * (end - 1 - sj / n)
+        full = self.seen + np.arange(1, b + 1) >= w
+        self.rows = ext[-(w - 1):]
+        self.seen += b
+        return np.where(full, value, np.nan), np.where(full, slope, np.nan)
+
+
 class Conditions:
     """Every alarm's value and place at each sample of a stream of blocks.
 
@@ -163,15 +229,50 @@ class Conditions:
         self.w = max(1, int(round(m.alarm_window * sysm.layout.rate)))
         self.var = innovation_variance(sysm.H, design.gain.P_prior)
         self.y_sigma = sysm.y_sigma
-        # an element's force is T_i - T_{i-1}; sprockets carry the drive force, skip them
-        keep = np.ones(table.n, dtype=bool)
-        keep[sysm.model.sprocket_rows()] = False
-        self._step_ok = keep
         self.sensor_position = self.position[np.searchsorted(table.contact_origin,
                                                              sysm.layout.points)] \
             if table.I0 == 1 else np.full(len(sysm.layout.points), math.nan)
-        self._carry = _Carry(self.w, 6)
+        self._stretches(table, sysm)
+        self._carry = _Carry(self.w, 8)
         self._tension_ago = _Ring(self.w)
+        rate = sysm.layout.rate
+        self._resistance_ago = _Ring(max(1, int(round(m.heap_window * rate))))
+        self._pretension = _Trend(int(round(m.pretension_window * rate)))
+        self._rate = rate
+        self.pretension = float(table.pretension)
+
+    def _stretches(self, table, sysm) -> None:
+        """The stretches between neighbouring tension sensors (around the loop): the
+        sensors' contact points of the estimate, which sprockets each stretch holds, and
+        its middle (m along the loop)."""
+        idx = np.unique(np.searchsorted(table.contact_origin, sysm.layout.points, side="right")
+                        - 1)
+        self._sensor_idx = idx
+        n, loop = table.n, float(table.loop_length)
+        rows = np.asarray(sysm.model.sprocket_rows())
+        q = idx.size
+        holds = np.zeros((q, 2))
+        mid = np.empty(q)
+        for k in range(q):
+            a, b = idx[k], idx[(k + 1) % q]
+            span = (b - a) % n or n  # elements a + 1 .. b (around the loop)
+            elems = (a + 1 + np.arange(span)) % n
+            holds[k] = np.isin(rows, elems)
+            pa, pb = self.position[a], self.position[b]
+            length = (pb - pa) % loop or loop
+            mid[k] = (pa + length / 2) % loop
+        self._holds = holds
+        self._stretch_mid = mid
+        self._radii = np.asarray(table.radii, dtype=float)
+
+    def _added_resistance(self, change: np.ndarray, d_torque: np.ndarray) -> np.ndarray:
+        """Middle of the stretch that took up the most resistance, per sample.
+
+        ``change`` (b, n): the estimated tension's change over the window; ``d_torque``
+        (b, 2): the measured torques' (N m per strand)."""
+        at = change[:, self._sensor_idx]
+        d_w = np.roll(at, -1, axis=1) - at + (d_torque / self._radii) @ self._holds.T
+        return self._stretch_mid[np.argmax(d_w, axis=1)]
 
     def evaluate(self, est: EstimateResult, data: SensorData) -> dict[str, tuple]:
         """Values and positions of every alarm at each sample of a block.
@@ -206,7 +307,7 @@ class Conditions:
                                      axis=1)
         measured_max = np.where(np.isfinite(measured_max), measured_max, np.nan)
         scal = np.column_stack([measured_max, torque.sum(axis=1), speed.mean(axis=1), nis,
-                                speed[:, 0], speed[:, 1]])
+                                speed[:, 0], speed[:, 1], torque[:, 0], torque[:, 1]])
         ext, n_old = self._carry.extend(scal)
         k = np.arange(n_old, n_old + b)
         ago = np.maximum(k - self.w, 0)
@@ -234,9 +335,18 @@ class Conditions:
         rise = (now[:, 1] - then[:, 1]) / (2 * self.rated)
         fall = (then[:, 2] - now[:, 2]) / self.nominal
         jam = np.where(full & (rise > m.jam_torque_rise), fall, 0.0)
-        steps = np.abs(np.diff(tension, axis=1, prepend=tension[:, -1:]))
-        steps[:, ~self._step_ok] = 0.0
-        out["jam"] = (jam, self.position[np.argmax(steps, axis=1)])
+        where = self._added_resistance(-drop, now[:, 6:8] - then[:, 6:8])
+        out["jam"] = (jam, where)
+
+        res = est.resistance
+        res_rise = np.max(res - self._resistance_ago.ago(res), axis=1)
+        out["coal_heap"] = (res_rise, where)
+
+        level, slope = self._pretension.fit(np.asarray(est.pretension, dtype=float)
+                                            - self.pretension)
+        projected = 1.0 + (level + slope * self._rate * m.pretension_horizon) / self.pretension
+        out["pretension_low"] = (projected, np.full(b, math.nan))
+        out["pretension_high"] = (projected, np.full(b, math.nan))
 
         total = np.abs(torque).sum(axis=1)
         imb = np.where(self._both & (total > 0.05 * self.rated),

@@ -185,6 +185,7 @@ class Estimator:
             self._state = predict(sysm, self._upd, self._u_prev, steps=steps)
         u = np.where(np.isnan(u), self._u_prev, u)
         self._u_prev = u
+        self.monitor.drive(t, u)
 
         available = ~np.isnan(y)
         y_s = np.where(available, y, 0.0) / sysm.y_sigma
@@ -414,7 +415,8 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
         with np.errstate(over="ignore", invalid="ignore"):  # a 1e300 reading: an outlier
             e2 = nu**2 / var
         if would_flag(faults, data.time, e2, data.measurements,
-                      noisy_channels(s), s.dt, nu=nu, var=var, **_monitor_inputs(s, faults)):
+                      noisy_channels(s), s.dt, nu=nu, var=var, u=data.torque,
+                      **_monitor_inputs(s, faults)):
             return None
 
     rows = s.tension_rows
@@ -438,8 +440,12 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
 def _monitor_inputs(s, faults: FaultSettings) -> dict:
     """What the fault monitor knows of the conveyor: each channel's physical range, its
     noise, and the pretension and nominal speed for the at-rest test."""
+    cfg = s.model.config
+    load = None if cfg is None else (float(cfg.drive.rated_torque / cfg.chain.strands),
+                                     float(cfg.drive.ramp_time))
     return {"limits": channel_limits(s, faults), "sigma": s.y_sigma,
-            "rest": (float(s.model.table.pretension), float(s.model.drive.speed))}
+            "rest": (float(s.model.table.pretension), float(s.model.drive.speed)),
+            "load": load}
 
 
 def _tension_rows(s):

@@ -46,6 +46,32 @@ baseline against both the lumped and the prototype truth (I0 = 1 to 8); a 2 kN b
 (4 % of the tension) reaches 15 to 24 times; healthy increments stay below 7 times their
 noise (tension) and 12 times (speed, prototype truth), against the jump gate of 20.
 
+A change of the **plant** is not a sensor fault, and the monitor tells them apart by
+what a sensor cannot do: a tension sensor's fault cannot move the drive torques, and it
+corrupts one channel, not several at once. So a **plant event** is declared when
+
+- a drive torque (an input of the filter, per strand) moves by more than ``load_step``
+  times the rated torque per strand within ``window_s`` (a jam, a coal heap, a load step:
+  the chain's resistance changed, and the drives took it up), or
+- jumps (as above) come from two or more tension channels within ``window_s`` (a step of
+  the chain's tension runs along the loop at the wave speed and reaches the neighbouring
+  sensors within milliseconds; a faulty sensor's spike stays on its channel), or
+- the residual change of the test below is shared: at least half of the (three or more)
+  tension channels are above half the threshold at once and none is above 4 times their
+  median (a pretension loss raises every tension channel's residual alike; a biased
+  sensor pulls its neighbours up too, but stays far above them: a 10 kN step on one of 8
+  sensors, 501 times its baseline against a median of 17).
+
+From a plant event until ``window_s`` after the last one, jumps are not outliers (the
+filter follows the real step), repeated outliers are forgotten, and no channel is flagged
+by the residual test; the baselines are then collected anew (the filter's residual levels
+after a change of the plant are not those before). Without this the monitor took the
+event's signature for the fault of the sensor nearest to it (measured on the paper
+preset: a x5 coal heap over 2 m flagged the sensor 1.4 m before it by repeated jumps
+within 6 ms, before the drives' torque had moved; a x200 jam flagged the sensor next to
+it by the residual test). Range outliers, stuck and saturated readings are judged as
+always: no plant event makes a reading outside the physics plausible.
+
 Known limits: a bias present from the first sample of a record that starts in running
 (not at standstill) is not caught; a sensor noisier than configured may see its larger
 jumps rejected as outliers (the innovation gate keeps those the model predicts); a reading
@@ -82,6 +108,7 @@ class FaultSettings:
     speed_high: float = 1.5
     rest_speed: float = 0.01
     rest_tolerance: float = 0.1
+    load_step: float = 0.05
     enabled: bool = True
 
     def __post_init__(self) -> None:
@@ -90,7 +117,7 @@ class FaultSettings:
                             "an integer >= 1")
         for name in ("window_s", "threshold", "warmup_s", "baseline_s", "jump_gate", "z_gate",
                      "outlier_window_s", "range_low", "range_high", "speed_high",
-                     "rest_speed", "rest_tolerance"):
+                     "rest_speed", "rest_tolerance", "load_step"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise DataError(f"FaultSettings.{name} = {value!r}: expected a number > 0")
@@ -179,6 +206,11 @@ class FaultMonitor:
         1-sigma noise per channel (N, rad/s), for the jump gate; no jump gate if omitted.
     rest : tuple, optional
         ``(pretension N, nominal sprocket speed rad/s)`` for the at-rest test; none if omitted.
+    load : tuple, optional
+        ``(rated drive torque per strand N m, start-up ramp time s)`` for the plant events
+        of the drive torques (:meth:`drive`; judged from ``window_s`` after the ramp, whose
+        acceleration torque is the drives' command, not a change of the plant); none if
+        omitted.
 
     Attributes
     ----------
@@ -186,14 +218,28 @@ class FaultMonitor:
     fault_time : ndarray, (p,), s (-1 where no flag)
     outliers : ndarray of int, (p,)
         Samples rejected as outliers so far, per channel.
+    plant_events : int
+        Samples at which a plant event was declared (see the module docstring).
+    plant_time : float, s
+        Time of the last plant event (NaN before any).
     """
 
     def __init__(self, settings: FaultSettings, noisy: np.ndarray, dt: float, *,
                  limits: tuple[np.ndarray, np.ndarray] | None = None,
-                 sigma: np.ndarray | None = None, rest: tuple[float, float] | None = None
-                 ) -> None:
+                 sigma: np.ndarray | None = None, rest: tuple[float, float] | None = None,
+                 load: tuple[float, float] | None = None) -> None:
         self.settings = settings
         p = noisy.size
+        rated, ramp = load if load is not None else (np.inf, 0.0)
+        self._load_gate = (settings.load_step * float(rated) if np.isfinite(rated)
+                           and rated > 0 else np.inf)
+        self._load_from = float(ramp) + settings.window_s
+        self._u_times: list[float] = []
+        self._u_rows: list[np.ndarray] = []
+        self._plant_until = -np.inf
+        self._last_jump = np.full(p, -np.inf)
+        self.plant_events = 0
+        self.plant_time = np.nan
         self._noisy = noisy
         self._alpha = min(1.0, dt / settings.window_s)
         self._t0: float | None = None
@@ -222,9 +268,49 @@ class FaultMonitor:
         self._rest_open = rest is not None
         self._rest_sum = np.zeros(p)
         self._rest_count = 0
+        self._t_last: float | None = None
         self.flagged = np.zeros(p, dtype=bool)
         self.fault_time = np.full(p, -1.0)
         self.outliers = np.zeros(p, dtype=int)
+
+    # ------------------------------------------------------------------ plant events
+    def drive(self, t: float, u: np.ndarray) -> None:
+        """Take the drive torques of a sample (N m per strand, (2,), NaN held), before
+        :meth:`screen`: a move of more than ``load_step`` of the rated torque within
+        ``window_s`` is a plant event."""
+        if not self.settings.enabled or not np.isfinite(self._load_gate) or \
+                t < self._load_from:
+            return
+        u = np.asarray(u, dtype=float)
+        times, rows = self._u_times, self._u_rows
+        times.append(t)
+        rows.append(u)
+        while times[0] < t - self.settings.window_s:
+            times.pop(0)
+            rows.pop(0)
+        with np.errstate(invalid="ignore"):
+            moved = np.nanmax(np.abs(np.array(rows) - u)) if len(rows) > 1 else 0.0
+        if moved > self._load_gate:
+            self._plant_event(t)
+
+    def _plant_event(self, t: float) -> None:
+        """The plant changed at ``t``: hold the flags and re-collect the baselines."""
+        f = self.settings
+        self.plant_events += 1
+        self.plant_time = t
+        self._plant_until = t + f.window_s
+        for times in self._outlier_times:
+            times.clear()
+        t0 = self._t0 if self._t0 is not None else t
+        self._base_from = max(self._plant_until - t0, f.warmup_s)
+        self._base_values = []
+        self._base = np.full(self._base.size, np.inf)
+        self._base_count[:] = 0
+
+    @property
+    def in_plant_event(self) -> bool:
+        """Whether the last sample fell within a plant event's hold."""
+        return bool(self._t_last <= self._plant_until) if self._t_last is not None else False
 
     # ------------------------------------------------------------------ before the update
     def screen(self, t: float, y: np.ndarray, nu: np.ndarray, available: np.ndarray
@@ -235,6 +321,7 @@ class FaultMonitor:
         f = self.settings
         if self._t0 is None:
             self._t0 = t
+        self._t_last = t
         out = np.zeros(y.size, dtype=bool)
         if not f.enabled:
             return out
@@ -243,7 +330,14 @@ class FaultMonitor:
             if self._var is not None:
                 jump = np.abs(y - self._accepted) > self._jump
                 big = np.abs(nu) > f.z_gate * np.sqrt(self._var)
-                out |= available & jump & big
+                jumps = available & jump & big & ~out & ~self.flagged
+                if jumps.any():
+                    self._last_jump[jumps] = t
+                    recent = self._last_jump[:-2] >= t - f.window_s
+                    if recent.sum() >= 2:  # a step of the chain's tension, not a spike
+                        self._plant_event(t)
+                    if t > self._plant_until:
+                        out |= jumps
         out &= ~self.flagged
         self._accepted = np.where(available & ~out, y, self._accepted)
         if out.any():
@@ -288,11 +382,18 @@ class FaultMonitor:
         elif self._base_values:  # the baseline period is over: its level, once
             self._base = _baseline_level(np.array(self._base_values))
             self._base_values = []
-        if elapsed >= self._base_from + f.baseline_s and t >= self._holdoff:
+        if elapsed >= self._base_from + f.baseline_s and t >= self._holdoff \
+                and t > self._plant_until:
             base = self._base
             ratio = np.where(available & ~self.flagged & ~new & (self._base_count > 0),
                              self._ewma / base, 0.0)
-            if ratio.max() > f.threshold:
+            tension = self._noisy[:-2] & ~self.flagged[:-2]
+            shared = (ratio[:-2] > f.threshold / 2) & tension
+            common = tension.sum() >= 3 and 2 * shared.sum() >= tension.sum() and \
+                ratio.max() < 4 * np.median(ratio[:-2][tension])
+            if ratio.max() > f.threshold and common:
+                self._plant_event(t)  # a change common to the chain, not one sensor's
+            elif ratio.max() > f.threshold:
                 # the faulty channel pulls its neighbours' residuals up too, by less: of the
                 # channels well above their own baselines, the one whose residual rose most
                 # (a drift that began in the baseline period inflates its own baseline, so
@@ -360,7 +461,8 @@ def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: n
                var: np.ndarray | None = None,
                limits: tuple[np.ndarray, np.ndarray] | None = None,
                sigma: np.ndarray | None = None,
-               rest: tuple[float, float] | None = None) -> bool:
+               rest: tuple[float, float] | None = None,
+               u: np.ndarray | None = None, load: float | None = None) -> bool:
     """Whether :class:`FaultMonitor` would flag a channel or reject a sample over a
     complete record (then the estimate must be run sample by sample).
 
@@ -375,8 +477,10 @@ def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: n
     dt : float, s
     nu, var : ndarray, (T, p) and (p,), optional
         Innovations (noise units) and their predicted variance, for the jump gate.
-    limits, sigma, rest
+    limits, sigma, rest, load
         As :class:`FaultMonitor`.
+    u : ndarray, (T, 2), optional
+        The drive torques (N m per strand), for the plant events of :meth:`FaultMonitor.drive`.
 
     Vectorised (before the first flag or outlier nothing is dropped, reset, held off or
     rejected, so each rule can be evaluated over the whole record at once): the same answer
@@ -387,6 +491,17 @@ def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: n
     if not settings.enabled:
         return False
     n_t, p = raw.shape
+    if u is not None and load is not None and np.isfinite(load[0]) and load[0] > 0 \
+            and n_t > 1:
+        # a plant event re-collects the baselines: not vectorised, the monitor must see it
+        # (the largest move of a torque within window_s is at least its largest step)
+        u = np.asarray(u, dtype=float)
+        w = max(1, int(round(settings.window_s / dt)))
+        with np.errstate(invalid="ignore"):
+            late = time[:n_t - min(w, n_t - 1)] >= load[1] + settings.window_s
+            step = np.abs(u[min(w, n_t - 1):] - u[:n_t - min(w, n_t - 1)])[late]
+            if np.nanmax(step, initial=0.0) > settings.load_step * load[0] / 2:
+                return True
     with np.errstate(invalid="ignore", over="ignore"):
         if limits is not None and ((raw < limits[0]) | (raw > limits[1])).any():
             return True

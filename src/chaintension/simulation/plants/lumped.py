@@ -9,21 +9,27 @@ Same elements as the linear model, but:
 - the drives are droop drives with the start-up ramp, or prescribed torques;
 - the coal load may vary along the face (``[load] profile`` in the configuration; it enters
   through the element table);
-- ``[[scenario]]`` events (:class:`chaintension.config.ScenarioSpec`): ``chain_break`` (the
-  contact point carries no tension from the event's time on; on a lumped model, the
+- ``[[scenario]]`` events (:mod:`chaintension.simulation.plants.events`): ``chain_break``
+  (the contact point carries no tension from the event's time on; on a lumped model, the
   element's contact that holds the link), ``jam`` and ``coal_heap`` (a local rise of the
-  trough resistance), ``pretension_loss`` (the pretension falls at a rate).
+  trough resistance, by element position), ``pretension_loss`` (the pretension falls at a
+  rate), ``unequal_speeds`` (the tail's synchronous speed a factor of the head's),
+  ``load_profile`` (the elements' coal mass and resistance those of the new profile from
+  the event on; the coal is put on the moving chain, its momentum flux neglected).
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import scipy.sparse as sp
 
-from ...model.chain import ChainModel
+from ...model.chain import ChainModel, build_model
 from ...model.modes import damped_spectrum_bound
 from ._drive import DriveForces
 from .base import PlantOutputs, TorqueSchedule, register_plant
+from .events import plant_events
 
 
 @register_plant("lumped")
@@ -42,8 +48,10 @@ class LumpedPlant:
         self._w = t.resistance
         self._p = t.pretension
         self._d = model.difference()
-        self._breaks = _breaks(model)
-        self._resist, self._losses = _resistance_events(model), _pretension_losses(model)
+        self.events = ev = plant_events(model)
+        self._breaks, self._losses = ev.breaks, ev.losses
+        # the coal of each load_profile event, element by element: (time, mass, resistance)
+        self._loads = [(when, *_loaded(model, prof)) for when, prof in ev.loads]
 
     @property
     def n_states(self) -> int:
@@ -56,20 +64,27 @@ class LumpedPlant:
         """The pretension at ``t``: scalar, or (T, 1) for a vector of times."""
         if not self._losses or t is None:
             return self._p
-        t = np.asarray(t, dtype=float)
-        share = np.ones_like(t)
-        for when, rate in self._losses:
-            share = share - rate * np.clip(t - when, 0.0, None)
-        p = self._p * np.clip(share, 0.0, None)
+        p = self._p * np.asarray(self.events.pretension_share(t))
         return p[..., None] if p.ndim else float(p)
 
-    def _resistance(self, t: float) -> np.ndarray:
-        w = self._w
-        for when, idx, factor in self._resist:
+    def _mass_resistance(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Element masses and trough resistances at ``t`` (load profiles, jams, heaps)."""
+        m, w = self._m, self._w
+        for when, m_new, w_new in self._loads:
             if t >= when:
-                w = w.copy() if w is self._w else w
-                w[idx] *= factor
-        return w
+                m, w = m_new, w_new
+        factor = self.events.resistance_factor(t, self.model.table.element_position)
+        return m, (w if factor is None else w * factor)
+
+    def _resistance(self, t: float) -> np.ndarray:
+        return self._mass_resistance(t)[1]
+
+    def _drive_torque(self, t, omega: np.ndarray) -> np.ndarray:
+        """Drive torques per strand; unequal synchronous speeds from their events."""
+        if not self.events.speeds or self.drives.mode != "droop":
+            return self.drives.torque(t, omega)
+        d = self.model.drive
+        return d.gain * (d.sync_speed(t) * self.events.speed_factor(t) - omega)
 
     def _tension(self, s: np.ndarray, v: np.ndarray, t=None) -> tuple[np.ndarray, np.ndarray]:
         dv = np.roll(v, -1, axis=-1) - v
@@ -80,20 +95,17 @@ class LumpedPlant:
 
     def _intact(self, t) -> np.ndarray:
         """1 where a contact point holds, 0 where it has broken: (n,) or (T, n)."""
-        t = np.asarray(t, dtype=float)
-        out = np.ones((*t.shape, self.model.n))
-        for when, point in self._breaks:
-            out[..., point] = np.where(t >= when, 0.0, 1.0)
-        return out
+        return self.events.intact(t, self.model.n)
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         n = self.model.n
         s, v = z[:n], z[n:]
         tension, dv = self._tension(s, v, t)
-        force = tension - np.roll(tension, 1) - self._resistance(t) * np.tanh(v / self.v_eps)
+        mass, resist = self._mass_resistance(t)
+        force = tension - np.roll(tension, 1) - resist * np.tanh(v / self.v_eps)
         rows, r = self.drives.rows, self.drives.radii
-        force[rows] += self.drives.torque(t, v[rows] / r) / r
-        return np.concatenate([self._k * dv, force / self._m])
+        force[rows] += self._drive_torque(t, v[rows] / r) / r
+        return np.concatenate([self._k * dv, force / mass])
 
     def jacobian(self, t: float, z: np.ndarray) -> sp.csr_array:
         n = self.model.n
@@ -102,9 +114,10 @@ class LumpedPlant:
         if self._breaks:
             active = active * self._intact(t)
         d = self._d
-        minv = sp.diags_array(1.0 / self._m)
+        mass, resist = self._mass_resistance(t)
+        minv = sp.diags_array(1.0 / mass)
         j_vs = -(minv @ d.T @ sp.diags_array(active))
-        fric = self._resistance(t) / self.v_eps / np.cosh(v / self.v_eps) ** 2
+        fric = resist / self.v_eps / np.cosh(v / self.v_eps) ** 2
         diag = fric.copy()
         if self.drives.mode == "droop":
             diag[self.drives.rows] += self.model.drive_damping()
@@ -114,11 +127,19 @@ class LumpedPlant:
 
     def spectrum_bound(self) -> np.ndarray:
         t = self.model.table
-        extra = self._w / self.v_eps / t.mass
+        # the largest resistance and the lightest elements a load profile gives (a jam's
+        # or heap's factor is left out, as before the events had their module: its
+        # friction slope is steep only near standstill, where the chain does not run)
+        mass = np.min([t.mass, *(m for _, m, _ in self._loads)], axis=0)
+        resist = np.max([self._w, *(w for _, _, w in self._loads)], axis=0)
+        extra = resist / self.v_eps / mass
         if self.drives.mode == "droop":
             extra = np.concatenate(
-                [extra, self.model.drive_damping() / t.mass[self.model.sprocket_rows()]])
-        return damped_spectrum_bound(self.model, extra_real=extra)
+                [extra, self.model.drive_damping() / mass[self.model.sprocket_rows()]])
+        bounds = [damped_spectrum_bound(self.model, extra_real=extra)]
+        bounds += [damped_spectrum_bound(_loaded_model(self.model, prof))
+                   for _, prof in self.events.loads]
+        return np.concatenate(bounds)
 
     def linear_form(self) -> None:
         return None
@@ -130,47 +151,17 @@ class LumpedPlant:
         tension, _ = self._tension(s, v, times)
         omega = v[:, self.drives.rows] / t.radii
         return PlantOutputs(tension=tension, velocity=v, speed=omega,
-                            torque=self.drives.torque(times, omega))
+                            torque=self._drive_torque(times, omega))
 
 
-def _breaks(model: ChainModel) -> list[tuple[float, int]]:
-    """``(time, contact point of model)`` of the configuration's chain breaks."""
+def _loaded_model(model: ChainModel, profile) -> ChainModel:
+    """``model`` with the coal of ``profile`` on the carrying strand (same lumping)."""
     cfg = model.config
-    if cfg is None:
-        return []
-    origin = model.table.contact_origin
-    out = []
-    for sc in cfg.scenarios:
-        if sc.kind == "chain_break":
-            # the model's contact point that holds the link (lumped: the one at or before it)
-            j = int(np.searchsorted(origin, sc.link, side="right") - 1)
-            out.append((float(sc.time), j))
-    return out
+    alt = build_model(cfg.replace(load=dataclasses.replace(cfg.load, profile=profile)))
+    return alt if model.table.I0 == 1 else alt.lumped(model.table.I0)
 
 
-def _resistance_events(model: ChainModel) -> list[tuple[float, np.ndarray, float]]:
-    """``(time, elements of model, factor)`` of the jams and coal heaps."""
-    cfg = model.config
-    if cfg is None:
-        return []
-    t = model.table
-    out = []
-    for sc in cfg.scenarios:
-        if sc.kind == "jam":
-            j = int(np.searchsorted(t.contact_origin, sc.link, side="right") - 1)
-            out.append((float(sc.time), np.array([j]), float(sc.factor)))
-        elif sc.kind == "coal_heap":
-            start = float(t.contact_position[min(sc.link, t.n - 1)]) if t.I0 == 1 else \
-                float(np.interp(sc.link, t.contact_origin, t.contact_position))
-            pos = t.element_position
-            idx = np.flatnonzero((pos >= start) & (pos < start + sc.length))
-            out.append((float(sc.time), idx, float(sc.factor)))
-    return out
-
-
-def _pretension_losses(model: ChainModel) -> list[tuple[float, float]]:
-    cfg = model.config
-    if cfg is None:
-        return []
-    return [(float(sc.time), float(sc.rate)) for sc in cfg.scenarios
-            if sc.kind == "pretension_loss"]
+def _loaded(model: ChainModel, profile) -> tuple[np.ndarray, np.ndarray]:
+    """Element masses and trough resistances of ``model`` under ``profile``."""
+    t = _loaded_model(model, profile).table
+    return t.mass, t.resistance

@@ -1,0 +1,217 @@
+"""Detection of the plant's events (issue 13): a jam, a coal heap, a slow pretension loss on
+a replayed lumped truth, each raised, placed and with no sensor blamed; the fault monitor's
+plant events on constructed signals; the pretension trend's closed form; the new settings'
+errors; the scenario kinds ``unequal_speeds`` and ``load_profile`` against their steady
+force balance."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+
+import numpy as np
+import pytest
+
+from chaintension.config import ScenarioSpec, config_from_toml, load_preset, preset_text
+from chaintension.errors import ConfigError, DataError, SimulationError
+from chaintension.io.sensors import layout_from_config, synthesize
+from chaintension.live import Monitor, ReplaySource
+from chaintension.live.conditions import _Trend
+from chaintension.model.chain import build_model
+from chaintension.observe.faults import FaultMonitor, FaultSettings
+from chaintension.simulation.plants.events import plant_events
+from chaintension.simulation.run import simulate
+
+AT = 1.2  # s, every event's time
+
+
+def _small(*scenarios, **monitor):
+    """20 links per strand, 4 sensors at 500 Hz, a 0.5 s ramp; short trend windows."""
+    base = load_preset("paper")
+    mon = dataclasses.replace(base.monitor, pretension_window=0.5, pretension_horizon=5.0,
+                              **monitor)
+    cfg = base.replace(
+        conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
+        sensors=dataclasses.replace(base.sensors, tension_points=4, rate=500.0),
+        drive=dataclasses.replace(base.drive, ramp_time=0.5), monitor=mon)
+    return dataclasses.replace(cfg, scenarios=tuple(scenarios))
+
+
+def _replay(cfg, duration=2.2, seed=4):
+    model = build_model(cfg)
+    truth = simulate(model, duration=duration, plant="lumped", sample_rate=500.0).to_xarray()
+    data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(seed))
+    mon = Monitor(cfg, ReplaySource(data, speed=1e6, block=cfg.monitor.block), model=model)
+    asyncio.run(mon.run())
+    raised = {e.name: e.state for e in mon.alarms.events if e.after == "UNACK"}
+    return mon, raised, truth
+
+
+@pytest.mark.parametrize("event, alarm, stretch", [
+    # a stuck scraper at element 10 (1.44 m along the return strand): x1000 its resistance
+    (ScenarioSpec("jam", AT, 10, factor=1000.0), "jam", (1.37, 1.52)),
+    # a heap over 1 m of the carrying strand from contact point 25
+    (ScenarioSpec("coal_heap", AT, 25, factor=5.0, length=1.0), "coal_heap", (4.71, 5.71)),
+])
+def test_resistance_events_are_raised_placed_and_blame_no_sensor(event, alarm, stretch):
+    mon, raised, _ = _replay(_small(event))
+    assert alarm in raised, raised
+    st = raised[alarm]
+    assert AT < st.time < AT + 0.25
+    # placed at the middle of the stretch between the sensors that holds it: at most half
+    # the sensor spacing (41 contact points / 4 sensors, 1.5 m) from the event
+    spacing = 1.6
+    lo, hi = stretch
+    assert lo - spacing / 2 <= st.position <= hi + spacing / 2, st.position
+    assert "sensor_fault" not in raised and not mon._estimator.flagged.any()
+    assert mon._estimator.monitor.plant_events > 0
+
+
+def test_slow_pretension_loss_is_raised_from_its_trend_before_the_band():
+    # 5 % per second: the estimate follows with a lag (the observer's pretension is a
+    # random walk of 200 N / sqrt(s): 1 kN behind after 1 s), but its trend over 0.5 s
+    # carried 5 s ahead leaves the band (0.8) while the pretension is still 5 % low only
+    mon, raised, truth = _replay(_small(ScenarioSpec("pretension_loss", AT, rate=0.05)))
+    st = raised["pretension_low"]
+    assert AT < st.time < AT + 1.0
+    assert 1 - 0.05 * (st.time - AT) > 0.95  # the pretension itself far inside the band
+    assert set(raised) == {"pretension_low"}, raised
+    assert not mon._estimator.flagged.any()
+
+
+def test_healthy_replay_raises_nothing():
+    _, raised, _ = _replay(_small())
+    assert raised == {}
+
+
+def test_trend_is_the_least_squares_line_whatever_the_blocks():
+    rng = np.random.default_rng(0)
+    x = 3.0 - 0.25 * np.arange(300) + rng.normal(0, 0.1, 300)
+    w = 40
+    whole = _Trend(w).fit(x)
+    tr = _Trend(w)
+    parts = [tr.fit(x[a:b]) for a, b in ((0, 7), (7, 100), (100, 101), (101, 300))]
+    cut = tuple(np.concatenate([p[i] for p in parts]) for i in range(2))
+    np.testing.assert_allclose(cut[0], whole[0], rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(cut[1], whole[1], rtol=1e-10, atol=1e-10)
+    assert np.isnan(whole[1][:w - 1]).all()
+    for k in (w - 1, 150, 299):
+        slope, icpt = np.polyfit(np.arange(k - w + 1, k + 1), x[k - w + 1:k + 1], 1)
+        assert whole[1][k] == pytest.approx(slope, rel=1e-9)
+        assert whole[0][k] == pytest.approx(slope * k + icpt, rel=1e-9)
+
+
+def _monitor():
+    noisy = np.ones(6, dtype=bool)  # 4 tension channels and 2 speeds
+    sigma = np.array([100.0] * 4 + [1e-3] * 2)
+    return FaultMonitor(FaultSettings(), noisy, 1e-3, sigma=sigma, load=(5000.0, 0.0))
+
+
+SIGMA = np.array([100.0] * 4 + [1e-3] * 2)
+
+
+def test_a_torque_step_is_a_plant_event_and_holds_the_flags():
+    rng = np.random.default_rng(1)
+    for step, flagged in ((600.0, False), (0.0, True)):
+        mon = _monitor()
+        var, ok = np.ones(6), np.ones(6, bool)
+        for k in range(3000):
+            t = k * 1e-3
+            y = rng.normal(0.0, 1.0, 6) * SIGMA
+            mon.drive(t, np.array([1000.0, 1000.0]) + (step if t >= 2.0 else 0.0))
+            # from 2 s one channel's residual 5 times larger (25 times its power), as a
+            # biased sensor's: held while the drives say the plant changed
+            nu = rng.normal(0.0, 1.0, 6) * np.where((t >= 2.0) & (np.arange(6) == 2), 5, 1)
+            out = mon.screen(t, y, nu, ok)
+            mon.observe(t, y, nu, ok & ~out, var)
+        assert bool(mon.flagged[2]) is flagged and mon.flagged.sum() == flagged
+        assert (mon.plant_events > 0) is not flagged
+
+
+def test_coincident_jumps_on_two_channels_are_the_chain_one_channel_is_a_fault():
+    rng = np.random.default_rng(2)
+    for channels, flagged in (((0, 1), False), ((0,), True)):
+        mon = _monitor()
+        var, ok = np.ones(6), np.ones(6, bool)
+        for k in range(2000):
+            t = k * 1e-3
+            y = 5e4 + rng.normal(0.0, 1.0, 6) * SIGMA
+            nu = rng.normal(0.0, 1.0, 6)
+            if t >= 1.8 and k % 20 == 0:  # 20 kN jumps the model did not predict
+                y[list(channels)] += 2e4
+                nu[list(channels)] = 100.0
+            mon.drive(t, np.array([1000.0, 1000.0]))
+            out = mon.screen(t, y, nu, ok)
+            mon.observe(t, y, nu, ok & ~out, var)
+        assert bool(mon.flagged[0]) is flagged, channels
+        assert (mon.plant_events > 0) is not flagged
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("jam_speed_fall", "0", r"monitor.jam_speed_fall = 0: expected a number > 0"),
+    ("heap_resistance_rise", "-0.1", r"monitor.heap_resistance_rise = -0.1: expected"),
+    ("heap_window", "0.0001", r"monitor.heap_window = 0.0001: expected at least one sample"),
+    ("pretension_low", "1.5", r"monitor.pretension_low = 1.5: expected a number < 1"),
+    ("pretension_high", "0.9", r"monitor.pretension_high = 0.9: expected a number > 1"),
+    ("pretension_window", "0", r"monitor.pretension_window = 0: expected a number > 0"),
+    ("pretension_horizon", "-1", r"monitor.pretension_horizon = -1: expected a number >= 0"),
+])
+def test_bad_detection_settings(key, value, match):
+    text = preset_text("paper")
+    lines = [ln if not ln.startswith(f"{key} =") else f"{key} = {value}"
+             for ln in text.splitlines()]
+    with pytest.raises(ConfigError, match=match):
+        config_from_toml("\n".join(lines))
+
+
+def test_bad_fault_setting():
+    with pytest.raises(DataError, match=r"FaultSettings.load_step = 0: expected a number > 0"):
+        FaultSettings(load_step=0)
+
+
+@pytest.mark.parametrize("edit, match", [
+    ('kind = "unequal_speeds"\ntime = 1\nfactor = 2\n',
+     r"scenario\[0\].factor = 2.0: expected a tail / head speed ratio from 0.9 to 1.1"),
+    ('kind = "load_profile"\ntime = 1\n', r"scenario\[0\].profile = \[\]: expected"),
+    ('kind = "load_profile"\ntime = 1\nprofile = [[2, 100], [1, 50]]\n',
+     r"scenario\[0\].profile\[1\] = \[1, 50\]: distances must increase"),
+])
+def test_bad_new_scenarios(edit, match):
+    with pytest.raises(ConfigError, match=match):
+        config_from_toml(preset_text("paper") + "\n[[scenario]]\n" + edit)
+
+
+def test_unequal_speeds_need_two_droop_drives():
+    cfg = _small(ScenarioSpec("unequal_speeds", AT, factor=1.02))
+    one = cfg.replace(drive=dataclasses.replace(cfg.drive, tail=False))
+    with pytest.raises(SimulationError, match="unequal_speeds at 1.2 s: needs two droop"):
+        plant_events(build_model(dataclasses.replace(one, scenarios=cfg.scenarios)))
+
+
+def test_unequal_speeds_share_the_load_by_the_droop_line():
+    # one chain, one speed: M_head = g (w_s - w), M_tail = g (f w_s - w), so in steady
+    # running M_tail - M_head = g (f - 1) w_s and their sum is the unchanged resistance
+    f = 1.02
+    cfg = _small(ScenarioSpec("unequal_speeds", AT, factor=f))
+    model = build_model(cfg)
+    res = simulate(model, duration=2.2, plant="lumped", sample_rate=500.0).to_xarray()
+    ref = simulate(build_model(_small()), duration=2.2, plant="lumped", sample_rate=500.0)
+    tq = res["torque"].values[-1]
+    ref_tq = ref.outputs.torque[-1]
+    g = model.drive.gain[0]
+    assert tq[1] - tq[0] == pytest.approx(g * (f - 1) * cfg.drive.speed, rel=0.02)
+    assert tq.sum() == pytest.approx(ref_tq.sum(), rel=0.02)
+
+
+def test_a_load_profile_event_moves_the_torque_by_its_resistance():
+    prof = ((0.0, 200.0), (3.0, 900.0))
+    cfg = _small(ScenarioSpec("load_profile", AT, profile=prof))
+    res = simulate(build_model(cfg), duration=2.4, plant="lumped", sample_rate=500.0)
+    after = build_model(cfg.replace(load=dataclasses.replace(cfg.load, profile=prof)))
+    t = res.time < AT - 1e-9
+    before = build_model(_small())
+    # steady: the drives' force sum(M) / R equals the loop's trough resistance
+    r = before.table.radii[0]
+    tq = res.outputs.torque
+    assert tq[t][-1].sum() / r == pytest.approx(before.table.resistance.sum(), rel=0.03)
+    assert tq[-1].sum() / r == pytest.approx(after.table.resistance.sum(), rel=0.03)
