@@ -96,3 +96,38 @@ def test_events_change_the_run_after_their_time_only(healthy, event, check):
     np.testing.assert_array_equal(res["tension"].values[before],
                                   healthy["tension"].values[before])
     assert check(res, healthy)
+
+
+@pytest.fixture(scope="module")
+def proto_healthy():
+    return _proto_run()
+
+
+def _proto_run(*scenarios):
+    cfg = _small(*scenarios)
+    cfg = cfg.replace(drive=dataclasses.replace(cfg.drive, ramp_time=0.3))
+    cfg = dataclasses.replace(cfg, scenarios=tuple(scenarios))
+    return simulate(build_model(cfg), duration=0.8, plant="prototype", sample_rate=1000.0)
+
+
+@pytest.mark.parametrize("event", [
+    ScenarioSpec("chain_break", 0.5, 10),
+    ScenarioSpec("pretension_loss", 0.5, rate=0.5),
+    ScenarioSpec("unequal_speeds", 0.5, factor=1.02),
+])
+def test_prototype_events_act_from_their_time(proto_healthy, event):
+    # the scenario events on the multibody plant, through the same plant_events
+    res = _proto_run(event)
+    ref = proto_healthy.outputs
+    before = res.time < event.time - 1e-9
+    np.testing.assert_array_equal(res.outputs.tension[before], ref.tension[before])
+    t, tq = res.outputs.tension[-1], res.outputs.torque[-1]
+    if event.kind == "chain_break":
+        assert t.mean() < 0.1 * ref.tension[-1].mean()
+    elif event.kind == "pretension_loss":
+        # 0.3 s at 50 % per second: 7.5 kN of the 50 kN (the transient leaves 10 % off)
+        lost = ref.tension[-1].mean() - t.mean()
+        assert lost == pytest.approx(0.5 * 0.3 * 5e4, rel=0.15)
+    else:
+        # the faster tail takes more of the load than in the healthy run
+        assert (tq[1] - tq[0]) - (ref.torque[-1, 1] - ref.torque[-1, 0]) > 1500

@@ -34,8 +34,11 @@ SPEED_SERVO_DAMPING = 0.7
 (_K, _C, _L0, _G, _KC, _CC, _MUS, _VES, _KT, _CT, _VE, _RF, _RTIP, _A, _Z, _XT, _JH, _JT,
  _XA, _XB, _RAMPW, _YU, _YL, _BAND, _DMODE, _SPEED, _RAMPT, _GH, _GT, _TSH, _TST, _TAH,
  _TAT, _MUC, _MUCOAL, _ALPHA, _LOCK, _RSEARCH, _DRH, _DRT, _CFX, _CFY, _RHO,
- _KPH, _KPT, _KDH, _KDT) = range(47)
-_NPAR = 47
+ _KPH, _KPT, _KDH, _KDT, _BRK, _JX0, _JX1, _JSIDE, _JF) = range(52)
+_NPAR = 52
+# _BRK: the broken link (-1: none); _JX0.._JF: a stretch of deck (x from _JX0 to _JX1 on
+# the carrying deck, _JSIDE = 1, or the return deck, -1) whose friction is _JF times
+# (a jam or a heap: scenario events, prototype.py)
 #: State offsets after the ``4 N`` joint coordinates: sprocket angles and speeds, the seven
 #: energy integrals, and the speed servo's reference angles at ``t = 0`` (constant states,
 #: so that the reference travels with the state through a run cut into blocks).
@@ -150,7 +153,11 @@ def _rhs(t, z, dz, par, mdry, cx, cm, st, sm):
         dz[n2 + i] = 0.0
         dz[n3 + i] = 0.0
     d_link = 0.0
+    brk = int(par[_BRK])
+    jx0, jx1, jside, jf = par[_JX0], par[_JX1], par[_JSIDE], par[_JF]
     for i in range(n):
+        if i == brk:  # a broken link carries nothing
+            continue
         j = i + 1 if i + 1 < n else 0
         dx = z[j] - z[i]
         dy = z[n + j] - z[n + i]
@@ -191,6 +198,8 @@ def _rhs(t, z, dz, par, mdry, cx, cm, st, sm):
                 fn = w * (kt * pen - ct * vy)
                 if fn > 0.0:
                     ff = -(muc * md + mucoal * mc) / m * fn * math.tanh(vx / ve)
+                    if jf != 1.0 and jside * y > 0.0 and jx0 <= x < jx1:
+                        ff *= jf
                     fy += fn
                     fx += ff
                     w_tr -= fn * vy + ff * vx

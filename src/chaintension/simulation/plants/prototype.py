@@ -62,6 +62,15 @@ Model (choices)
   lengthens the path by about 1 mm against the flat rest phase (loop stiffness
   ``k / N`` ~ 8 MN/m). The tension profile's shape (slopes, drops at the sprockets)
   follows MODEL.md §6.
+- **Scenarios.** ``[[scenario]]`` events (:mod:`chaintension.simulation.plants.events`)
+  change the parameters between the RK4 loop's calls, at the first sample at or after
+  their time: ``chain_break`` (the link whose midpoint is nearest the contact point's
+  position at that moment carries nothing from then on: it moves with the chain),
+  ``jam`` and ``coal_heap`` (the deck friction of the joints within the stretch, a fixed
+  place on one deck, ``factor`` times; one at a time; the heap's mass is not added, as
+  on the lumped plant), ``pretension_loss`` (the link rest length grows so that the
+  pretension falls at the rate; steps every 5 ms), ``unequal_speeds`` (the tail droop
+  drive's synchronous speed times the factor) and ``load_profile`` (the coal field).
 - **Limitations.** Equal pockets on head and tail; no link bending stiffness or
   compression (slack links pass through each other); coal momentum flux neglected.
 
@@ -87,10 +96,12 @@ from ...model.elements import STANDARD_GRAVITY
 from ..stability import rk4_stability_radius
 from . import _prototype_kernel as _kern  # contact and drive constants
 from ._drive import DriveForces
+from ._prototype_events import _ScenarioParameters
 from ._prototype_kernel import (  # the parameter layout and the kernels
     _A,
     _ALPHA,
     _BAND,
+    _BRK,
     _C,
     _CC,
     _CFX,
@@ -102,6 +113,7 @@ from ._prototype_kernel import (  # the parameter layout and the kernels
     _G,
     _GH,
     _GT,
+    _JF,
     _JH,
     _JT,
     _K,
@@ -144,6 +156,7 @@ from ._prototype_kernel import (  # the parameter layout and the kernels
     _rk4_run,
 )
 from .base import PlantOutputs, TorqueSchedule, register_plant
+from .events import plant_events
 
 __all__ = ["PrototypePlant", "N_ENERGY"]
 
@@ -151,7 +164,7 @@ __all__ = ["PrototypePlant", "N_ENERGY"]
 N_ENERGY = _NENERGY
 
 @register_plant("prototype")
-class PrototypePlant:
+class PrototypePlant(_ScenarioParameters):
     """Planar multibody chain on toothed sprockets (MODEL.md §7.3); see the module docstring.
 
     Parameters
@@ -246,7 +259,11 @@ class PrototypePlant:
         par[_TSH], par[_TST] = dm.torque_steady * dm.driven
         par[_TAH], par[_TAT] = dm.torque_accel * dm.driven
         par[_ALPHA] = 200.0
+        par[_BRK], par[_JF] = -1.0, 1.0
         self._par = par
+        self.events = plant_events(model)
+        self._break_link: int | None = None
+        self._l0_set: float | None = None
         # coal per joint along the face (x = distance from the head)
         if cfg.load.profile:
             xs, kg = (np.array(v, dtype=float) for v in zip(*cfg.load.profile))
@@ -346,6 +363,7 @@ class PrototypePlant:
             self._par[_L0] = l_prev - (t_now - target) / (slope if slope < 0 else -k)
         z = self._settle(z, 0.04)
         self._z0 = z
+        self._l0_set = float(self._par[_L0])
         return z.copy()
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
@@ -437,12 +455,19 @@ class PrototypePlant:
         self._prepare_schedule(times)
         out = np.empty((times.size, z0.size))
         out[0] = z0
-        chunk = max(1, int(np.ceil(0.1 / max(float(np.mean(np.diff(times))), 1e-12))))
+        dt = max(float(np.mean(np.diff(times))), 1e-12) if times.size > 1 else 1.0
+        chunk = max(1, int(np.ceil((0.005 if self.events.losses else 0.1) / dt)))
+        # chunks also end at the events' samples: parameters change between RK4 calls
+        cuts = np.searchsorted(times, self.events.times()) if self.events else []
+        bounds = np.unique(np.concatenate([np.arange(0, times.size - 1, chunk),
+                                           np.asarray(cuts, dtype=int)]))
+        bounds = bounds[(bounds >= 0) & (bounds < times.size - 1)]
         span = float(times[-1] - times[0])
         with tqdm(total=span, disable=not progress, delay=2.0, mininterval=1.0,
                   desc="prototype/rk4", unit="s sim") as bar:
-            for a in range(0, times.size - 1, chunk):
-                b = min(a + chunk, times.size - 1)
+            for a, b in zip(bounds, [*bounds[1:], times.size - 1]):
+                if self.events:
+                    self._apply_events(float(times[a]), out[a])
                 ok = _rk4_run(times[a:b + 1], out[a], float(step), out[a:b + 1], self._par,
                               self.joint_dry_mass, self._cx, self._cm, self._st, self._sm)
                 if not ok:
@@ -459,15 +484,24 @@ class PrototypePlant:
         s = np.atleast_2d(states)
         return s[:, :nj], s[:, nj:2 * nj], s[:, 2 * nj:3 * nj], s[:, 3 * nj:4 * nj]
 
-    def link_tension(self, states: np.ndarray) -> np.ndarray:
-        """Tension of every link ``i`` (joint ``i`` to ``i + 1``), N, shape (T, N)."""
+    def link_tension(self, states: np.ndarray, times: np.ndarray | None = None) -> np.ndarray:
+        """Tension of every link ``i`` (joint ``i`` to ``i + 1``), N, shape (T, N);
+        with ``times``, the scenario events' rest length and broken link at each."""
         self._ensure_settled()
         x, y, vx, vy = self.joints(states)
         dx, dy = np.roll(x, -1, 1) - x, np.roll(y, -1, 1) - y
         ln = np.hypot(dx, dy)
         ld = ((np.roll(vx, -1, 1) - vx) * dx + (np.roll(vy, -1, 1) - vy) * dy) / ln
         par = self._par
-        return np.maximum(par[_K] * (ln - par[_L0]) + par[_C] * ld, 0.0)
+        if times is None or not self.events:
+            return np.maximum(par[_K] * (ln - par[_L0]) + par[_C] * ld, 0.0)
+        times = np.asarray(times, dtype=float)
+        l0 = np.broadcast_to(np.asarray(self._rest_length(times), dtype=float),
+                             times.shape)[:, None]
+        out = np.maximum(par[_K] * (ln - l0) + par[_C] * ld, 0.0)
+        if self._break_link is not None:
+            out[times >= self._break_time, self._break_link] = 0.0
+        return out
 
     def link_position(self, states: np.ndarray) -> np.ndarray:
         """Distance along the loop (m, from the head's departure point) of every link's
@@ -484,7 +518,7 @@ class PrototypePlant:
         t = self.model.table
         loop = 2 * self.length + 2 * np.pi * self.radius
         x, y, vx, vy = self.joints(states)
-        tension_links = self.link_tension(states)
+        tension_links = self.link_tension(states, np.asarray(times, dtype=float))
         s_link = self.link_position(states)
         s_joint, tx, ty = _loop_coordinate(x, y, self.length, self.radius, np.pi * self.radius)
         vt = vx * tx + vy * ty
@@ -508,6 +542,9 @@ class PrototypePlant:
         nj = self.n_joints
         phi = states[:, 4 * nj:4 * nj + 2]
         omega = states[:, 4 * nj + 2:4 * nj + 4]
+        if self.drives.mode == "droop" and self.events.speeds:
+            dm = self.model.drive
+            return dm.gain * (dm.sync_speed(times) * self._drive_speed_factor(times) - omega)
         if self.drives.mode != "speed":
             return self.drives.torque(times, omega)
         par = self._par
