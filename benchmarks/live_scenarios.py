@@ -7,7 +7,8 @@ fast as it takes it (alarm times are stream times, so the pace does not change t
 the preset's ``[monitor]`` settings. Delay: from the event to the expected alarm's raise.
 Location error: from the event's place (the broken contact point, the jam's element, the
 heap's stretch: 0 inside it) along the loop, the shorter way round. The pretension-loss
-case starts after ``pretension_window`` of stream (the trend needs a full window). The
+case starts after ``pretension_window`` of stream (the trend needs a full window) and
+runs ``--pretension-after`` s (5 % per second: the estimate follows with a lag). The
 estimate's error is the RMS of estimate minus truth over the contact points in the last
 0.5 s, as a share of the mean truth tension.
 
@@ -137,6 +138,8 @@ def main() -> None:
                    help="jam at the first, break and heap at the last")
     p.add_argument("--at", type=float, default=2.5, help="event time, s")
     p.add_argument("--after", type=float, default=1.0, help="s of run after the event")
+    p.add_argument("--pretension-after", type=float, default=5.0,
+                   help="s of run after the (slow) pretension loss")
     p.add_argument("--healthy", type=float, default=10.0, help="minutes of healthy replay")
     p.add_argument("--record", type=float, default=4.0, help="s of steady truth looped")
     args = p.parse_args()
@@ -150,7 +153,8 @@ def main() -> None:
         for event, expected, place in cases(base, args, model):
             cfg = dataclasses.replace(base, scenarios=(event,))
             t0 = time.perf_counter()
-            truth = truth_run(cfg, plant, event.time + args.after)
+            after = args.pretension_after if event.kind == "pretension_loss" else args.after
+            truth = truth_run(cfg, plant, event.time + after)
             data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(0))
             mon = monitor(cfg, model, ReplaySource(data, speed=1e12, block=cfg.monitor.block),
                           keep=0.5)

@@ -22,7 +22,7 @@ from chaintension.observe.faults import FaultMonitor, FaultSettings
 from chaintension.simulation.plants.events import plant_events
 from chaintension.simulation.run import simulate
 
-AT = 1.2  # s, every event's time
+AT = 1.9  # s, every event's time (after the fault monitor's calibration of the torques)
 
 
 def _small(*scenarios, **monitor):
@@ -37,7 +37,7 @@ def _small(*scenarios, **monitor):
     return dataclasses.replace(cfg, scenarios=tuple(scenarios))
 
 
-def _replay(cfg, duration=2.2, seed=4):
+def _replay(cfg, duration=2.9, seed=4):
     model = build_model(cfg)
     truth = simulate(model, duration=duration, plant="lumped", sample_rate=500.0).to_xarray()
     data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(seed))
@@ -184,7 +184,7 @@ def test_bad_new_scenarios(edit, match):
 def test_unequal_speeds_need_two_droop_drives():
     cfg = _small(ScenarioSpec("unequal_speeds", AT, factor=1.02))
     one = cfg.replace(drive=dataclasses.replace(cfg.drive, tail=False))
-    with pytest.raises(SimulationError, match="unequal_speeds at 1.2 s: needs two droop"):
+    with pytest.raises(SimulationError, match="unequal_speeds at 1.9 s: needs two droop"):
         plant_events(build_model(dataclasses.replace(one, scenarios=cfg.scenarios)))
 
 
@@ -194,10 +194,9 @@ def test_unequal_speeds_share_the_load_by_the_droop_line():
     f = 1.02
     cfg = _small(ScenarioSpec("unequal_speeds", AT, factor=f))
     model = build_model(cfg)
-    res = simulate(model, duration=2.2, plant="lumped", sample_rate=500.0).to_xarray()
-    ref = simulate(build_model(_small()), duration=2.2, plant="lumped", sample_rate=500.0)
-    tq = res["torque"].values[-1]
-    ref_tq = ref.outputs.torque[-1]
+    res = simulate(model, duration=2.9, plant="lumped", sample_rate=500.0)
+    tq = res.outputs.torque[-1]
+    ref_tq = res.outputs.torque[res.time < AT - 1e-9][-1]  # steady before the event
     g = model.drive.gain[0]
     assert tq[1] - tq[0] == pytest.approx(g * (f - 1) * cfg.drive.speed, rel=0.02)
     assert tq.sum() == pytest.approx(ref_tq.sum(), rel=0.02)
@@ -206,7 +205,7 @@ def test_unequal_speeds_share_the_load_by_the_droop_line():
 def test_a_load_profile_event_moves_the_torque_by_its_resistance():
     prof = ((0.0, 200.0), (3.0, 900.0))
     cfg = _small(ScenarioSpec("load_profile", AT, profile=prof))
-    res = simulate(build_model(cfg), duration=2.4, plant="lumped", sample_rate=500.0)
+    res = simulate(build_model(cfg), duration=3.1, plant="lumped", sample_rate=500.0)
     after = build_model(cfg.replace(load=dataclasses.replace(cfg.load, profile=prof)))
     t = res.time < AT - 1e-9
     before = build_model(_small())

@@ -52,7 +52,10 @@ corrupts one channel, not several at once. So a **plant event** is declared when
 
 - a drive torque (an input of the filter, per strand) moves by more than ``load_step``
   times the rated torque per strand within ``window_s`` (a jam, a coal heap, a load step:
-  the chain's resistance changed, and the drives took it up), or
+  the chain's resistance changed, and the drives took it up), and by more than 1.5 times
+  the largest such move of the running torques over ``baseline_s`` after the start-up
+  ramp (their own ripple: the multibody prototype's polygon action moves them by 3 to 4
+  kN m within 0.25 s on the paper preset, whose rated torque is 5 kN m per strand), or
 - jumps (as above) come from two or more tension channels within ``window_s`` (a step of
   the chain's tension runs along the loop at the wave speed and reaches the neighbouring
   sensors within milliseconds; a faulty sensor's spike stays on its channel), or
@@ -234,6 +237,7 @@ class FaultMonitor:
         self._load_gate = (settings.load_step * float(rated) if np.isfinite(rated)
                            and rated > 0 else np.inf)
         self._load_from = float(ramp) + settings.window_s
+        self._u_spread = 0.0
         self._u_times: list[float] = []
         self._u_rows: list[np.ndarray] = []
         self._plant_until = -np.inf
@@ -278,19 +282,24 @@ class FaultMonitor:
         """Take the drive torques of a sample (N m per strand, (2,), NaN held), before
         :meth:`screen`: a move of more than ``load_step`` of the rated torque within
         ``window_s`` is a plant event."""
-        if not self.settings.enabled or not np.isfinite(self._load_gate) or \
-                t < self._load_from:
+        f = self.settings
+        if not f.enabled or not np.isfinite(self._load_gate) or t < self._load_from:
             return
         u = np.asarray(u, dtype=float)
         times, rows = self._u_times, self._u_rows
         times.append(t)
         rows.append(u)
-        while times[0] < t - self.settings.window_s:
+        while times[0] < t - f.window_s:
             times.pop(0)
             rows.pop(0)
         with np.errstate(invalid="ignore"):
             moved = np.nanmax(np.abs(np.array(rows) - u)) if len(rows) > 1 else 0.0
-        if moved > self._load_gate:
+        if t < self._load_from + f.baseline_s:
+            # the running torques' own ripple (a multibody chain's polygon action moves
+            # them by most of the rated torque): what a plant event must exceed
+            self._u_spread = max(self._u_spread, float(np.nan_to_num(moved)))
+            return
+        if moved > max(self._load_gate, 1.5 * self._u_spread):
             self._plant_event(t)
 
     def _plant_event(self, t: float) -> None:
