@@ -16,8 +16,9 @@ from chaintension.config import ScenarioSpec, config_from_toml, load_preset, pre
 from chaintension.errors import ConfigError, DataError, SimulationError
 from chaintension.io.sensors import layout_from_config, synthesize
 from chaintension.live import Monitor, ReplaySource
-from chaintension.live.conditions import _Trend
+from chaintension.live.conditions import ALARMS, Conditions, _Trend
 from chaintension.model.chain import build_model
+from chaintension.observe.estimator import estimate
 from chaintension.observe.faults import FaultMonitor, FaultSettings
 from chaintension.simulation.plants.events import plant_events
 from chaintension.simulation.run import simulate
@@ -44,6 +45,7 @@ def _replay(cfg, duration=2.9, seed=4):
     mon = Monitor(cfg, ReplaySource(data, speed=1e6, block=cfg.monitor.block), model=model)
     asyncio.run(mon.run())
     raised = {e.name: e.state for e in mon.alarms.events if e.after == "UNACK"}
+    mon.data = data
     return mon, raised, truth
 
 
@@ -79,9 +81,33 @@ def test_slow_pretension_loss_is_raised_from_its_trend_before_the_band():
     assert not mon._estimator.flagged.any()
 
 
-def test_healthy_replay_raises_nothing():
-    _, raised, _ = _replay(_small())
+def test_healthy_replay_raises_nothing_and_the_values_ignore_the_block_cut():
+    cfg = _small()
+    mon, raised, _ = _replay(cfg, duration=2.4)
     assert raised == {}
+    # every alarm's values (the windows, the trend, the stretches carried from block to
+    # block) are those of one block over the whole record, however it is cut
+    data = mon.data
+    est = estimate(mon.design, data)
+
+    def rows(a, b):
+        e = dataclasses.replace(est, time=est.time[a:b], tension=est.tension[a:b],
+                                residual=est.residual[a:b], measured=est.measured[a:b],
+                                pretension=est.pretension[a:b],
+                                resistance=est.resistance[a:b])
+        d = dataclasses.replace(data, time=data.time[a:b], tension=data.tension[a:b],
+                                speed=data.speed[a:b], torque=data.torque[a:b])
+        return e, d
+
+    n = data.time.size
+    whole = Conditions(cfg, mon.design).evaluate(*rows(0, n))
+    cond = Conditions(cfg, mon.design)
+    cuts = [0, 3, 250, 251, 700, n]
+    parts = [cond.evaluate(*rows(a, b)) for a, b in zip(cuts, cuts[1:])]
+    for name in ALARMS:
+        for i in range(2):
+            np.testing.assert_allclose(np.concatenate([p[name][i] for p in parts]),
+                                       whole[name][i], rtol=1e-9, atol=1e-9, err_msg=name)
 
 
 def test_trend_is_the_least_squares_line_whatever_the_blocks():
