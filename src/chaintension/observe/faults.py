@@ -83,7 +83,9 @@ quantised more coarsely than its noise may look saturated.
 
 from __future__ import annotations
 
+import math
 import warnings
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -238,8 +240,8 @@ class FaultMonitor:
                            and rated > 0 else np.inf)
         self._load_from = float(ramp) + settings.window_s
         self._u_spread = 0.0
-        self._u_times: list[float] = []
-        self._u_rows: list[np.ndarray] = []
+        self._u_max: list[deque] = [deque(), deque()]
+        self._u_min: list[deque] = [deque(), deque()]
         self._plant_until = -np.inf
         self._last_jump = np.full(p, -np.inf)
         self.plant_events = 0
@@ -285,19 +287,29 @@ class FaultMonitor:
         f = self.settings
         if not f.enabled or not np.isfinite(self._load_gate) or t < self._load_from:
             return
-        u = np.asarray(u, dtype=float)
-        times, rows = self._u_times, self._u_rows
-        times.append(t)
-        rows.append(u)
-        while times[0] < t - f.window_s:
-            times.pop(0)
-            rows.pop(0)
-        with np.errstate(invalid="ignore"):
-            moved = np.nanmax(np.abs(np.array(rows) - u)) if len(rows) > 1 else 0.0
+        # the largest and smallest torque within window_s, per drive: monotonic queues,
+        # O(1) per sample (the estimator's loop runs this at the sensor rate)
+        lo = t - f.window_s
+        moved = 0.0
+        for d, v in enumerate(np.asarray(u, dtype=float).tolist()):
+            if not math.isfinite(v):
+                continue
+            top, bottom = self._u_max[d], self._u_min[d]
+            while top and top[-1][1] <= v:
+                top.pop()
+            top.append((t, v))
+            while bottom and bottom[-1][1] >= v:
+                bottom.pop()
+            bottom.append((t, v))
+            while top[0][0] < lo:
+                top.popleft()
+            while bottom[0][0] < lo:
+                bottom.popleft()
+            moved = max(moved, top[0][1] - v, v - bottom[0][1])
         if t < self._load_from + f.baseline_s:
             # the running torques' own ripple (a multibody chain's polygon action moves
             # them by most of the rated torque): what a plant event must exceed
-            self._u_spread = max(self._u_spread, float(np.nan_to_num(moved)))
+            self._u_spread = max(self._u_spread, moved)
             return
         if moved > max(self._load_gate, 1.5 * self._u_spread):
             self._plant_event(t)
