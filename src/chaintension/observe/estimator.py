@@ -200,6 +200,7 @@ class Estimator:
             self._state = predict(sysm, self._upd, self._u_prev, steps=steps)
         u = np.where(np.isnan(u), self._u_prev, u)
         self._u_prev = u
+        self.monitor.drive(t, u)
 
         available = ~np.isnan(y)
         y_s = np.where(available, y, 0.0) / sysm.y_sigma
@@ -409,8 +410,10 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
     the readings alone say a rejection is possible (out of range, or a jump beyond the gate:
     :func:`~chaintension.observe.faults.record_screen`); a rejected sample is updated
     without the channel, as :class:`Estimator` does. The monitor's other rules then run on
-    the innovations afterwards; if they would flag a channel, ``None`` is returned and the
-    streaming path (which drops the channel from then on) takes over. Same numbers as
+    the innovations afterwards; if they would flag a channel or declare a plant event (jumps
+    on two tension channels within ``window_s``, a drive torque's move), ``None`` is
+    returned and the streaming path (which drops the channel, or holds the flags, from then
+    on) takes over. Same numbers as
     :class:`Estimator` otherwise (tested), outliers included.
     """
     s, g = design.system, design.gain
@@ -437,6 +440,7 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
     x = s.x0.copy()
     pending = np.zeros(p, bool)  # the channel's last reading was rejected
     accepted = np.full(p, np.nan)  # its last accepted reading (where pending)
+    last_jump = np.full(p, -np.inf)  # time of the channel's last jump beyond the gate
     for k in range(n_t):
         prior[k] = x
         if not (check[k] or pending.any()):
@@ -450,8 +454,13 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
             last = np.where(pending, accepted, raw[k - 1])
             var_prev = np.where(outliers[k - 1], 1.0, var)
             with np.errstate(invalid="ignore"):
-                out |= (np.abs(raw[k] - last) > gate) & (np.abs(nu_k) > z_gate
-                                                         * np.sqrt(var_prev))
+                jumps = (np.abs(raw[k] - last) > gate) & (np.abs(nu_k) > z_gate
+                                                          * np.sqrt(var_prev)) & ~out
+            if jumps.any():
+                last_jump[jumps] = data.time[k]
+                if (last_jump[:-2] >= data.time[k] - faults.window_s).sum() >= 2:
+                    return None  # jumps on two tension channels: a plant event (stream)
+                out |= jumps
         accepted = np.where(out & ~pending, raw[k - 1] if k > 0 else np.nan, accepted)
         pending = out
         if not out.any():
@@ -470,7 +479,8 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
         with np.errstate(over="ignore", invalid="ignore"):  # a 1e300 reading: an outlier
             e2 = nu**2 / var
         if would_flag(faults, data.time, e2, raw, noisy_channels(s), s.dt,
-                      outliers=outliers, sigma=inputs["sigma"], rest=inputs["rest"]):
+                      outliers=outliers, sigma=inputs["sigma"], rest=inputs["rest"],
+                      u=u, load=inputs["load"]):
             return None
 
     rows = s.tension_rows
@@ -501,8 +511,12 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
 def _monitor_inputs(s, faults: FaultSettings) -> dict:
     """What the fault monitor knows of the conveyor: each channel's physical range, its
     noise, and the pretension and nominal speed for the at-rest test."""
+    cfg = s.model.config
+    load = None if cfg is None else (float(cfg.drive.rated_torque / cfg.chain.strands),
+                                     float(cfg.drive.ramp_time))
     return {"limits": channel_limits(s, faults), "sigma": s.y_sigma,
-            "rest": (float(s.model.table.pretension), float(s.model.drive.speed))}
+            "rest": (float(s.model.table.pretension), float(s.model.drive.speed)),
+            "load": load}
 
 
 def _tension_rows(s):
