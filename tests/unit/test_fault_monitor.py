@@ -165,3 +165,27 @@ def test_repeated_outliers_still_flag_the_channel(setup) -> None:
         bad, _ = inject(bad, "one sample 5 N", 2, 1.0 + 0.1 * i)
     res = estimate(design, bad)
     assert tuple(np.flatnonzero(res.sensor_fault)) == (2,)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_vectorised_drive_event_is_the_monitors(seed) -> None:
+    """The vectorised torque rule (would_flag's) and FaultMonitor.drive agree sample for
+    sample: seeded torque records with ripple, a settling transient after the ramp, and
+    (for odd seeds) a step after the ripple's calibration."""
+    from chaintension.observe.faults import _drive_event
+
+    rng = np.random.default_rng(seed)
+    dt, ramp, rated = 1e-3, 0.5, 1e4
+    time = np.arange(3000) * dt
+    ripple = rng.uniform(0, 0.2) * rated
+    u = (0.5 * rated + ripple * np.sin(2 * np.pi * rng.uniform(1, 20) * time)[:, None]
+         + rng.normal(0, 0.01 * rated, (time.size, 2)))
+    u += 0.3 * rated * np.exp(-(time - ramp) / 0.3)[:, None] * (time > ramp)[:, None]
+    if seed % 2:
+        u[time > rng.uniform(2.0, 2.8), int(rng.integers(2))] += rng.uniform(0.5, 1.5) * rated
+    settings = FaultSettings()
+    monitor = FaultMonitor(settings, np.ones(4, bool), dt, load=(rated, ramp))
+    for k in range(time.size):
+        monitor.drive(time[k], u[k])
+    assert _drive_event(settings, time, u, (rated, ramp)) == (monitor.plant_events > 0)
+    assert (monitor.plant_events > 0) == bool(seed % 2)

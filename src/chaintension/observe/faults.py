@@ -575,17 +575,8 @@ def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: n
     if not settings.enabled:
         return False
     n_t, p = raw.shape
-    if u is not None and load is not None and np.isfinite(load[0]) and load[0] > 0 \
-            and n_t > 1:
-        # a plant event re-collects the baselines: not vectorised, the monitor must see it
-        # (the largest move of a torque within window_s is at least its largest step)
-        u = np.asarray(u, dtype=float)
-        w = max(1, int(round(settings.window_s / dt)))
-        with np.errstate(invalid="ignore"):
-            late = time[:n_t - min(w, n_t - 1)] >= load[1] + settings.window_s
-            step = np.abs(u[min(w, n_t - 1):] - u[:n_t - min(w, n_t - 1)])[late]
-            if np.nanmax(step, initial=0.0) > settings.load_step * load[0] / 2:
-                return True
+    if u is not None and load is not None and _drive_event(settings, time, u, load):
+        return True  # a plant event re-collects the baselines: the monitor must see it
     skip = np.zeros((n_t, p), bool) if outliers is None else np.asarray(outliers, bool)
     c = settings.outlier_count
     for j in np.flatnonzero(skip.sum(axis=0) >= c):  # repeated outliers flag the channel
@@ -620,6 +611,40 @@ def would_flag(settings: FaultSettings, time: np.ndarray, e2: np.ndarray, raw: n
                 if probe._at_rest(raw[k], ~skip[k]).any():
                     return True
     return False
+
+
+def _drive_event(settings: FaultSettings, time: np.ndarray, u: np.ndarray,
+                 load: tuple[float, float]) -> bool:
+    """Whether :meth:`FaultMonitor.drive` would declare a plant event over a complete
+    record of drive torques ``u`` (T, 2), vectorised with the same comparisons: from
+    ``ramp + window_s`` on, each sample's move against the torques of the last
+    ``window_s``; the largest over ``baseline_s`` is the running ripple, and a later move
+    beyond ``max(load_step * rated, 1.5 * ripple)`` is an event."""
+    rated, ramp = load
+    if not (np.isfinite(rated) and rated > 0) or time.size < 2:
+        return False
+    gate = settings.load_step * float(rated)
+    start = float(ramp) + settings.window_s
+    k0 = int(np.searchsorted(time, start, side="left"))  # first sample with t >= start
+    if k0 >= time.size:
+        return False
+    t = time[k0:]
+    v = np.asarray(u, dtype=float)[k0:]
+    # the monitor keeps the samples with time >= t - window_s: each sample's window start
+    first = np.searchsorted(t, t - settings.window_s, side="left")
+    idx = np.arange(t.size)
+    moved = np.zeros(t.size)
+    for length in np.unique(idx - first + 1):  # uniform sampling: one or two lengths
+        sel = idx - first + 1 == length
+        pad_hi = np.vstack([np.full((length - 1, 2), -np.inf), v])
+        pad_lo = np.vstack([np.full((length - 1, 2), np.inf), v])
+        top = np.lib.stride_tricks.sliding_window_view(pad_hi, length, axis=0).max(axis=-1)
+        bottom = np.lib.stride_tricks.sliding_window_view(pad_lo, length, axis=0).min(axis=-1)
+        m = np.maximum(top - v, v - bottom).max(axis=1)
+        moved[sel] = m[sel]
+    calib = t < start + settings.baseline_s
+    spread = float(moved[calib].max()) if calib.any() else 0.0
+    return bool((moved[~calib] > max(gate, 1.5 * spread)).any())
 
 
 def _stuck_or_saturated(settings: FaultSettings, raw: np.ndarray, noisy: np.ndarray) -> bool:
