@@ -630,18 +630,24 @@ def _drive_event(settings: FaultSettings, time: np.ndarray, u: np.ndarray,
         return False
     t = time[k0:]
     v = np.asarray(u, dtype=float)[k0:]
-    # the monitor keeps the samples with time >= t - window_s: each sample's window start
+    # the monitor keeps the samples with time >= t - window_s: each sample's window start.
+    # A window that reaches back to the first sample is as long as the longest with the
+    # padding (the monitor saw nothing before it), so one or two lengths cover the record
     first = np.searchsorted(t, t - settings.window_s, side="left")
-    idx = np.arange(t.size)
+    lengths = np.arange(t.size) - first + 1
+    whole = first == 0
+    longest = int(lengths.max())
+    lengths = np.where(whole, longest, lengths)
     moved = np.zeros(t.size)
-    for length in np.unique(idx - first + 1):  # uniform sampling: one or two lengths
-        sel = idx - first + 1 == length
-        pad_hi = np.vstack([np.full((length - 1, 2), -np.inf), v])
-        pad_lo = np.vstack([np.full((length - 1, 2), np.inf), v])
-        top = np.lib.stride_tricks.sliding_window_view(pad_hi, length, axis=0).max(axis=-1)
-        bottom = np.lib.stride_tricks.sliding_window_view(pad_lo, length, axis=0).min(axis=-1)
-        m = np.maximum(top - v, v - bottom).max(axis=1)
-        moved[sel] = m[sel]
+    pad_hi = np.vstack([np.full((longest - 1, 2), -np.inf), v])
+    pad_lo = np.vstack([np.full((longest - 1, 2), np.inf), v])
+    for length in np.unique(lengths):
+        sel = lengths == length
+        hi = pad_hi[longest - length:]
+        lo = pad_lo[longest - length:]
+        top = np.lib.stride_tricks.sliding_window_view(hi, length, axis=0).max(axis=-1)
+        bottom = np.lib.stride_tricks.sliding_window_view(lo, length, axis=0).min(axis=-1)
+        moved[sel] = np.maximum(top - v, v - bottom).max(axis=1)[sel]
     calib = t < start + settings.baseline_s
     spread = float(moved[calib].max()) if calib.any() else 0.0
     return bool((moved[~calib] > max(gate, 1.5 * spread)).any())
