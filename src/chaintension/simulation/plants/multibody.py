@@ -71,9 +71,9 @@ from tqdm.auto import tqdm
 from ...errors import SimulationError
 from ...model.chain import ChainModel
 from ...model.elements import STANDARD_GRAVITY
-from ..stability import rk4_stability_radius
 from . import _multibody_kernel as _kern
 from ._drive import DriveForces
+from ._loop import loop_config, rk4_step_for, sampled_schedule, settle_take_up
 from ._multibody_kernel import (
     _A,
     _AH,
@@ -251,16 +251,7 @@ class MultibodyPlant:
     name = "multibody"
 
     def __init__(self, model: ChainModel, *, torque: TorqueSchedule | None = None) -> None:
-        cfg = model.config
-        if cfg is None:
-            raise SimulationError("plant 'multibody' needs a model built from a configuration")
-        if model.table.I0 != 1:
-            raise SimulationError(f"plant 'multibody' needs the full model, got I0 = "
-                                  f"{model.table.I0}")
-        if cfg.sprocket_head.pockets != cfg.sprocket_tail.pockets:
-            raise SimulationError(
-                f"plant 'multibody' needs equal pockets on head and tail, got "
-                f"{cfg.sprocket_head.pockets} and {cfg.sprocket_tail.pockets}")
+        cfg = loop_config(model, "multibody")
         self.model = model
         self.drives = DriveForces(model, torque, allow_speed=True)
         self._schedule = torque
@@ -431,20 +422,9 @@ class MultibodyPlant:
         disk)."""
         if self._z0 is not None:
             return self._z0.copy()
-        target = self.model.table.pretension
-        k = self._par[_K]
-        z = self._settle(self._ideal_state(), 0.06)
-        l_prev, t_prev = self._par[_L0], self._mean_static_tension(z)
-        self._par[_L0] = l_prev + (t_prev - target) / k
-        for _ in range(4):
-            z = self._settle(z, 0.06)
-            t_now = self._mean_static_tension(z)
-            if abs(t_now - target) < 1e-4 * target:
-                break
-            slope = (t_now - t_prev) / (self._par[_L0] - l_prev)
-            l_prev, t_prev = self._par[_L0], t_now
-            self._par[_L0] = l_prev - (t_now - target) / (slope if slope < 0 else -k)
-        z = self._settle(z, 0.04)
+        z = settle_take_up(self._ideal_state(), self._par, rest_index=_L0,
+                           stiffness=self._par[_K], target=self.model.table.pretension,
+                           settle=self._settle, mean_tension=self._mean_static_tension)
         self._z0 = z
         return z.copy()
 
@@ -519,9 +499,7 @@ class MultibodyPlant:
 
     def stable_step(self) -> float:
         """Largest stable RK4 step (s) from :meth:`spectrum_bound`."""
-        lam = self.spectrum_bound()
-        lam = lam[np.abs(lam) > 0]
-        return float(np.min(rk4_stability_radius(np.angle(lam)) / np.abs(lam)))
+        return rk4_step_for(self.spectrum_bound())
 
     def linear_form(self) -> None:
         return None
@@ -529,9 +507,7 @@ class MultibodyPlant:
     def _prepare_schedule(self, times: np.ndarray) -> None:
         if self._schedule is None:
             return
-        self._st = np.asarray(times, dtype=float).copy()
-        self._sm = np.array([np.asarray(self._schedule(float(t)), dtype=float)
-                             for t in self._st]).reshape(-1, 2)
+        self._st, self._sm = sampled_schedule(self._schedule, times)
 
     def rk4_native(self, times: np.ndarray, *, z0: np.ndarray, step: float,
                    progress: bool = False) -> np.ndarray:
