@@ -172,7 +172,7 @@ def test_vectorised_drive_event_is_the_monitors(seed) -> None:
     """The vectorised torque rule (would_flag's) and FaultMonitor.drive agree sample for
     sample: seeded torque records with ripple, a settling transient after the ramp, and
     (for odd seeds) a step after the ripple's calibration."""
-    from chaintension.observe.faults import _drive_event
+    from chaintension.observe.fault_record import _drive_event
 
     rng = np.random.default_rng(seed)
     dt, ramp, rated = 1e-3, 0.5, 1e4

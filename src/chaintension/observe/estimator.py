@@ -24,14 +24,8 @@ from ..io.sensors import SensorData
 from ..model.drives import DRIVES
 from .availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
 from .design import ObserverDesign
-from .faults import (
-    FaultMonitor,
-    FaultSettings,
-    channel_limits,
-    noisy_channels,
-    record_screen,
-    would_flag,
-)
+from .fault_record import record_screen, would_flag
+from .faults import FaultMonitor, FaultSettings, channel_limits, noisy_channels
 from .filter import FilterState, initial_state, innovation_variance, predict, update
 
 __all__ = ["FaultSettings", "Estimator", "EstimateSample", "EstimateResult", "estimate",
@@ -408,7 +402,7 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
 
     The fault monitor's outlier screen runs inside the loop, only at the few samples where
     the readings alone say a rejection is possible (out of range, or a jump beyond the gate:
-    :func:`~chaintension.observe.faults.record_screen`); a rejected sample is updated
+    :func:`~chaintension.observe.fault_record.record_screen`); a rejected sample is updated
     without the channel, as :class:`Estimator` does. The monitor's other rules then run on
     the innovations afterwards; if they would flag a channel or declare a plant event (jumps
     on two tension channels within ``window_s``, a drive torque's move), ``None`` is
