@@ -389,6 +389,26 @@ def test_unknown_extension_and_missing_file(tmp_path, data):
         read_sensor_table(empty)
 
 
+@pytest.mark.parametrize("exc", [KeyError("numpy_type"), TypeError("data type 'flout64' not "
+                                                                "understood"),
+                                 IndexError("list index out of range")])
+def test_a_corrupt_parquet_fails_in_one_line_whatever_pandas_raises(tmp_path, data, exc,
+                                                                  monkeypatch):
+    """pandas rebuilds the frame from JSON metadata in the file; bytes flipped there raised
+    ``KeyError``/``TypeError`` past the reader (found by the corrupt-file property test: 10
+    of 3,000 random flips). Each is a one-line DataError naming the file."""
+    path = write_sensor_table(data, tmp_path / "s.parquet")
+
+    def broken(*args, **kwargs):
+        raise exc
+
+    monkeypatch.setattr(pd, "read_parquet", broken)
+    with pytest.raises(DataError, match=r"cannot read sensor file .*s\.parquet.*not a "
+                                        r"readable Parquet table") as info:
+        read_sensor_table(path)
+    assert "\n" not in str(info.value) and type(exc).__name__ in str(info.value)
+
+
 def test_parquet_round_trip_equals_csv_round_trip(tmp_path, data):
     holey = copy_data(data)
     holey.tension[::7, 1] = np.nan

@@ -228,7 +228,7 @@ def read_sensor_table(path: str | Path, *, n_contacts: int | None = None) -> Sen
                 warnings.warn(f"{str(p)!r}: the last line has no line end (a write was cut "
                               "off): dropped", DataWarning, stacklevel=2)
         elif suffix in (".parquet", ".pq"):
-            frame = pd.read_parquet(p)
+            frame = _read_parquet(p)
         else:
             raise DataError(f"{str(p)!r}: unknown sensor file format {suffix!r}; expected .csv "
                             "or .parquet")
@@ -238,6 +238,24 @@ def read_sensor_table(path: str | Path, *, n_contacts: int | None = None) -> Sen
             raise
         raise DataError(f"cannot read sensor file {str(p)!r}: {exc}".splitlines()[0]) from None
     return sensor_data_from_frame(frame, n_contacts=n_contacts, source=repr(str(p)))
+
+
+def _read_parquet(p: Path) -> pd.DataFrame:
+    """``pd.read_parquet`` with every failure of a corrupt file as a :class:`DataError`.
+
+    pandas rebuilds the frame from JSON metadata stored in the file, and a corrupt byte
+    there fails outside Arrow's own exceptions (measured by flipping bytes of a written
+    table: ``KeyError: 'numpy_type'``, ``TypeError: data type 'flout64' not understood``),
+    so this one read catches any exception, not a list.
+    """
+    try:
+        return pd.read_parquet(p)
+    except (OSError, ImportError, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001  (see the docstring)
+        text = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        raise DataError(f"cannot read sensor file {str(p)!r}: not a readable Parquet "
+                        f"table ({text})") from None
 
 
 _INDEX = re.compile(r"^(unnamed: ?\d+|index|level_\d+|)$", re.IGNORECASE)
