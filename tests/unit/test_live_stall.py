@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -50,6 +52,18 @@ def slow_design_job(system, keep):
 @pytest.fixture
 def slow_design(monkeypatch):
     monkeypatch.setattr(availability.SteadyRegimes, "designer", staticmethod(slow_design_job))
+
+
+GATE = "CHAINTENSION_TEST_DESIGN_GATE"  # a file: designs wait until it exists
+
+
+def gated_design_job(system, keep):
+    """The real design once the file named by ``$CHAINTENSION_TEST_DESIGN_GATE`` exists
+    (the spawned worker inherits the environment): the test decides when designs end."""
+    gate, deadline = Path(os.environ[GATE]), time.monotonic() + 120
+    while not gate.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return availability.design_job(system, keep)
 
 
 def _steps(est: Estimator, data: SensorData) -> np.ndarray:
@@ -93,3 +107,46 @@ def test_monitor_lag_stays_bounded_when_a_sensor_dies(record, slow_design):
     assert mon._estimator.regimes.stand_in_steps > 0  # the design was on its way
     assert report.lag_max < SLOW / 2, report.line()
     assert np.isfinite(mon.snapshot().tension).all()
+
+
+def test_losses_in_a_row_design_the_newest_set_not_each_in_turn(record, monkeypatch,
+                                                                 tmp_path):
+    """Tension sensors 0 and 1 and the tail encoder die 0.1 s apart while the first
+    design is still being made (held back by a gate): the set without sensor 0 only is
+    finished, the set without 0 and 1 is superseded and never designed, and the next
+    design is the final set's (still detectable: two tension sensors and the head
+    encoder)."""
+    cfg, data = record
+    tension, speed = data.tension.copy(), data.speed.copy()
+    tension[data.time >= 0.4, 1] = np.nan
+    speed[data.time >= 0.5, 1] = np.nan
+    data = SensorData(time=data.time, points=data.points, tension=tension, speed=speed,
+                      torque=data.torque)
+    gate = tmp_path / "gate"
+    monkeypatch.setenv(GATE, str(gate))
+    monkeypatch.setattr(availability.SteadyRegimes, "designer",
+                        staticmethod(gated_design_job))
+    design, _ = design_for_data(build_model(cfg), data, sensors=cfg.sensors)
+    est = Estimator(design, background_designs=True)
+    try:
+        _steps(est, data)
+        regimes = est.regimes
+        assert regimes.redesigns == 0  # all three losses came while the gate was shut
+        p = design.system.n_outputs
+        sets = [np.ones(p, bool) for _ in range(3)]
+        for keep, lost in zip(sets, ([0], [0, 1], [0, 1, p - 1])):
+            keep[lost] = False
+        first, middle, final = (k.tobytes() for k in sets)
+        assert regimes._job[0] == first and regimes._wanted[0] == final
+        assert regimes.superseded == 1
+        gate.touch()
+        regimes.wait(60)
+        assert regimes.redesigns == 2
+        assert first in regimes._regimes and final in regimes._regimes
+        assert middle not in regimes._regimes  # never worked through
+        assert list(regimes._regimes)[-1] == final  # the last design: the final set
+        before = regimes.stand_in_steps
+        assert regimes.regime(sets[2]).keep.tolist() == sets[2].tolist()
+        assert regimes.stand_in_steps == before  # in use at once, no stand-in
+    finally:
+        est.regimes.close()

@@ -22,10 +22,14 @@ one core); a live stream cannot wait for it. With ``background=True`` the design
 in a worker process and, until it is ready, the filter goes on with the regime it was
 using, updated with the available subset of its outputs (the short-gap treatment above:
 exact for the update, from that regime's steady prior): the stream never stalls, and the
-new design takes over from the first sample after it is done. A process, not a thread:
-SciPy's QZ solver holds the interpreter lock for most of its seconds (in a thread the
-design stalls the stream nearly as long as it takes: ``benchmarks/live_redesign_stall.py``
-compares the three). Without it
+new design takes over from the first sample after it is done. One design is made at a
+time, and only for the newest set: when sensors are lost one after another while a design
+is being made, the sets in between are never designed (under load a design takes tens of
+seconds, and a queue of superseded sets would hold the newest one back by all of them);
+when the design in progress is done, the newest set still wanted is started. A process,
+not a thread: SciPy's QZ solver holds the interpreter lock for most of its seconds (in a
+thread the design stalls the stream nearly as long as it takes:
+``benchmarks/live_redesign_stall.py`` compares the three). Without it
 (batch estimation) the design is made at once, so that a record's result does not depend
 on timing.
 
@@ -130,7 +134,11 @@ class SteadyRegimes:
         self.background = bool(background)
         #: Samples updated with a stand-in regime while a design was being made.
         self.stand_in_steps = 0
-        self._pending: dict = {}
+        #: Sets asked for while another was being designed and replaced by a newer one
+        #: before their design could start (never designed, unless they come back).
+        self.superseded = 0
+        self._job = None     # (key, keep, AsyncResult): the one design being made
+        self._wanted = None  # (key, keep): the newest set asked for meanwhile
         self._pool = None
         self._current = self.full
 
@@ -152,37 +160,62 @@ class SteadyRegimes:
         """The steady design for the outputs ``keep``; the complete design when the
         remaining sensors cannot make the model detectable (then the frozen-covariance
         subset update of the complete design is what is left). In the background mode a
-        set not designed yet gets the regime in use until its design is ready."""
+        set not designed yet gets the regime in use until its design is ready; while another
+        set is being designed, only the newest set asked for is designed next."""
         keep = np.asarray(keep, bool)
         key = keep.tobytes()
         if key not in self._regimes:
             if not self.background:
                 self._store(key, keep, self.designer(self.system, keep))
             else:
-                job = self._pending.get(key)
-                if job is None:
-                    if self._pool is None:
-                        # on first need (most streams never lose a sensor); spawn, not
-                        # fork: the caller runs threads. Its start (a second or two) is
-                        # covered by the stand-in like the design
-                        self._pool = (ThreadPool(1) if self.worker == "thread"
-                                      else multiprocessing.get_context("spawn").Pool(1))
-                    self._pending[key] = self._pool.apply_async(
-                        self.designer, (self.system, keep.copy()))
+                self._harvest()
+                if key not in self._regimes:
+                    if self._job is None:
+                        self._submit(key, keep)
+                    elif self._job[0] != key and (self._wanted is None
+                                                  or self._wanted[0] != key):
+                        # a newer set while another is designed: the newest waits, the
+                        # one it replaces (if any) is dropped
+                        if self._wanted is not None and self._wanted[0] not in self._regimes:
+                            self.superseded += 1
+                        self._wanted = (key, keep.copy())
                     self.stand_in_steps += 1
                     return self._current
-                if not job.ready():
-                    self.stand_in_steps += 1
-                    return self._current
-                del self._pending[key]
-                self._store(key, keep, job.get())
         self._current = self._regimes[key] or self.full
         return self._current
 
+    def _submit(self, key: bytes, keep: np.ndarray) -> None:
+        if self._pool is None:
+            # on first need (most streams never lose a sensor); spawn, not fork: the
+            # caller runs threads. Its start (a second or two) is covered by the stand-in
+            # like the design
+            self._pool = (ThreadPool(1) if self.worker == "thread"
+                          else multiprocessing.get_context("spawn").Pool(1))
+        if self._wanted is not None and self._wanted[0] == key:
+            self._wanted = None
+        self._job = (key, keep.copy(), self._pool.apply_async(self.designer,
+                                                              (self.system, keep.copy())))
+
+    def _harvest(self) -> None:
+        """Keep the design in progress if it is done (a cheap check: every sample)."""
+        if self._job is not None and self._job[2].ready():
+            key, keep, job = self._job
+            self._job = None
+            self._store(key, keep, job.get())
+
     def wait(self, timeout: float | None = None) -> None:
-        """Wait for the designs being made (tests)."""
-        for job in list(self._pending.values()):
-            job.wait(timeout)
+        """Wait for the design being made, then for the newest set asked for meanwhile
+        (tests; ``timeout`` for each)."""
+        for _ in range(2):
+            if self._job is None and self._wanted is not None:
+                key, keep = self._wanted
+                self._wanted = None
+                if key not in self._regimes:
+                    self._submit(key, keep)
+            if self._job is None:
+                return
+            self._job[2].wait(timeout)
+            self._harvest()
 
     def close(self) -> None:
         """Stop the worker process (a design still being made is dropped)."""
@@ -190,6 +223,7 @@ class SteadyRegimes:
             self._pool.terminate()
             self._pool.join()
             self._pool = None
+        self._job = self._wanted = None
 
     def std(self, regime: Regime, mask: np.ndarray) -> np.ndarray:
         """Posterior 1-sigma of the tension after an update with the outputs ``mask``
