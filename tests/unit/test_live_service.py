@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -149,10 +150,24 @@ def test_recover_refuses_what_is_not_a_partial_history(small, tmp_path):
 SIGTERM_CHILD = """
 import os, sys
 sys.argv = ["chaintension", "monitor", sys.argv[1], "--source", "replay:" + sys.argv[2],
-            "--history", sys.argv[3], "--speed", "1", "--status-every", "0"]
+            "--history", sys.argv[3], "--speed", "0.5", "--status-every", "0"]
 from chaintension.cli import main
 sys.exit(main(sys.argv[1:]))
 """
+
+
+def _flushed(hist: Path, copy: Path) -> int:
+    """Samples in a copy of the history's partial file (0: none yet, or caught while the
+    child writes it: the next look tells)."""
+    partial = list(hist.glob("*.partial"))
+    if not partial:
+        return 0
+    try:
+        shutil.copyfile(partial[0], copy)
+        with xr.open_dataset(copy, engine="netcdf4") as ds:
+            return int(ds.sizes["time"])
+    except (OSError, ValueError, KeyError):
+        return 0
 
 
 def _child(tmp_path, small, kill):
@@ -165,10 +180,13 @@ def _child(tmp_path, small, kill):
                              str(hist)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
-        deadline = time.time() + 60
-        while time.time() < deadline and not list(hist.glob("*.partial")):
+        # a condition, not a clock: the partial file holds a flush after the first block
+        deadline = time.time() + 120
+        while _flushed(hist, tmp_path / "copy.nc") < 20:
+            if proc.poll() is not None or time.time() > deadline:
+                pytest.fail(f"no second flush of the history (rc {proc.returncode}): "
+                            f"{proc.stderr.read() if proc.poll() is not None else ''}")
             time.sleep(0.05)
-        time.sleep(0.8)  # some blocks in, one flush at least
         proc.send_signal(kill)
         out, err = proc.communicate(timeout=60)
     finally:
