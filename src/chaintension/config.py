@@ -176,6 +176,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "opcua_trusted": _Key(_Text(), ""),
         "opcua_user": _Key(_Text(), ""),
         "opcua_password_file": _Key(_Text(), ""),
+        "opcua_user_certificate": _Key(_Text(), ""),
+        "opcua_user_private_key": _Key(_Text(), ""),
+        "opcua_user_trusted": _Key(_Text(), ""),
         "opcua_nodes": _Key(_NodeMap(), ()),
         # MQTT credentials and TLS (the mqtt:// source and publisher)
         "mqtt_user": _Key(_Text(), ""),
@@ -388,6 +391,13 @@ class MonitorSpec:
         is the password (a file so that the conveyor file and its printouts hold no
         secret). The servers accept the users of ``users_file`` and then refuse anonymous
         sessions.
+    opcua_user_certificate, opcua_user_private_key : str
+        Log the ``opcua:`` source and ``ack`` in by certificate (an X509 user identity,
+        PEM or DER files; it may be the application certificate) instead of a password.
+    opcua_user_trusted : str
+        A directory of certificates (PEM or DER) whose holders, or whose CAs' holders, the
+        servers let log in by certificate (empty: no login by certificate); with it
+        anonymous sessions are refused.
     opcua_nodes : tuple of (str, str)
         The PLC's node ids by tag (``time``, ``tension_<point>``, ``speed_head``,
         ``speed_tail``, ``torque_head``, ``torque_tail``, ``end_of_run``), e.g.
@@ -438,6 +448,9 @@ class MonitorSpec:
     opcua_trusted: str = ""
     opcua_user: str = ""
     opcua_password_file: str = ""
+    opcua_user_certificate: str = ""
+    opcua_user_private_key: str = ""
+    opcua_user_trusted: str = ""
     opcua_nodes: tuple[tuple[str, str], ...] = ()
     mqtt_user: str = ""
     mqtt_password_file: str = ""
@@ -751,6 +764,17 @@ def _check_security(mon: MonitorSpec) -> None:
     if bool(mon.opcua_certificate) != bool(mon.opcua_private_key):
         raise ConfigError("monitor.opcua_certificate and monitor.opcua_private_key: expected "
                           "both or neither")
+    if bool(mon.opcua_user_certificate) != bool(mon.opcua_user_private_key):
+        raise ConfigError("monitor.opcua_user_certificate and monitor.opcua_user_private_key: "
+                          "expected both or neither")
+    for key in ("opcua_user_certificate", "opcua_user_trusted"):
+        if getattr(mon, key) and mon.opcua_security == "none":
+            raise ConfigError(f"monitor.{key} needs monitor.opcua_security = "
+                              "'Basic256Sha256' (a login by certificate signs the server's "
+                              "certificate)")
+    if mon.opcua_user_certificate and mon.opcua_user:
+        raise ConfigError("monitor.opcua_user and monitor.opcua_user_certificate: expected one "
+                          "login (a password or a certificate), not both")
     for proto in ("opcua", "mqtt"):
         user, pw = getattr(mon, f"{proto}_user"), getattr(mon, f"{proto}_password_file")
         if bool(user) != bool(pw):

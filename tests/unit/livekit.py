@@ -61,10 +61,13 @@ class Pki:
         (self.ca_dir / "ca-key.pem").unlink()  # the trust directory holds certificates only
 
     def leaf(self, name: str, *, uri: str | None = None, server: bool = True,
-             client: bool = True) -> tuple[Path, Path]:
-        """A certificate for ``localhost`` / 127.0.0.1 (and the URI ``uri``); its files."""
+             client: bool = True, expired: bool = False) -> tuple[Path, Path]:
+        """A certificate for ``localhost`` / 127.0.0.1 (and the URI ``uri``); its files.
+        ``expired``: its day of validity ended an hour ago."""
         key = _key()
         now = datetime.datetime.now(datetime.UTC)
+        if expired:
+            now -= datetime.timedelta(days=1, hours=1)
         alt = [x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]
         if uri:
             alt.append(x509.UniformResourceIdentifier(uri))

@@ -12,6 +12,17 @@ Who may open a session: with a users file (``[monitor] users_file``, the salted 
 sessions are refused; without one, anyone (on localhost by default). The source logs in as
 ``opcua_user`` with the first line of ``opcua_password_file``.
 
+Login by certificate (an X509 user identity token, over Basic256Sha256 only: the token
+signs the server's certificate): with ``opcua_user_trusted`` (a directory of certificates)
+the servers also let in a client that presents a certificate
+that is one of them or signed by one, in its time range, and proves it holds the key (the
+token's signature over the server's certificate and nonce, which asyncua checks); anonymous
+sessions are then refused. asyncua checks only that signature, not whom the certificate
+belongs to, nor when it expires: :class:`_Access` does (with ``cryptography``'s X.509
+path validation and asyncua's CA policy). The source and ``ack`` log in so with
+``opcua_user_certificate`` and ``opcua_user_private_key`` (which may be the application's
+own pair).
+
 The cryptography is asyncua's (on the ``cryptography`` package); this module only wires
 the configuration to it. No password is kept in an object's ``repr``, written to a log or
 put into an error message.
@@ -21,20 +32,24 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 
 from asyncua import Client, Server, ua
+from asyncua.common.utils import ServiceError
 from asyncua.crypto.permission_rules import User, UserRole
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 from asyncua.crypto.truststore import TrustStore
 from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
 from asyncua.server.user_managers import UserManager
 from cryptography import x509
+from cryptography.x509 import verification
 
 from ..errors import DataError
 from .auth import Users
 
-__all__ = ["OpcUaSecurity", "REFUSALS", "new_server", "secure_client", "refusal"]
+__all__ = ["CertificateLogins", "OpcUaSecurity", "REFUSALS", "new_server", "secure_client",
+           "refusal"]
 
 _log = logging.getLogger("chaintension.live.opcua")
 
@@ -81,8 +96,13 @@ for _name in ("asyncua.client.ua_client.UASocketProtocol", "asyncua.client.ua_cl
 def refusal(exc: BaseException) -> str | None:
     """What a refused connection means (a line), or ``None`` for another failure."""
     text = f"{type(exc).__name__} {exc}"
+    # this client's own check of the server's certificate: asyncua raises the status as
+    # from a ServiceError (a refusal by the server comes in its response instead)
+    ours = isinstance(exc.__cause__, ServiceError)
     for code, meaning in REFUSALS.items():
         if code in text:
+            if ours and meaning.startswith("the certificate"):
+                meaning = "the server's " + meaning[len("the "):] + " here"
             return f"{meaning} ({code})"
     if isinstance(exc, ua.UaError) and "No matching endpoints" in str(exc):
         return "the server offers no endpoint with this security policy"
@@ -103,6 +123,11 @@ class OpcUaSecurity:
         Directory of trusted peer certificates (empty: any peer certificate).
     user, password_file : str
         The client's login (a file whose first line is the password).
+    user_certificate, user_private_key : str
+        The client's login by certificate (X509 user identity), PEM or DER files.
+    user_trusted : str
+        Servers: directory of the certificates (or their CAs) that may log in by
+        certificate (empty: no login by certificate).
     """
 
     policy: str = "none"
@@ -111,6 +136,9 @@ class OpcUaSecurity:
     trusted: str = ""
     user: str = ""
     password_file: str = ""
+    user_certificate: str = ""
+    user_private_key: str = ""
+    user_trusted: str = ""
 
     @classmethod
     def from_config(cls, cfg) -> OpcUaSecurity:
@@ -118,7 +146,10 @@ class OpcUaSecurity:
         m = cfg.monitor
         return cls(policy=m.opcua_security, certificate=m.opcua_certificate,
                    private_key=m.opcua_private_key, trusted=m.opcua_trusted,
-                   user=m.opcua_user, password_file=m.opcua_password_file)
+                   user=m.opcua_user, password_file=m.opcua_password_file,
+                   user_certificate=m.opcua_user_certificate,
+                   user_private_key=m.opcua_user_private_key,
+                   user_trusted=m.opcua_user_trusted)
 
     @property
     def secure(self) -> bool:
@@ -165,28 +196,86 @@ def read_secret(path: str, key: str) -> str:
     return lines[0]
 
 
-def _load_certificate(path: str) -> x509.Certificate:
+def _load_certificate(path: str, key: str = "monitor.opcua_certificate") -> x509.Certificate:
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
-        raise DataError(f"monitor.opcua_certificate {path!r}: cannot read it "
+        raise DataError(f"{key} {path!r}: cannot read it "
                         f"({exc.strerror or exc})") from None
     try:
         return (x509.load_pem_x509_certificate(data) if b"-----BEGIN" in data
                 else x509.load_der_x509_certificate(data))
     except ValueError:
-        raise DataError(f"monitor.opcua_certificate {path!r}: not a PEM or DER "
-                        "certificate") from None
+        raise DataError(f"{key} {path!r}: not a PEM or DER certificate") from None
 
 
-def _check_key(path: str) -> None:
+def _check_key(path: str, key: str = "monitor.opcua_private_key") -> None:
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
-        raise DataError(f"monitor.opcua_private_key {path!r}: cannot read it "
+        raise DataError(f"{key} {path!r}: cannot read it "
                         f"({exc.strerror or exc})") from None
     if not data:
-        raise DataError(f"monitor.opcua_private_key {path!r}: the file is empty")
+        raise DataError(f"{key} {path!r}: the file is empty")
+
+
+def _trusted_certificates(directory: str) -> list[x509.Certificate]:
+    """The certificates of the directory ``opcua_user_trusted`` (files that are none are
+    skipped: a directory may hold a README; an empty result is an error)."""
+    where = Path(directory)
+    if not where.is_dir():
+        raise DataError(f"monitor.opcua_user_trusted {directory!r}: expected a directory of "
+                        "trusted certificates")
+    certs = []
+    for f in sorted(where.iterdir()):
+        if f.is_file():
+            try:
+                certs.append(_load_certificate(str(f), "monitor.opcua_user_trusted"))
+            except DataError:
+                continue
+    if not certs:
+        raise DataError(f"monitor.opcua_user_trusted {directory!r}: holds no PEM or DER "
+                        "certificate")
+    return certs
+
+
+def _first_der(data: bytes) -> bytes:
+    """The first DER element of ``data`` (a token's certificate may have its chain
+    appended: OPC UA Part 6, 6.2.3)."""
+    if len(data) < 2 or data[0] != 0x30:
+        return data
+    n = data[1]
+    if n < 0x80:
+        return data[:2 + n]
+    k = n & 0x7F
+    return data[:2 + k + int.from_bytes(data[2:2 + k], "big")]
+
+
+class CertificateLogins:
+    """Who may log in by certificate: one of ``trusted`` or signed by one of them, in its
+    time range (:meth:`check`, the OPC UA status code of a refusal or ``None``)."""
+
+    def __init__(self, trusted: list[x509.Certificate]) -> None:
+        self._store = verification.Store(trusted)
+        # asyncua's policy: a CA needs basicConstraints ca=true, a leaf is not picky
+        self._builder = TrustStore([], []).policy_builder
+
+    def check(self, der: bytes) -> tuple[str | None, str]:
+        """``(refusal status code or None, the certificate's subject)`` for a DER
+        certificate (only the first of a chain is the user's)."""
+        try:
+            cert = x509.load_der_x509_certificate(_first_der(der))
+        except ValueError:
+            return "BadCertificateInvalid", "?"
+        who = cert.subject.rfc4514_string()
+        now = datetime.now(UTC)
+        if not cert.not_valid_before_utc <= now <= cert.not_valid_after_utc:
+            return "BadCertificateTimeInvalid", who
+        try:
+            self._builder.store(self._store).time(now).build_client_verifier().verify(cert, [])
+        except (verification.VerificationError, ValueError):
+            return "BadCertificateUntrusted", who
+        return None, who
 
 
 async def _validator(trusted: str, peer: CertificateValidatorOptions) -> CertificateValidator:
@@ -211,16 +300,26 @@ class _Access(UserManager):
     is refused here.
     """
 
-    def __init__(self, users: Users | None, *, secure: bool) -> None:
+    def __init__(self, users: Users | None, *, secure: bool,
+                 certificates: CertificateLogins | None = None) -> None:
         self.users = users if users is not None and users.hashes else None
         self.secure = secure
+        self.certificates = certificates
+        #: The user certificate (DER) whose token signature asyncua has just verified:
+        #: :meth:`get_user` is called next, in the same call (see :func:`new_server`).
+        self.x509 = None
 
     def get_user(self, iserver, username=None, password=None, certificate=None):
+        x509_token, self.x509 = self.x509, None
+        if x509_token is not None and certificate == x509_token:
+            return self._by_certificate(certificate)
         if self.secure and not certificate:
             _log.warning("OPC UA session refused: not over a secure channel")
             return None
-        if self.users is None:
+        if self.users is None and self.certificates is None:
             return User(role=UserRole.User)
+        if self.users is None:
+            return None
         if username is None or password is None:
             return None
         if isinstance(password, bytes):
@@ -233,6 +332,53 @@ class _Access(UserManager):
                          username)
             return None
         return User(role=UserRole.User, name=username)
+
+    def _by_certificate(self, der: bytes):
+        if self.certificates is None:
+            _log.warning("OPC UA session refused: login by certificate is not configured")
+            return None
+        code, who = self.certificates.check(der)
+        if code is not None:
+            _log.warning("OPC UA session refused: certificate %s, %s (%s)", who,
+                         REFUSALS[code], code)
+            raise ServiceError(getattr(ua.StatusCodes, code))
+        return User(role=UserRole.User, name=who)
+
+
+def _guard_sessions(server: Server, access: _Access) -> None:
+    """Hook asyncua's session handling on the instance ``server`` (its internals: asyncua
+    offers no hook for either):
+
+    - an X509 user token's certificate is marked for :meth:`_Access.get_user` once asyncua
+      has verified its signature (``verify_x509_token``, called just before ``get_user``
+      in ``InternalSession.activate_session``), so that it is told from the channel's
+      certificate, which ``get_user`` gets for other tokens;
+    - with a security policy, a session over the unsecured channel (kept for discovery) is
+      refused whatever its token: ``activate_session`` gets the channel's certificate.
+    """
+    iserver = server.iserver
+    verify, create = iserver.verify_x509_token, iserver.create_session
+
+    def verify_x509_token(isession, token, signature):
+        der = verify(isession, token, signature)
+        access.x509 = der
+        return der
+
+    def create_session(*args, **kwargs):
+        session = create(*args, **kwargs)
+        activate = session.activate_session
+
+        def activate_session(params, peer_certificate):
+            if access.secure and not peer_certificate:
+                _log.warning("OPC UA session refused: not over a secure channel")
+                raise ServiceError(ua.StatusCodes.BadUserAccessDenied)
+            return activate(params, peer_certificate)
+
+        session.activate_session = activate_session
+        return session
+
+    iserver.verify_x509_token = verify_x509_token
+    iserver.create_session = create_session
 
 
 async def new_server(url: str, name: str, security: OpcUaSecurity | None = None,
@@ -257,8 +403,15 @@ async def new_server(url: str, name: str, security: OpcUaSecurity | None = None,
     """
     security = security or OpcUaSecurity()
     login = users is not None and bool(users.hashes)
-    server = Server(user_manager=_Access(users, secure=security.secure))
+    if security.user_trusted and not security.secure:
+        raise DataError("monitor.opcua_user_trusted needs a security policy (a login by "
+                        "certificate signs the server's certificate)")
+    certificates = (CertificateLogins(_trusted_certificates(security.user_trusted))
+                    if security.user_trusted else None)
+    access = _Access(users, secure=security.secure, certificates=certificates)
+    server = Server(user_manager=access)
     await server.init()
+    _guard_sessions(server, access)
     server.set_endpoint(url)
     server.set_server_name(name)
     if security.secure:
@@ -275,8 +428,10 @@ async def new_server(url: str, name: str, security: OpcUaSecurity | None = None,
                 await _validator(security.trusted, CertificateValidatorOptions.PEER_CLIENT))
     else:
         server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
-    server.set_identity_tokens([ua.UserNameIdentityToken] if login
-                               else [ua.AnonymousIdentityToken, ua.UserNameIdentityToken])
+    tokens = ([ua.UserNameIdentityToken] if login else []) + \
+        ([ua.X509IdentityToken] if certificates is not None else [])
+    server.set_identity_tokens(tokens or [ua.AnonymousIdentityToken,
+                                          ua.UserNameIdentityToken])
     return server
 
 
@@ -290,6 +445,18 @@ async def secure_client(client: Client, security: OpcUaSecurity | None) -> None:
     """
     if security is None:
         return
+    if security.user_certificate:
+        if not security.secure:
+            raise DataError("monitor.opcua_user_certificate needs a security policy (a "
+                            "login by certificate signs the server's certificate)")
+        _load_certificate(security.user_certificate, "monitor.opcua_user_certificate")
+        _check_key(security.user_private_key, "monitor.opcua_user_private_key")
+        try:
+            await client.load_client_certificate(security.user_certificate)
+            await client.load_private_key(security.user_private_key)
+        except (ValueError, TypeError):
+            raise DataError(f"monitor.opcua_user_private_key {security.user_private_key!r}: "
+                            "not a PEM or DER private key (without a password)") from None
     if security.secure:
         _load_certificate(security.certificate)
         _check_key(security.private_key)
@@ -306,4 +473,5 @@ async def secure_client(client: Client, security: OpcUaSecurity | None) -> None:
     if security.user:
         client.set_user(security.user)
         client.set_password(security.password())
+
 
