@@ -110,11 +110,13 @@ def free_port() -> int:
 class SecureBroker:
     """A mosquitto on 127.0.0.1 that wants a user (a password file made with
     ``mosquitto_passwd``): a plain listener on ``port`` and, with ``pki``, a TLS listener
-    on ``tls_port`` whose certificate ``pki`` signs. Started and stopped by the tests."""
+    on ``tls_port`` whose certificate ``pki`` signs and one on ``mtls_port`` that also
+    requires a client certificate ``pki`` signs. Started and stopped by the tests."""
 
     def __init__(self, tmp_path: Path, users: dict[str, str], pki: Pki | None = None) -> None:
         self.port = free_port()
         self.tls_port = free_port() if pki is not None else None
+        self.mtls_port = free_port() if pki is not None else None
         pw = tmp_path / "mosquitto.passwd"
         pw.touch()
         for user, password in users.items():
@@ -127,8 +129,9 @@ class SecureBroker:
                  f"password_file {pw}", f"listener {self.port} 127.0.0.1"]
         if pki is not None:
             crt, key = pki.leaf("broker", client=False)
-            lines += [f"listener {self.tls_port} 127.0.0.1", f"cafile {pki.ca_file}",
-                      f"certfile {crt}", f"keyfile {key}"]
+            tls = [f"cafile {pki.ca_file}", f"certfile {crt}", f"keyfile {key}"]
+            lines += [f"listener {self.tls_port} 127.0.0.1", *tls,
+                      f"listener {self.mtls_port} 127.0.0.1", *tls, "require_certificate true"]
         self.conf = tmp_path / "mosquitto.conf"
         self.conf.write_text("\n".join(lines) + "\n")
         self.log = tmp_path / "mosquitto.log"
@@ -139,7 +142,7 @@ class SecureBroker:
             self.proc = subprocess.Popen([MOSQUITTO, "-c", str(self.conf)], stdout=log,
                                          stderr=subprocess.STDOUT)
         deadline = time.time() + 10
-        ports = [p for p in (self.port, self.tls_port) if p is not None]
+        ports = [p for p in (self.port, self.tls_port, self.mtls_port) if p is not None]
         while time.time() < deadline:
             try:
                 for p in ports:

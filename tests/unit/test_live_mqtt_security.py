@@ -44,10 +44,12 @@ def setup(tmp_path_factory):
     broker.kill()
 
 
-def security(s, *, password="pw", tls=False, ca=None) -> MqttSecurity:
+def security(s, *, password="pw", tls=False, ca=None, cert=None) -> MqttSecurity:
+    crt, key = cert or ("", "")
     return MqttSecurity(user="op" if password else "",
                         password_file=str(s.root / password) if password else "",
-                        tls=tls, ca_file=str(ca or s.pki.ca_file) if tls else "")
+                        tls=tls, ca_file=str(ca or s.pki.ca_file) if tls else "",
+                        certificate=str(crt), private_key=str(key))
 
 
 def batch(t0: float) -> bytes:
@@ -134,6 +136,75 @@ def test_source_refused_with_one_line(setup, caplog, case, expect):
     assert expect in msg and f"127.0.0.1:{url.split(':')[2].split('/')[0]}" in msg
     assert "\n" not in msg and took < 5  # at once, not after retries
     assert PASSWORD not in msg and PASSWORD not in caplog.text
+
+
+@needs_broker
+def test_broker_requiring_a_client_certificate(setup, caplog):
+    """A TLS listener with ``require_certificate true``: the source and the publisher
+    connect with a client certificate the broker's CA signs; without one, or with one of
+    another CA, both are refused at once with one line (not after aiomqtt's 10 s connect
+    timeout, nor retried)."""
+    s, b = setup, setup.broker
+    caplog.set_level(logging.DEBUG)
+    mine = s.pki.leaf("monitor client", server=False)
+    theirs = s.other.leaf("stranger", server=False)
+    url = f"mqtts://127.0.0.1:{b.mtls_port}/afc"
+    monitor = SimpleNamespace(alarms=SimpleNamespace(as_list=lambda: []))
+    snap = SimpleNamespace(as_dict=lambda: {"time": 2.5, "max_tension": 7e4})
+
+    async def refused_source(sec):
+        t0 = time.perf_counter()
+        with pytest.raises(DataError) as info:
+            async for _ in MqttSource(url, points=POINTS, rate=100.0,
+                                      security=sec).blocks():
+                pass
+        return str(info.value), time.perf_counter() - t0
+
+    async def refused_output(sec):
+        out = MqttOutput(f"mqtts://127.0.0.1:{b.mtls_port}/out", security=sec)
+        t0 = time.perf_counter()
+        try:
+            with pytest.raises(DataError) as info:
+                await out.start(monitor)
+        finally:
+            await out.stop()
+        return str(info.value), time.perf_counter() - t0
+
+    async def main():
+        with_cert = security(s, tls=True, cert=mine)
+        blk = await _first_block(url, with_cert, b.port, security(s))
+        received = []
+        async with aiomqtt.Client("127.0.0.1", b.tls_port,
+                                  **security(s, tls=True).client_args()) as sub:
+            await sub.subscribe("out/estimate", qos=1)
+            out = MqttOutput(f"mqtts://127.0.0.1:{b.mtls_port}/out", security=with_cert)
+            await out.start(monitor)
+            await out.publish(snap)
+            async for message in sub.messages:
+                received.append(json.loads(message.payload))
+                break
+            await out.stop()
+        lines = {}
+        for case, sec in [("none", security(s, tls=True)),
+                          ("other CA", security(s, tls=True, cert=theirs))]:
+            lines[case, "source"] = await refused_source(sec)
+            lines[case, "output"] = await refused_output(sec)
+        return blk, received, lines
+
+    blk, received, lines = asyncio.run(asyncio.wait_for(main(), 90))
+    assert not isinstance(blk, Exception), blk
+    assert blk.data.time.tolist() == [0.0, 0.01]
+    assert received == [{"time": 2.5, "max_tension": 7e4}]
+    expect = {"none": "refused: TLS: the broker requires a client certificate",
+              "other CA": "refused: TLS: the broker does not trust the client certificate's "
+                          "CA"}
+    for (case, who), (line, took) in lines.items():
+        assert expect[case] in line, (case, who, line)
+        assert f"127.0.0.1:{b.mtls_port}" in line and "\n" not in line
+        assert took < 5, (case, who, took)  # at once
+    assert PASSWORD not in caplog.text
+    for _, key in (mine, theirs):
+        assert "".join(key.read_text().splitlines()[1:3]) not in caplog.text
 
 
 @needs_broker

@@ -22,7 +22,10 @@ broker is away (the history keeps them all).
 ``mqtts://``, port 8883 by default) verified against ``mqtt_ca_file`` (or the system's
 CAs) with the broker's host name checked, optionally with a client certificate. A broker
 that refuses the login or whose certificate does not verify is one error line at once
-(no retry: it cannot help); the password is never logged nor put into a message.
+(no retry: it cannot help); so is one that refuses the client's certificate or wants one
+(``require_certificate``: mosquitto ends the TLS session with an alert, which paho logs
+and aiomqtt does not report, waiting for its connect timeout instead; :func:`_client`
+turns that alert into the error). The password is never logged nor put into a message.
 """
 
 from __future__ import annotations
@@ -164,7 +167,60 @@ def refusal(exc: BaseException) -> str | None:
         return f"TLS: the broker's certificate does not verify ({reason})"
     if "Bad user name or password" in text or "Not authorized" in text:
         return text.strip()
+    for alert, meaning in _TLS_ALERTS.items():
+        if f"ALERT_{alert}" in text:
+            return f"TLS: {meaning} (alert {alert.lower().replace('_', ' ')})"
     return None
+
+
+#: TLS alerts of a broker that refuses the client's certificate (or its absence).
+_TLS_ALERTS = {
+    "CERTIFICATE_REQUIRED": "the broker requires a client certificate "
+                            "(monitor.mqtt_certificate and mqtt_private_key)",
+    "UNKNOWN_CA": "the broker does not trust the client certificate's CA",
+    "BAD_CERTIFICATE": "the broker does not accept the client certificate",
+    "CERTIFICATE_UNKNOWN": "the broker does not accept the client certificate",
+    "CERTIFICATE_EXPIRED": "the broker says the client certificate has expired",
+    "CERTIFICATE_REVOKED": "the broker says the client certificate is revoked",
+    "ACCESS_DENIED": "the broker denies access to the client certificate",
+}
+
+
+class _TlsAlert(logging.Handler):
+    """Fails a connect in progress when paho logs a TLS alert from the broker (see the
+    module docstring): the alert's text becomes the :class:`aiomqtt.MqttError`, through
+    aiomqtt's private ``_connected`` future (it has no public hook for this)."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        super().__init__(logging.ERROR)
+        self.loop = loop
+        self.client: aiomqtt.Client | None = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        if "ALERT_" not in text or self.client is None:
+            return
+        fut = getattr(self.client, "_connected", None)
+
+        def fail() -> None:
+            if isinstance(fut, asyncio.Future) and not fut.done():
+                fut.set_exception(aiomqtt.MqttError(text))
+
+        self.loop.call_soon_threadsafe(fail)
+
+
+def _client(host: str, port: int, auth: dict) -> aiomqtt.Client:
+    """An :class:`aiomqtt.Client` whose connect fails at once on a broker's TLS alert.
+
+    Its logger is an unregistered child of this module's (so that it is freed with the
+    client: a registered logger per reconnect would be kept for ever)."""
+    handler = _TlsAlert(asyncio.get_running_loop())
+    logger = logging.Logger(f"{_log.name}.paho")
+    logger.parent = _log
+    logger.addHandler(handler)
+    client = aiomqtt.Client(host, port, logger=logger, **auth)
+    handler.client = client
+    return client
 
 
 def decode_samples(payload: bytes, points) -> dict:
@@ -256,7 +312,7 @@ class MqttSource:
         backoff = _MIN_BACKOFF
         while not self._closed:
             try:
-                async with aiomqtt.Client(self.host, self.port, **self._auth) as client:
+                async with _client(self.host, self.port, self._auth) as client:
                     await client.subscribe(self.topic, qos=1)
                     self.subscribed.set()
                     backoff = _MIN_BACKOFF
@@ -335,7 +391,7 @@ class MqttOutput:
         backoff = _MIN_BACKOFF
         while not self._closed:
             try:
-                async with aiomqtt.Client(self.host, self.port, **self._auth) as client:
+                async with _client(self.host, self.port, self._auth) as client:
                     self._connected(None)
                     backoff = _MIN_BACKOFF
                     while not self._closed:
