@@ -166,6 +166,12 @@ def test_plc_killed_and_restarted_mid_run(broken):
                 break
             await asyncio.sleep(0.05)
         await plc.play(end=False)
+        # a condition, not a clock: under load the subscription's notifications trail the
+        # PLC's clock; the server goes away once the source has what it published
+        for _ in range(1200):
+            if src.stats.samples and src._last_time >= first.time[-1] - 1e-9:
+                break
+            await asyncio.sleep(0.05)
         await plc.stop()  # the PLC goes away mid-run ...
         await asyncio.sleep(1.0)
         plc2 = PlcServer(second, port=port, block=cfg.monitor.block)
