@@ -8,6 +8,15 @@ set size is sampled every ``--every`` s of wall time. Reported: RSS after the fi
 
     python benchmarks/live_memory.py --preset face-300 --hours 1      # the issue's check
     python benchmarks/live_memory.py --preset paper --hours 0.2       # a quicker look
+    python benchmarks/live_memory.py --wall 3600 --log rss.csv        # what an hour of
+                                                                      # wall time gives
+
+The slope is a least-squares fit over the samples after the warm-up, with its standard
+error from the residuals (samples taken every ``--every`` s are correlated, so the error
+is a lower bound: the fit over the first and the second half of the samples is printed
+too, for a sense of its spread). ``--tracemalloc N`` lists the N source lines whose
+Python allocations grew most from the end of the warm-up to the end (slow: a diagnosis,
+not the figure).
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ import asyncio
 import resource
 import tempfile
 import time
+import tracemalloc
 
 import numpy as np
 
@@ -37,15 +47,17 @@ def rss_mb() -> float:
 class LoopSource:
     """``data`` played again and again, each pass after the last, until ``seconds``."""
 
-    def __init__(self, data: SensorData, seconds: float, block: float) -> None:
+    def __init__(self, data: SensorData, seconds: float, block: float,
+                 wall: float = float("inf")) -> None:
         self.data, self.seconds, self.block = data, seconds, block
+        self.deadline = time.time() + wall
         self.name, self.stats = "loop", SourceStats()
         self.points, self.rate = tuple(int(p) for p in data.points), 1.0 / data.dt
 
     async def blocks(self):
         span = self.data.time[-1] - self.data.time[0] + self.data.dt
         k = 0
-        while k * span < self.seconds:
+        while k * span < self.seconds and time.time() < self.deadline:
             shifted = SensorData(time=self.data.time + k * span, points=self.data.points,
                                  tension=self.data.tension, speed=self.data.speed,
                                  torque=self.data.torque)
@@ -58,6 +70,14 @@ class LoopSource:
         pass
 
 
+def fit(s: np.ndarray) -> tuple[float, float]:
+    """Slope of RSS (MB) over stream time (h) and its standard error, MB/h."""
+    x, y = s[:, 0] / 3600, s[:, 1]
+    (slope, icept), cov = np.polyfit(x, y, 1, cov=True) if len(s) > 3 else \
+        (np.polyfit(x, y, 1), np.full((2, 2), np.nan))
+    return float(slope), float(np.sqrt(cov[0, 0]))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="face-300")
@@ -67,6 +87,11 @@ def main() -> None:
                                                            "baseline RSS")
     p.add_argument("--every", type=float, default=5.0, help="RSS sample period, s of wall")
     p.add_argument("--history", action="store_true", help="write rolling history files")
+    p.add_argument("--wall", type=float, default=float("inf"),
+                   help="stop after this many s of wall time (at the end of a pass)")
+    p.add_argument("--log", default="", help="write (stream s, RSS MB) to this CSV as it goes")
+    p.add_argument("--tracemalloc", type=int, default=0, metavar="N",
+                   help="list the N lines whose allocations grew most after the warm-up")
     args = p.parse_args()
     avoid_hugepage_stalls()
     cfg = load_preset(args.preset)
@@ -76,28 +101,53 @@ def main() -> None:
     data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(0))
     samples: list[tuple[float, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        mon = Monitor(cfg, LoopSource(data, 3600 * args.hours, cfg.monitor.block),
+        mon = Monitor(cfg, LoopSource(data, 3600 * args.hours, cfg.monitor.block,
+                                      wall=args.wall),
                       model=model, history=tmp if args.history else None)
+        log = open(args.log, "w") if args.log else None  # noqa: SIM115 - closed below
+        if args.tracemalloc:
+            tracemalloc.start(8)
+        snaps = {}
 
         async def run():
             task = asyncio.create_task(mon.run())
             t0 = time.time()
             while not task.done():
-                samples.append((mon.report.stream_end - mon.report.stream_start, rss_mb()))
+                stream = mon.report.stream_end - mon.report.stream_start
+                samples.append((stream, rss_mb()))
+                if log is not None:
+                    log.write(f"{time.time() - t0:.1f},{stream:.3f},{samples[-1][1]:.2f}\n")
+                    log.flush()
+                if args.tracemalloc and "warm" not in snaps and stream >= 60 * args.warm:
+                    snaps["warm"] = tracemalloc.take_snapshot()
                 await asyncio.wait({task}, timeout=args.every)
             return task.result(), time.time() - t0
 
+
         report, wall = asyncio.run(run())
+        if args.tracemalloc and "warm" in snaps:
+            end = tracemalloc.take_snapshot()
+            print(f"grown most after the warm-up (tracemalloc, top {args.tracemalloc}):")
+            for stat in end.compare_to(snaps["warm"], "traceback")[:args.tracemalloc]:
+                print(f"  {stat.size_diff / 1e6:+.3f} MB in {stat.count_diff:+d} blocks")
+                for line in stat.traceback.format()[-6:]:
+                    print("   ", line)
+        if log is not None:
+            log.close()
     samples.append((report.stream_end - report.stream_start, rss_mb()))
     s = np.array([x for x in samples if np.isfinite(x[0])])
     warm = s[s[:, 0] >= 60 * args.warm]
     print(f"{args.preset}: {report.samples} samples = {s[-1, 0] / 3600:.3f} h of stream in "
           f"{wall:.0f} s of wall ({s[-1, 0] / wall:.2f}x real time)")
-    if len(warm) >= 2:
-        slope = np.polyfit(warm[:, 0] / 3600, warm[:, 1], 1)[0]
+    if len(warm) >= 6:
+        slope, err = fit(warm)
+        half = len(warm) // 2
+        first, second = fit(warm[:half])[0], fit(warm[half:])[0]
         print(f"RSS after {args.warm:g} min of stream {warm[0, 1]:.0f} MB, at the end "
               f"{warm[-1, 1]:.0f} MB, peak {s[:, 1].max():.0f} MB; growth "
-              f"{slope:.1f} MB per hour of stream (fit over {len(warm)} samples)")
+              f"{slope:.1f} +- {err:.1f} MB per hour of stream (fit over {len(warm)} "
+              f"samples, {(warm[-1, 0] - warm[0, 0]) / 60:.1f} min of stream; first half "
+              f"{first:.1f}, second half {second:.1f} MB/h)")
     else:
         print(f"too short for a trend: RSS {s[0, 1]:.0f} -> {s[-1, 1]:.0f} MB")
 
