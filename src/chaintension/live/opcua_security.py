@@ -14,14 +14,13 @@ sessions are refused; without one, anyone (on localhost by default). The source 
 
 Login by certificate (an X509 user identity token, over Basic256Sha256 only: the token
 signs the server's certificate): with ``opcua_user_trusted`` (a directory of certificates)
-the servers also let in a client that presents a certificate
-that is one of them or signed by one, in its time range, and proves it holds the key (the
-token's signature over the server's certificate and nonce, which asyncua checks); anonymous
-sessions are then refused. asyncua checks only that signature, not whom the certificate
-belongs to, nor when it expires: :class:`_Access` does (with ``cryptography``'s X.509
-path validation and asyncua's CA policy). The source and ``ack`` log in so with
-``opcua_user_certificate`` and ``opcua_user_private_key`` (which may be the application's
-own pair).
+the servers also let in a client that presents a certificate that is one of them or signed
+by one, in its time range, and proves it holds the key (the token's signature over the
+server's certificate and nonce, which asyncua checks); anonymous sessions are then refused.
+asyncua checks only that signature, not whom the certificate belongs to, nor when it
+expires: :class:`_Access` does (with ``cryptography``'s X.509 path validation and
+asyncua's CA policy). The source and ``ack`` log in so with ``opcua_user_certificate`` and
+``opcua_user_private_key`` (which may be the application's own pair).
 
 The cryptography is asyncua's (on the ``cryptography`` package); this module only wires
 the configuration to it. No password is kept in an object's ``repr``, written to a log or
