@@ -114,7 +114,10 @@ def cases(base, args, model):
     pos, epos = t.contact_position, t.element_position
     n = t.n
     brk, jam = args.links[-1] % n, args.links[0] % n
-    late = max(args.at, base.monitor.pretension_window + 0.5)
+    # the pretension band needs its reference: learned over pretension_window once the
+    # alarms arm, settle_time after the ramp
+    mon = base.monitor
+    late = max(args.at, base.drive.ramp_time + mon.settle_time + mon.pretension_window + 0.5)
     heap_link = args.links[-1] % n
     return [
         (ScenarioSpec("chain_break", args.at, brk), "chain_break", (pos[brk], pos[brk])),
@@ -136,12 +139,15 @@ def main() -> None:
     p.add_argument("--plants", nargs="+", default=["lumped", "prototype"])
     p.add_argument("--links", type=int, nargs="+", default=[20, 100],
                    help="jam at the first, break and heap at the last")
-    p.add_argument("--at", type=float, default=2.5, help="event time, s")
+    p.add_argument("--at", type=float, default=6.5,
+                   help="event time, s (after the ramp, settle_time and heap_window)")
     p.add_argument("--after", type=float, default=1.0, help="s of run after the event")
     p.add_argument("--pretension-after", type=float, default=5.0,
                    help="s of run after the (slow) pretension loss")
     p.add_argument("--healthy", type=float, default=10.0, help="minutes of healthy replay")
     p.add_argument("--record", type=float, default=4.0, help="s of steady truth looped")
+    p.add_argument("--no-cases", action="store_true", help="only the healthy replay")
+    p.add_argument("--no-healthy", action="store_true", help="only the event cases")
     args = p.parse_args()
     base = load_preset(args.preset)
     model = build_model(base)
@@ -149,7 +155,7 @@ def main() -> None:
     print("| plant | scenario | expected alarm | detected | delay ms | located m | error m | "
           "estimate error % | alarms raised after the event |")
     print("|---|---|---|---|---|---|---|---|---|", flush=True)
-    for plant in args.plants:
+    for plant in args.plants if not args.no_cases else ():
         for event, expected, place in cases(base, args, model):
             cfg = dataclasses.replace(base, scenarios=(event,))
             t0 = time.perf_counter()
@@ -181,7 +187,7 @@ def main() -> None:
                   f"{st.position if hit else float('nan'):.2f} | {err:.2f} | "
                   f"{100 * rms:.1f} | {', '.join(names) or '-'} |  "
                   f"<!-- {time.perf_counter() - t0:.0f} s -->", flush=True)
-    for plant in args.plants:
+    for plant in args.plants if not args.no_healthy else ():
         t0 = time.perf_counter()
         run = truth_run(base, plant, 2.0 + args.record)
         steady = run.sel(time=slice(2.0, None))

@@ -159,11 +159,14 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "jam_speed_fall": _Key(_Real(gt=0, plausible=(1e-4, 1.0)), 0.005),
         "heap_resistance_rise": _Key(_Real(gt=0, plausible=(0.01, 100.0)), 0.3),
         "heap_window": _Key(_Real(gt=0, plausible=(1e-5, 600.0), unit="s"), 1.0),
+        "heap_torque_rise": _Key(_Real(gt=0, plausible=(0.001, 10.0)), 0.1),
         "pretension_low": _Key(_Real(gt=0, lt=1, plausible=(0.1, 0.99)), 0.8),
         "pretension_high": _Key(_Real(gt=1, plausible=(1.01, 10.0)), 1.2),
         "pretension_window": _Key(_Real(gt=0, plausible=(1e-5, 3600.0), unit="s"), 10.0),
         "pretension_horizon": _Key(_Real(ge=0, plausible=(0.0, 86400.0), unit="s"), 60.0),
         "imbalance_share": _Key(_Real(gt=0, lt=1), 0.3),
+        "running_speed": _Key(_Real(gt=0, lt=1, plausible=(0.1, 0.99)), 0.9),
+        "settle_time": _Key(_Real(ge=0, plausible=(0.0, 600.0), unit="s"), 4.0),
         "degraded_nis": _Key(_Real(gt=1, plausible=(1.5, 1e4)), 10.0),
         "alarm_window": _Key(_Real(gt=0, plausible=(1e-3, 600.0), unit="s"), 0.2),
         "on_delay": _Key(_Real(ge=0, plausible=(0.0, 600.0), unit="s"), 0.05),
@@ -355,16 +358,29 @@ class MonitorSpec:
         rated torque while the speed falls by this share of the nominal speed (a droop
         drive of 2 % rated slip falls 1 % at a rise of half its rated torque; a torque
         rise without a fall of speed is a commanded acceleration, no jam).
-    heap_resistance_rise, heap_window : float, -, s
-        Coal heap (a load step): a strand's estimated resistance multiplier rises by this
-        within ``heap_window`` s.
+    heap_resistance_rise, heap_window, heap_torque_rise : float, -, s, -
+        Coal heap (a load step): a strand's estimated resistance multiplier (averaged over
+        a pocket of rotation) rises by this within ``heap_window`` s while the drives'
+        summed torque (likewise averaged) rises by ``heap_torque_rise`` of the rated
+        torque (the drives take the added resistance up; a new split of the load between
+        head and tail moves the estimate's strands but not the sum), and no jam was
+        raised within ``heap_window``.
     pretension_low, pretension_high, pretension_window, pretension_horizon : float
-        Pretension band, shares of the configured pretension: the estimated pretension,
-        its linear trend over the last ``pretension_window`` s carried ``pretension_horizon``
-        s ahead, below ``pretension_low`` (a take-up losing pressure) or above
-        ``pretension_high``.
+        Pretension band, shares of the running pretension (the estimate's mean over the
+        first ``pretension_window`` s after the alarms arm, not the configured rest
+        value): the estimated pretension, its linear trend over the last
+        ``pretension_window`` s carried ``pretension_horizon`` s ahead, below
+        ``pretension_low`` (a take-up losing pressure) or above ``pretension_high``.
     imbalance_share : float
-        Load-sharing imbalance: ``|T_head - T_tail| / (|T_head| + |T_tail|)`` above this.
+        Load-sharing imbalance: ``|T_head - T_tail| / (|T_head| + |T_tail|)`` of the
+        torques averaged over one pocket period of sprocket rotation, above this.
+    running_speed, settle_time : float, -, s
+        The alarms that judge a change against the running state (``coal_heap``,
+        ``load_imbalance``, the pretension band) arm once the measured sprocket speed has
+        stayed above ``running_speed`` times the nominal speed for ``settle_time`` s (the
+        start-up ramp and the estimate's own convergence from its initial state are not
+        events); the pretension band's reference is then learned over
+        ``pretension_window``.
     degraded_nis : float
         Estimator degraded: the mean normalised innovation squared over ``alarm_window``
         above this (1 when the filter's model holds).
@@ -422,11 +438,14 @@ class MonitorSpec:
     jam_speed_fall: float = 0.005
     heap_resistance_rise: float = 0.3
     heap_window: float = 1.0
+    heap_torque_rise: float = 0.1
     pretension_low: float = 0.8
     pretension_high: float = 1.2
     pretension_window: float = 10.0
     pretension_horizon: float = 60.0
     imbalance_share: float = 0.3
+    running_speed: float = 0.9
+    settle_time: float = 4.0
     degraded_nis: float = 10.0
     alarm_window: float = 0.2
     on_delay: float = 0.05

@@ -30,6 +30,7 @@ def _small(*scenarios, **monitor):
     """20 links per strand, 4 sensors at 500 Hz, a 0.5 s ramp; short trend windows."""
     base = load_preset("paper")
     mon = dataclasses.replace(base.monitor, pretension_window=0.5, pretension_horizon=5.0,
+                              settle_time=0.3,
                               **monitor)
     cfg = base.replace(
         conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
@@ -59,7 +60,7 @@ def test_resistance_events_are_raised_placed_and_blame_no_sensor(event, alarm, s
     mon, raised, _ = _replay(_small(event))
     assert alarm in raised, raised
     st = raised[alarm]
-    assert AT < st.time < AT + 0.25
+    assert AT < st.time < AT + 0.5  # the pocket mean (0.36 s) delays the rise
     # placed at the middle of the stretch between the sensors that holds it: at most half
     # the sensor spacing (41 contact points / 4 sensors, 1.5 m) from the event
     spacing = 1.6

@@ -171,6 +171,62 @@ class _Ring:
         return out
 
 
+class _PocketMean:
+    """The mean of per-sample scalars over the last pocket of sprocket rotation.
+
+    The polygon action of a sprocket with ``z`` pockets is periodic in its angle with the
+    period ``2 pi / z``, so a mean over that much rotation (the angle integrated from the
+    measured speed) removes it, whatever the speed; on the paper preset (7 pockets) the
+    prototype's drive torques ripple by 3 to 4 kN m (70 % of the rated torque) and its
+    encoders by 0.4 % of the nominal speed at 2.8 Hz, which moved the load sharing, the
+    jam's speed fall and the strands' estimated resistance beyond their limits in healthy
+    running. The window holds the samples whose angle is within one pocket of the
+    current one (so the period is removed up to one sample of rotation), at most ``cap``
+    samples (a slow or stopped sprocket). Each mean is summed over its own window, so it
+    does not depend on how the stream is cut into blocks.
+    """
+
+    def __init__(self, period: float, dt: float, cap: int, width: int) -> None:
+        self.period, self.dt, self.cap = period, dt, max(1, cap)
+        self.rows = np.empty((0, width))
+        self.angle = np.empty(0)
+
+    def mean(self, values: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """``values`` (b, c) averaged over the last pocket; ``speed`` (b,), rad/s."""
+        b = values.shape[0]
+        last = self.angle[-1] if self.angle.size else 0.0
+        ang = last + np.cumsum(np.abs(np.nan_to_num(speed)) * self.dt)
+        a_ext = np.concatenate([self.angle, ang])
+        v_ext = np.vstack([self.rows, values])
+        k = self.angle.size + np.arange(b)
+        first = np.searchsorted(a_ext, a_ext[k] - self.period, side="right")
+        first = np.maximum(first, k - self.cap + 1)
+        out = np.array([v_ext[a:j + 1].mean(axis=0) for a, j in zip(first, k)]) if b \
+            else np.empty((0, values.shape[1]))
+        self.angle, self.rows = a_ext[-self.cap:], v_ext[-self.cap:]
+        return out
+
+
+class _Running:
+    """Seconds a condition has held, at each sample of a stream of blocks (-inf where it
+    does not). With ``start``, the stream's start counts as its start (the conveyor's
+    running: the estimate converges from its initial state), else it held before."""
+
+    def __init__(self, start: bool = True) -> None:
+        self.start = start
+        self.last_out = None
+
+    def seconds(self, time: np.ndarray, running: np.ndarray, dt: float) -> np.ndarray:
+        if time.size == 0:
+            return np.empty(0)
+        if self.last_out is None:
+            self.last_out = float(time[0]) - dt if self.start else -math.inf
+        out = np.maximum.accumulate(np.concatenate([[self.last_out],
+                                                    np.where(running, -np.inf, time)]))[1:]
+        self.last_out = float(out[-1])
+        return np.where(running, time - out - dt, -np.inf)
+
+
 class _Trend:
     """Least-squares line through the last ``w`` samples of a uniformly sampled scalar,
     at every sample of a stream of blocks: its value at the sample and its slope per
@@ -240,6 +296,18 @@ class Conditions:
         self._pretension = _Trend(int(round(m.pretension_window * rate)))
         self._rate = rate
         self.pretension = float(table.pretension)
+        # one pocket of rotation (the head's pockets: the prototype has equal sprockets),
+        # at most four pockets' time at the nominal speed
+        pocket = 2 * math.pi / cfg.sprocket_head.pockets
+        self._pocket = _PocketMean(pocket, 1.0 / rate,
+                                   int(math.ceil(4 * pocket / self.nominal * rate)), 6)
+        self._running = _Running()
+        self._jam_held = _Running(start=False)
+        self._since_jam = _Running(start=False)
+        self._since_heap = _Running(start=False)
+        self._res_window_ago = _Ring(max(1, int(round(m.pretension_window * rate))))
+        self._ref_n = max(1, int(round(m.pretension_window * rate)))
+        self._ref_sum, self._ref_seen = 0.0, 0
 
     def _stretches(self, table, sysm) -> None:
         """The stretches between neighbouring tension sensors (around the loop): the
@@ -265,14 +333,31 @@ class Conditions:
         self._stretch_mid = mid
         self._radii = np.asarray(table.radii, dtype=float)
 
-    def _added_resistance(self, change: np.ndarray, d_torque: np.ndarray) -> np.ndarray:
+    def _added_resistance(self, at: np.ndarray, d_torque: np.ndarray) -> np.ndarray:
         """Middle of the stretch that took up the most resistance, per sample.
 
-        ``change`` (b, n): the estimated tension's change over the window; ``d_torque``
-        (b, 2): the measured torques' (N m per strand)."""
-        at = change[:, self._sensor_idx]
+        ``at`` (b, q): the estimated tension's change over the window at the sensors'
+        contact points; ``d_torque`` (b, 2): the measured torques' (N m per strand)."""
         d_w = np.roll(at, -1, axis=1) - at + (d_torque / self._radii) @ self._holds.T
         return self._stretch_mid[np.argmax(d_w, axis=1)]
+
+    def _pretension_reference(self, pre: np.ndarray, armed: np.ndarray) -> np.ndarray:
+        """The running pretension (N) the band is judged against, at each sample: the
+        estimate's mean over the first ``pretension_window`` of armed samples (NaN until
+        it is complete). Learned, not configured: the estimate's level carries the
+        model's offset from the plant (the prototype runs at 1.22 of the configured rest
+        pretension with its take-up healthy), while a take-up losing pressure is a change
+        from the level it held in running."""
+        out = np.full(pre.size, math.nan)
+        if self._ref_seen >= self._ref_n:
+            out[:] = self._ref_sum / self._ref_n
+            return out
+        idx = np.flatnonzero(armed)[: self._ref_n - self._ref_seen]
+        self._ref_sum += float(np.sum(pre[idx]))
+        self._ref_seen += idx.size
+        if self._ref_seen >= self._ref_n:
+            out[idx[-1] + 1:] = self._ref_sum / self._ref_n
+        return out
 
     def evaluate(self, est: EstimateResult, data: SensorData) -> dict[str, tuple]:
         """Values and positions of every alarm at each sample of a block.
@@ -306,6 +391,21 @@ class Conditions:
             measured_max = np.nanmax(np.where(np.isnan(data.tension), -np.inf, data.tension),
                                      axis=1)
         measured_max = np.where(np.isfinite(measured_max), measured_max, np.nan)
+        # torques, speeds and the strands' resistance over whole pockets of rotation (the
+        # polygon action removed); the encoders' difference of a break is judged as read
+        res = np.asarray(est.resistance, dtype=float)
+        with np.errstate(invalid="ignore"):
+            turn = np.nanmean(speed, axis=1) if speed.size else np.empty(0)
+        pm = self._pocket.mean(np.column_stack([torque, np.nan_to_num(speed), res]), turn)
+        p_torque, p_speed, p_res = pm[:, 0:2], pm[:, 2:4], pm[:, 4:6]
+        run_s = self._running.seconds(np.asarray(est.time, dtype=float),
+                                      p_speed.mean(axis=1) >= m.running_speed * self.nominal,
+                                      1.0 / self._rate)
+        armed = run_s >= m.settle_time
+        # the jam is judged as read: the two drives' polygon ripples are in antiphase, so
+        # their sum and the encoders' mean ripple little (measured on the prototype:
+        # 10 % of the two rated torques and 0.2 % of the nominal speed, against limits of
+        # 50 % and 0.5 %), and a jam is seen within milliseconds
         scal = np.column_stack([measured_max, torque.sum(axis=1), speed.mean(axis=1), nis,
                                 speed[:, 0], speed[:, 1], torque[:, 0], torque[:, 1]])
         ext, n_old = self._carry.extend(scal)
@@ -329,28 +429,70 @@ class Conditions:
         peak = np.array([np.nanmax(diff[max(0, j - self.w):j + 1]) for j in k]) if b else diff
         apart = peak > m.break_speed_difference
         drop = self._tension_ago.ago(tension) - tension
-        out["chain_break"] = (np.where(apart, ratio, 1.0),
+        # and the largest measured tension below the pretension: in a closed loop the
+        # largest tension is at least the mean one (the pretension), so only an open loop
+        # falls below it; a jam's tension spike relaxing to the running level halves the
+        # largest tension too, but not below the pretension
+        open_loop = now[:, 0] < self.pretension
+        out["chain_break"] = (np.where(apart & open_loop, ratio, 1.0),
                               self.position[np.argmax(drop, axis=1)])
 
         rise = (now[:, 1] - then[:, 1]) / (2 * self.rated)
         fall = (then[:, 2] - now[:, 2]) / self.nominal
         jam = np.where(full & (rise > m.jam_torque_rise), fall, 0.0)
-        where = self._added_resistance(-drop, now[:, 6:8] - then[:, 6:8])
+        # the jam as its alarm sees it: past its limit for on_delay
+        t_est = np.asarray(est.time, dtype=float)
+        held = self._jam_held.seconds(t_est, jam > m.jam_speed_fall, 1.0 / self._rate)
+        since_jam = self._since_jam.seconds(t_est, held < m.on_delay, 1.0 / self._rate)
+        where = self._added_resistance(-drop[:, self._sensor_idx], now[:, 6:8] - then[:, 6:8])
         out["jam"] = (jam, where)
 
-        res = est.resistance
-        res_rise = np.max(res - self._resistance_ago.ago(res), axis=1)
-        out["coal_heap"] = (res_rise, where)
+        # over heap_window: the strands' resistance, and for the place the tension at the
+        # sensors and the torques (a heap's rise takes longer than alarm_window)
+        heap_now = np.column_stack([p_res, tension[:, self._sensor_idx], p_torque])
+        heap_then = self._resistance_ago.ago(heap_now)
+        res_rise = np.max(heap_now[:, :2] - heap_then[:, :2], axis=1)
+        heap_where = self._added_resistance(heap_now[:, 2:-2] - heap_then[:, 2:-2],
+                                            heap_now[:, -2:] - heap_then[:, -2:])
+        # judged once the value heap_window earlier was itself armed
+        # and not within heap_window of a jam: a stuck scraper raises the resistance
+        # estimate as a heap does (by its force), but abruptly, with the speed falling;
+        # the jam is the alarm that says so
+        # and only while the drives took the resistance up: in steady running their
+        # torques' sum over R is the loop's trough resistance, so a heap raises it (the
+        # paper preset: x5 over 2 m, 45 % of the rated torques), while the estimate's split
+        # of the resistance between the strands also moves when the drives share the load
+        # differently (unequal speeds: the sum unchanged)
+        heap_torque = (heap_now[:, -2:].sum(axis=1) - heap_then[:, -2:].sum(axis=1)) \
+            / (2 * self.rated)
+        heap_judged = (run_s >= m.settle_time + m.heap_window) & (since_jam > m.heap_window) \
+            & (heap_torque > m.heap_torque_rise)
+        out["coal_heap"] = (np.where(heap_judged, res_rise, math.nan), heap_where)
+        since_heap = self._since_heap.seconds(
+            t_est, ~(heap_judged & (res_rise > m.heap_resistance_rise)), 1.0 / self._rate)
 
-        level, slope = self._pretension.fit(np.asarray(est.pretension, dtype=float)
-                                            - self.pretension)
-        projected = 1.0 + (level + slope * self._rate * m.pretension_horizon) / self.pretension
+        pre = np.asarray(est.pretension, dtype=float)
+        level, slope = self._pretension.fit(pre - self.pretension)
+        ref = self._pretension_reference(pre, armed)
+        projected = (self.pretension + level + slope * self._rate * m.pretension_horizon) \
+            / ref
+        # not within pretension_window of a jam or a heap: the observer's model (uniform
+        # resistance along each strand) explains part of a local resistance step by its
+        # pretension, and a trend line over a step is no slow loss of the take-up
+        # and only while the estimate's resistance is steady over the window: a take-up
+        # losing pressure changes the pretension, not the resistance, while the estimate
+        # absorbs a standing jam by ramping both (measured: x1000 at one element, the
+        # resistance 1 -> 8 and the pretension 50 -> 58 kN within 0.9 s)
+        res_moved = np.max(np.abs(p_res - self._res_window_ago.ago(p_res)), axis=1)
+        calm = (np.minimum(since_jam, since_heap) > m.pretension_window) \
+            & (res_moved < m.heap_resistance_rise)
+        projected = np.where(armed & calm, projected, math.nan)
         out["pretension_low"] = (projected, np.full(b, math.nan))
         out["pretension_high"] = (projected, np.full(b, math.nan))
 
-        total = np.abs(torque).sum(axis=1)
-        imb = np.where(self._both & (total > 0.05 * self.rated),
-                       np.abs(torque[:, 0] - torque[:, 1]) / np.maximum(total, 1e-300),
+        total = np.abs(p_torque).sum(axis=1)
+        imb = np.where(self._both & armed & (total > 0.05 * self.rated),
+                       np.abs(p_torque[:, 0] - p_torque[:, 1]) / np.maximum(total, 1e-300),
                        np.nan)
         out["load_imbalance"] = (imb, np.full(b, math.nan))
 
