@@ -16,7 +16,7 @@ from chaintension.config import ScenarioSpec, config_from_toml, load_preset, pre
 from chaintension.errors import ConfigError, DataError, SimulationError
 from chaintension.io.sensors import layout_from_config, synthesize
 from chaintension.live import Monitor, ReplaySource
-from chaintension.live.conditions import ALARMS, Conditions, _Trend
+from chaintension.live.conditions import ALARMS, Conditions, _PocketMean, _Running, _Trend
 from chaintension.model.chain import build_model
 from chaintension.observe.estimator import estimate
 from chaintension.observe.faults import FaultMonitor, FaultSettings
@@ -39,7 +39,19 @@ def _small(*scenarios, **monitor):
     return dataclasses.replace(cfg, scenarios=tuple(scenarios))
 
 
+_REPLAYS: dict = {}
+
+
 def _replay(cfg, duration=2.9, seed=4):
+    """The monitor over a replayed lumped truth: ``(monitor, raised alarms, truth)``; one
+    run per configuration in the module (the tests share them)."""
+    key = (repr(cfg), duration, seed)
+    if key not in _REPLAYS:
+        _REPLAYS[key] = _run_replay(cfg, duration, seed)
+    return _REPLAYS[key]
+
+
+def _run_replay(cfg, duration, seed):
     model = build_model(cfg)
     truth = simulate(model, duration=duration, plant="lumped", sample_rate=500.0).to_xarray()
     data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(seed))
@@ -68,6 +80,62 @@ def test_resistance_events_are_raised_placed_and_blame_no_sensor(event, alarm, s
     assert lo - spacing / 2 <= st.position <= hi + spacing / 2, st.position
     assert "sensor_fault" not in raised and not mon._estimator.flagged.any()
     assert mon._estimator.monitor.plant_events > 0
+
+
+@pytest.mark.parametrize("event, alarm, companions", [
+    # each event raises its own alarm and none of the others'; a jam x1000 also takes the
+    # plant outside the observer's model (one element resisting like 1000), and the
+    # innovations say so
+    (ScenarioSpec("jam", AT, 10, factor=1000.0), "jam", {"estimator_degraded"}),
+    (ScenarioSpec("coal_heap", AT, 25, factor=5.0, length=1.0), "coal_heap", set()),
+    # the tail's drive 2 % faster: the load moves to it, the resistance does not change
+    (ScenarioSpec("unequal_speeds", AT, factor=1.02), "load_imbalance", set()),
+])
+def test_each_event_raises_its_own_alarm_only(event, alarm, companions):
+    mon, raised, _ = _replay(_small(event))
+    assert alarm in raised and set(raised) - companions == {alarm}, sorted(raised)
+    assert raised[alarm].time > AT
+
+
+def test_a_chain_break_is_no_jam_and_no_heap():
+    # a break unloads the chain: the tension collapses below the pretension (a closed
+    # loop's largest tension cannot) and the encoders part; the jam (torque rising) and
+    # the heap (the drives taking up more resistance) must not be raised
+    mon, raised, _ = _replay(_small(ScenarioSpec("chain_break", AT, 25)))
+    st = raised["chain_break"]
+    assert AT < st.time < AT + 0.05
+    assert "jam" not in raised and "coal_heap" not in raised, sorted(raised)
+
+
+def test_pocket_mean_removes_the_polygon_action_whatever_the_speed_and_blocks():
+    # a ripple periodic in the sprocket angle (7 pockets) on a level of 3, at a speed
+    # varying by +-10 %: the mean over one pocket of rotation is the level, up to one
+    # sample of rotation (out of ~350) at either end of the window
+    z, dt, n = 7, 1e-3, 3000
+    t = np.arange(n) * dt
+    speed = 2.5 * (1 + 0.1 * np.sin(2 * np.pi * 0.3 * t))
+    angle = np.cumsum(speed * dt)
+    x = np.column_stack([3.0 + np.sin(z * angle) + 0.5 * np.cos(2 * z * angle), angle])
+    period = 2 * np.pi / z
+    whole = _PocketMean(period, dt, 2000, 2).mean(x, speed)
+    pm = _PocketMean(period, dt, 2000, 2)
+    cut = np.vstack([pm.mean(x[a:b], speed[a:b]) for a, b in ((0, 1), (1, 400), (400, n))])
+    np.testing.assert_array_equal(cut, whole)
+    settled = t > 0.5
+    assert np.max(np.abs(whole[settled, 0] - 3.0)) < 1.5 * 2 * speed.max() * dt / period
+    # the raw ripple is +-1.5: the mean is 300 times smaller
+    assert np.max(np.abs(x[settled, 0] - 3.0)) > 1.4
+
+
+def test_running_seconds_count_from_the_start_and_from_each_restart():
+    t = np.arange(10) * 0.5
+    run = np.array([1, 1, 1, 0, 0, 1, 1, 1, 1, 1], bool)
+    r = _Running()
+    got = np.concatenate([r.seconds(t[:4], run[:4], 0.5), r.seconds(t[4:], run[4:], 0.5)])
+    np.testing.assert_array_equal(got, [0, 0.5, 1.0, -np.inf, -np.inf, 0, 0.5, 1, 1.5, 2])
+    # without a start at the stream's start, a condition that held from the first sample
+    # has held forever
+    assert np.isinf(_Running(start=False).seconds(t[:3], run[:3], 0.5)).all()
 
 
 def test_slow_pretension_loss_is_raised_from_its_trend_before_the_band():
@@ -182,6 +250,9 @@ def test_coincident_jumps_on_two_channels_are_the_chain_one_channel_is_a_fault()
     ("pretension_high", "0.9", r"monitor.pretension_high = 0.9: expected a number > 1"),
     ("pretension_window", "0", r"monitor.pretension_window = 0: expected a number > 0"),
     ("pretension_horizon", "-1", r"monitor.pretension_horizon = -1: expected a number >= 0"),
+    ("heap_torque_rise", "0", r"monitor.heap_torque_rise = 0: expected a number > 0"),
+    ("running_speed", "1", r"monitor.running_speed = 1: expected a number < 1"),
+    ("settle_time", "-2", r"monitor.settle_time = -2: expected a number >= 0"),
 ])
 def test_bad_detection_settings(key, value, match):
     text = preset_text("paper")

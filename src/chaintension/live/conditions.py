@@ -188,21 +188,27 @@ class _PocketMean:
 
     def __init__(self, period: float, dt: float, cap: int, width: int) -> None:
         self.period, self.dt, self.cap = period, dt, max(1, cap)
-        self.rows = np.empty((0, width))
+        self.rows = np.empty((0, width + 1))  # values times rotation, and rotation
         self.angle = np.empty(0)
 
     def mean(self, values: np.ndarray, speed: np.ndarray) -> np.ndarray:
         """``values`` (b, c) averaged over the last pocket; ``speed`` (b,), rad/s."""
         b = values.shape[0]
+        turn = np.abs(np.nan_to_num(speed)) * self.dt  # each sample's rotation, rad
         last = self.angle[-1] if self.angle.size else 0.0
-        ang = last + np.cumsum(np.abs(np.nan_to_num(speed)) * self.dt)
+        ang = last + np.cumsum(turn)
         a_ext = np.concatenate([self.angle, ang])
-        v_ext = np.vstack([self.rows, values])
+        # weighted by each sample's rotation: a mean over the angle, not over time (a
+        # speed varying within the pocket would weight the ripple's phases unequally)
+        v_ext = np.vstack([self.rows, np.column_stack([values * turn[:, None], turn])])
         k = self.angle.size + np.arange(b)
         first = np.searchsorted(a_ext, a_ext[k] - self.period, side="right")
         first = np.maximum(first, k - self.cap + 1)
-        out = np.array([v_ext[a:j + 1].mean(axis=0) for a, j in zip(first, k)]) if b \
-            else np.empty((0, values.shape[1]))
+        out = np.empty((b, values.shape[1]))
+        for i, (a, j) in enumerate(zip(first, k)):
+            s = v_ext[a:j + 1].sum(axis=0)
+            # a stopped sprocket (no rotation in the window): the mean over time
+            out[i] = s[:-1] / s[-1] if s[-1] > 0 else values[i]
         self.angle, self.rows = a_ext[-self.cap:], v_ext[-self.cap:]
         return out
 
