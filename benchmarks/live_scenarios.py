@@ -6,9 +6,11 @@ sampled by the configured sensors and replayed to :class:`chaintension.live.Moni
 fast as it takes it (alarm times are stream times, so the pace does not change them), with
 the preset's ``[monitor]`` settings. Delay: from the event to the expected alarm's raise.
 Location error: from the event's place (the broken contact point, the jam's element, the
-heap's stretch: 0 inside it) along the loop, the shorter way round. The pretension-loss
-case starts after ``pretension_window`` of stream (the trend needs a full window) and
-runs ``--pretension-after`` s (5 % per second: the estimate follows with a lag). The
+heap's stretch: 0 inside it) along the loop, the shorter way round. The events come at
+``--at`` (6.5 s: after the ramp, ``settle_time`` and ``heap_window``, when the heap and
+load-sharing alarms are armed); the pretension-loss case starts once the band's
+reference is learned (ramp + ``settle_time`` + ``pretension_window``) and runs
+``--pretension-after`` s (5 % per second: the estimate follows with a lag). The
 estimate's error is the RMS of estimate minus truth over the contact points in the last
 0.5 s, as a share of the mean truth tension.
 

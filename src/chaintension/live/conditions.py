@@ -14,36 +14,64 @@ sample; :class:`chaintension.live.book.AlarmBook` feeds them through the state m
 ``chain_break``          the largest measured tension (the sensors, not the estimate:
                          after a break the chain no longer obeys the observer's model)
                          falls below ``break_drop`` of its value
-                         ``alarm_window`` earlier while the measured head and tail
-                         encoder speeds have differed by more than
+                         ``alarm_window`` earlier, and below the pretension (a closed
+                         loop's largest tension is at least its mean), while the measured
+                         head and tail encoder speeds have differed by more than
                          ``break_speed_difference`` within that window (the value is the
                          ratio while they have, else 1); placed where the tension fell
                          most over the window when it is raised
 ``jam``                  the speed falls by ``jam_speed_fall`` of the nominal speed over
                          ``alarm_window`` while the torque rises by ``jam_torque_rise`` of
                          the rated torque (the value is the speed's fall while the torque
-                         rises, else 0); placed in the stretch between neighbouring
-                         tension sensors that took up the most added resistance (below),
-                         at its middle
-``coal_heap``            a strand's estimated resistance multiplier risen by
-                         ``heap_resistance_rise`` within ``heap_window`` (a load step: the
-                         drives pull harder and the tension's slope along the strand is
-                         steeper); placed like the jam
+                         rises, else 0; the drives' sum and the encoders' mean as read);
+                         placed in the stretch between neighbouring tension sensors that
+                         took up the most added resistance (below), at its middle
+``coal_heap``            a strand's estimated resistance multiplier (pocket mean) risen by
+                         ``heap_resistance_rise`` within ``heap_window`` while the drives'
+                         summed torque (pocket mean) rose by ``heap_torque_rise`` of the
+                         rated torque (the drives took the load up) and no jam held for
+                         ``on_delay`` within ``heap_window`` (a load step: the drives
+                         pull harder and the tension's slope along the strand is
+                         steeper); placed like the jam, over ``heap_window``
 ``pretension_low``       the estimated pretension (N), a least-squares line over the last
                          ``pretension_window`` carried ``pretension_horizon`` s ahead, as a
-                         share of the configured pretension, below ``pretension_low``: the
-                         take-up is losing pressure and will leave its band (a slow loss is
-                         seen before the chain goes slack)
+                         share of the running pretension (learned, below), below
+                         ``pretension_low``: the take-up is losing pressure and will leave
+                         its band (a slow loss is seen before the chain goes slack); not
+                         judged within ``pretension_window`` of a jam or a heap, nor while
+                         the estimate's resistance moved by ``heap_resistance_rise`` over
+                         that window (the estimate absorbs a standing jam by ramping its
+                         resistance and its pretension together)
 ``pretension_high``      the same above ``pretension_high``
 ``load_imbalance``       ``|T_head - T_tail| / (|T_head| + |T_tail|)`` of the measured
-                         torques, judged once the torques exceed 5 % of the rated one
-                         (never with one driven sprocket)
+                         torques (pocket means), judged once the torques exceed 5 % of the
+                         rated one (never with one driven sprocket)
 ``sensor_fault``         channels flagged by the estimator's fault monitor
                          (:mod:`chaintension.observe.faults`); placed at the first flagged
                          tension sensor
 ``estimator_degraded``   the mean normalised innovation squared over ``alarm_window``
                          (1 when the observer's model holds) above ``degraded_nis``
 =======================  ============================================================
+
+Pocket means: the polygon action of the sprockets is periodic in their angle (``2 pi /
+z``), so the drives' torques, the encoders and the estimate's strand resistances are
+averaged over the last pocket of rotation (:class:`_PocketMean`) where a change of their
+level is judged; on the paper preset the prototype's torques ripple by 70 % of the rated
+torque at 2.8 Hz and their difference put the load sharing at 0.52 in healthy running. The
+jam and the break are judged on the readings as they come: the two drives' ripples are in
+antiphase, so their sum ripples little, and these must be seen within tens of ms.
+
+Arming: ``coal_heap``, ``load_imbalance`` and the pretension band judge a change from the
+running state, so they arm once the encoders (pocket mean) have run above
+``running_speed`` times the nominal speed for ``settle_time`` s: the start-up ramp and the
+estimate's own convergence from its initial state (the prototype's return-strand
+resistance estimate takes some 5 s to settle from 0.7 to 2.2 on the paper preset) are no
+events. The band's reference is the estimate's mean pretension over the first
+``pretension_window`` once armed, not the configured value: the estimate's level carries
+the model's offset from the plant (the prototype runs at 1.22 times the configured rest
+pretension with a healthy take-up), while the take-up losing pressure is a change from the
+level it held in running. A take-up set wrong from the start is therefore not this alarm's
+to see.
 
 Where resistance was added: the force balance of each stretch of chain between two
 neighbouring tension sensors. Element ``i`` carries ``T_i - T_{i-1} = W_i - F_i`` in
@@ -306,7 +334,9 @@ class Conditions:
         # at most four pockets' time at the nominal speed
         pocket = 2 * math.pi / cfg.sprocket_head.pockets
         self._pocket = _PocketMean(pocket, 1.0 / rate,
-                                   int(math.ceil(4 * pocket / self.nominal * rate)), 6)
+                                   int(math.ceil(4 * pocket / self.nominal * rate)),
+                                   6 + self._sensor_idx.size)
+        self._place_ago = _Ring(self.w)
         self._running = _Running()
         self._jam_held = _Running(start=False)
         self._since_jam = _Running(start=False)
@@ -402,8 +432,10 @@ class Conditions:
         res = np.asarray(est.resistance, dtype=float)
         with np.errstate(invalid="ignore"):
             turn = np.nanmean(speed, axis=1) if speed.size else np.empty(0)
-        pm = self._pocket.mean(np.column_stack([torque, np.nan_to_num(speed), res]), turn)
-        p_torque, p_speed, p_res = pm[:, 0:2], pm[:, 2:4], pm[:, 4:6]
+        at_sensors = tension[:, self._sensor_idx]
+        pm = self._pocket.mean(np.column_stack([torque, np.nan_to_num(speed), res,
+                                                at_sensors]), turn)
+        p_torque, p_speed, p_res, p_sensors = pm[:, 0:2], pm[:, 2:4], pm[:, 4:6], pm[:, 6:]
         run_s = self._running.seconds(np.asarray(est.time, dtype=float),
                                       p_speed.mean(axis=1) >= m.running_speed * self.nominal,
                                       1.0 / self._rate)
@@ -450,12 +482,17 @@ class Conditions:
         t_est = np.asarray(est.time, dtype=float)
         held = self._jam_held.seconds(t_est, jam > m.jam_speed_fall, 1.0 / self._rate)
         since_jam = self._since_jam.seconds(t_est, held < m.on_delay, 1.0 / self._rate)
-        where = self._added_resistance(-drop[:, self._sensor_idx], now[:, 6:8] - then[:, 6:8])
+        # placed by the force balance of pocket means (the prototype's tension at a sensor
+        # steps by up to 9 kN with the polygon phase, more than a heap adds)
+        place_now = np.column_stack([p_sensors, p_torque])
+        place_then = self._place_ago.ago(place_now)
+        where = self._added_resistance(place_now[:, :-2] - place_then[:, :-2],
+                                       place_now[:, -2:] - place_then[:, -2:])
         out["jam"] = (jam, where)
 
         # over heap_window: the strands' resistance, and for the place the tension at the
         # sensors and the torques (a heap's rise takes longer than alarm_window)
-        heap_now = np.column_stack([p_res, tension[:, self._sensor_idx], p_torque])
+        heap_now = np.column_stack([p_res, p_sensors, p_torque])
         heap_then = self._resistance_ago.ago(heap_now)
         res_rise = np.max(heap_now[:, :2] - heap_then[:, :2], axis=1)
         heap_where = self._added_resistance(heap_now[:, 2:-2] - heap_then[:, 2:-2],
