@@ -349,8 +349,9 @@ class MonitorSpec:
     slack_tension : float, N
         Slack chain below this minimum link tension.
     break_drop : float
-        Chain break: the maximum tension falls below this share of its mean over the
-        preceding ``alarm_window``, while ...
+        Chain break: the maximum measured tension falls below this share of its value
+        ``alarm_window`` earlier and below the pretension (a closed loop's largest
+        tension is at least its mean; a jam's spike relaxing is not a break), while ...
     break_speed_difference : float, rad/s
         ... the head and tail encoders differ by more than this (equal sprockets).
     jam_torque_rise, jam_speed_fall : float

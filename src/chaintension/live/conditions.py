@@ -58,8 +58,9 @@ z``), so the drives' torques, the encoders and the estimate's strand resistances
 averaged over the last pocket of rotation (:class:`_PocketMean`) where a change of their
 level is judged; on the paper preset the prototype's torques ripple by 70 % of the rated
 torque at 2.8 Hz and their difference put the load sharing at 0.52 in healthy running. The
-jam and the break are judged on the readings as they come: the two drives' ripples are in
-antiphase, so their sum ripples little, and these must be seen within tens of ms.
+jam and the break are judged on the readings as they come, to be seen within tens of ms:
+the two drives' ripples are partly in antiphase, so their sum ripples by 7 % of the rated
+torques (1 sigma), against the jam's rise of 50 % together with a fall of the speed.
 
 Arming: ``coal_heap``, ``load_imbalance`` and the pretension band judge a change from the
 running state, so they arm once the encoders (pocket mean) have run above
@@ -440,10 +441,11 @@ class Conditions:
                                       p_speed.mean(axis=1) >= m.running_speed * self.nominal,
                                       1.0 / self._rate)
         armed = run_s >= m.settle_time
-        # the jam is judged as read: the two drives' polygon ripples are in antiphase, so
-        # their sum and the encoders' mean ripple little (measured on the prototype:
-        # 10 % of the two rated torques and 0.2 % of the nominal speed, against limits of
-        # 50 % and 0.5 %), and a jam is seen within milliseconds
+        # the jam is judged as read, to be seen within tens of ms: the two drives' polygon
+        # ripples are partly in antiphase (correlation -0.76 on the prototype, paper
+        # preset), so their sum ripples by 7 % of the two rated torques (1 sigma; 43 %
+        # peak to peak) against a rise of 50 % asked for, together with a fall of the
+        # encoders' mean (0.9 % peak to peak) by 0.5 %
         scal = np.column_stack([measured_max, torque.sum(axis=1), speed.mean(axis=1), nis,
                                 speed[:, 0], speed[:, 1], torque[:, 0], torque[:, 1]])
         ext, n_old = self._carry.extend(scal)
