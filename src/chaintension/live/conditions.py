@@ -68,11 +68,11 @@ running state, so they arm once the encoders (pocket mean) have run above
 estimate's own convergence from its initial state (the prototype's return-strand
 resistance estimate takes some 5 s to settle from 0.7 to 2.2 on the paper preset) are no
 events. The band's reference is the estimate's mean pretension over the first
-``pretension_window`` once armed, not the configured value: the estimate's level carries
-the model's offset from the plant (the prototype runs at 1.22 times the configured rest
-pretension with a healthy take-up), while the take-up losing pressure is a change from the
-level it held in running. A take-up set wrong from the start is therefore not this alarm's
-to see.
+``pretension_window`` once armed, not the configured value: the configured value is the
+rest pretension, and the running chain's mean tension differs from it (the prototype on the
+paper preset: 1.20 times it in running with a healthy take-up, the estimate 1.22), while
+the take-up losing pressure is a change from the level it held in running. A take-up set
+wrong from the start is therefore not this alarm's to see.
 
 Where resistance was added: the force balance of each stretch of chain between two
 neighbouring tension sensors. Element ``i`` carries ``T_i - T_{i-1} = W_i - F_i`` in
@@ -381,10 +381,8 @@ class Conditions:
     def _pretension_reference(self, pre: np.ndarray, armed: np.ndarray) -> np.ndarray:
         """The running pretension (N) the band is judged against, at each sample: the
         estimate's mean over the first ``pretension_window`` of armed samples (NaN until
-        it is complete). Learned, not configured: the estimate's level carries the
-        model's offset from the plant (the prototype runs at 1.22 of the configured rest
-        pretension with its take-up healthy), while a take-up losing pressure is a change
-        from the level it held in running."""
+        it is complete). Learned, not configured: the configured value is the rest
+        pretension, not the running level (see the module docstring)."""
         out = np.full(pre.size, math.nan)
         if self._ref_seen >= self._ref_n:
             out[:] = self._ref_sum / self._ref_n
