@@ -3,9 +3,7 @@
 One chaintension configuration (``crosscheck_exudyn.case_config``: ``paper`` with ``Ns``
 links a strand, ``z`` pockets, no coal, head speed-prescribed, tail free) builds both
 models, and both start from the multibody plant's settled state (link poses, sprocket
-angles, bearing rest length). The contact law is matched: chaintension's Hunt-Crossley
-factor is set to 0 and both codes use the linear damping Exudyn's contact has,
-``c_c = 2 * 0.2 * sqrt(k_c m_link)`` (0.2 of critical for one link mass).
+angles, bearing rest length).
 
 The Exudyn model (``exudyn>=1.13``, the ``crosscheck`` extra):
 
@@ -13,19 +11,43 @@ The Exudyn model (``exudyn>=1.13``, the ``crosscheck`` extra):
   plant's mass and rotary inertia, gravity a force at its centre;
 - a bearing is an ``ObjectConnectorSpringDamper`` of stiffness ``k``, damping ``c`` and
   rest length ``l0`` between the horizontal link's end wire centre and the vertical link's
-  end arc centre (markers on the two bodies at the plant's arms; bilateral: the run checks
-  that no bearing goes slack);
-- each end wire of a horizontal link is a circle of radius ``d / 2`` (a marker on its link)
-  in ``ObjectContactCurveCircles`` with each sprocket's pocket profile (the plant's floor,
-  flank arcs and tips, cut into segments of about ``LS``), one contact object per wire and
-  sprocket, stiffness and damping per unit segment length (``k_c / l_seg``), Coulomb
-  friction 0.1 regularised linearly up to 0.1 m/s (chaintension: ``tanh``); the decks are
-  ground segments under the same wires;
+  end arc centre, made tension-only as in the kernel (``max(k (l - l0) + c l', 0)``) by an
+  Exudyn *symbolic* ``springForceUserFunction`` (evaluated in C++; ``--bilateral``: the
+  plain two-way spring);
+- each end wire of a horizontal link is a circle of radius ``d / 2`` in
+  ``ObjectContactCurveCircles`` with each sprocket's pocket profile (:func:`profile`:
+  floors and tips one segment each, the flank arcs in chords of about ``LS``; one contact
+  object per wire, sprocket and group, stiffness ``k_c / l_seg``); the decks are one
+  ground segment each under the same wires;
 - the sprockets and the head's speed servo as in ``crosscheck_exudyn.py``.
+
+What made the two codes part (``--frozen``: the same states given to both, each link's
+force and moment from both right-hand sides), all in Exudyn 1.13.6's
+``ObjectContactCurveCircles`` or in how it was fed, none in the kernel:
+
+1. it sums ``l_seg k pen`` over every segment a circle overlaps: a circle over the joint
+   of two collinear segments gets 1.8x the force (so straight pieces are now one segment),
+   and with one stiffness per object segments of 0.69-1.33 times the median length had
+   that much more or less stiffness (now one object per group of equal segments);
+2. chords of 6 mm on the flank arcs (radius 76 mm) lie 59 um inside the arc, three to six
+   times the contact's penetration (10-20 um): now 1 mm chords (1.6 um);
+3. its relative velocity on a *rotating* curve is wrong: a circle carried round with the
+   curve (no slip) gets the full friction force, a circle at rest beside the turning curve
+   a quarter of it; the circle's own spin is ignored. So every wrapped link felt friction
+   and contact damping it should not (moments of about 1,200 N m on each wrapped link
+   at a frozen state, +176 % head torque): the cross-check runs with no chain-sprocket
+   friction and no wheel contact damping in both codes (``--sprocket-friction``,
+   ``--contact-damping`` to put them back);
+4. a deck's end is a segment end point, which pushes a wire sideways (43-232 kN on a wire
+   8 mm below the deck where the polygon's vertices dip under the head), while the
+   kernel's deck is a half plane with a ramp: the matched plant's decks end sharply
+   (:data:`DECK_EDGE`) and start 1.5 pitches from the wheel centres (:data:`DECK_START`);
+5. Exudyn's two-way bearings pushed where the kernel's go slack (lowest bearing tension 0).
 
 Run::
 
-    python benchmarks/crosscheck_multibody_exudyn.py --cases 19:7 --duration 2 --window 1 2
+    python benchmarks/crosscheck_multibody_exudyn.py --cases 19:7 19:9 33:7 --duration 1 \
+        --window 0.6 1 --frozen 0 0.5 1 --figure crosscheck_multibody_exudyn.png
 """
 
 from __future__ import annotations
@@ -48,24 +70,47 @@ from chaintension.simulation.integrate import integrate  # noqa: E402
 from chaintension.simulation.plants import _multibody_kernel as kern  # noqa: E402
 from chaintension.simulation.plants import make_plant  # noqa: E402
 
-LS = 0.006
-CONTACT_DAMPING = 0.2
+LS = 0.001
+#: The decks' end ramp in the matched plant (m): a step, as Exudyn's one deck segment.
+DECK_EDGE = 1e-9
+#: Where the decks start in the matched plant, pitches from a wheel's centre (the plant's
+#: own decks start at half a pitch, under the wheel, where the polygon's vertices dip).
+DECK_START = 1.5
 
 
-def matched_plant(cfg):
-    """The multibody plant, settled, with the linear contact damping of Exudyn's law."""
+def matched_plant(cfg, sprocket_friction: float = 0.0, contact_damping: float = 0.0):
+    """The multibody plant, settled, with the linear contact damping of Exudyn's law
+    (``contact_damping`` of critical for one link mass) and the chain-sprocket friction
+    coefficient ``sprocket_friction`` (both 0 by default: Exudyn 1.13.6 gets the velocity
+    of a rotating curve wrong, see the module docstring)."""
     plant = make_plant("multibody", build_model(cfg))
-    z0 = plant.initial_state()
     par = plant._par
+    par[kern._RAMPW] = DECK_EDGE  # the decks end sharply (one ground segment in Exudyn)
+    z0 = plant.initial_state()
+    # and start beyond the wheels' reach, where the strand has left the wheel (after the
+    # settling, which lays the strands on the plant's own decks)
+    par[kern._XA] = DECK_START * plant.pitch
+    par[kern._XB] = plant.length - DECK_START * plant.pitch
+    par[kern._MUS] = sprocket_friction
     par[kern._HC] = 0.0
-    par[kern._CC] = 2 * CONTACT_DAMPING * np.sqrt(par[kern._KC] * plant.link_dry_mass.min())
+    par[kern._CC] = 2 * contact_damping * np.sqrt(par[kern._KC] * plant.link_dry_mass.min())
     return plant, z0
 
 
-def profile(plant, ls: float = LS) -> tuple[np.ndarray, np.ndarray]:
+def profile(plant, ls: float = LS) -> list[tuple[str, np.ndarray, float]]:
     """The plant's pocket profile (the wheel's surface: the wire centres' surfaces moved
-    ``d / 2`` in), one revolution in the sprocket's body frame, segments ``[x0, y0, x1,
-    y1]`` with the free side on the right, and their lengths."""
+    ``d / 2`` in), one revolution in the sprocket's body frame, as groups of segments
+    ``[x0, y0, x1, y1]`` (free side on the right), each group's segments of one length.
+
+    Exudyn's ``ObjectContactCurveCircles`` (1.13.6) sums the force ``l_seg k pen`` over
+    every segment a circle overlaps (measured: a circle over the joint of two collinear
+    segments gets 1.8x the force of one segment): so the straight pieces (pocket floor,
+    tooth tip) are one segment each, only the flank arcs are cut (into equal chords of
+    about ``ls``), and each group goes to its own contact object with stiffness ``k_c /
+    l_seg``, so that every segment has the kernel's stiffness ``k_c``.
+
+    Returns ``[(name, segments (S, 4) m, segment length m), ...]``.
+    """
     par = plant._par
     rc = par[kern._RE]
     rf, rtip, z = par[kern._RF] - rc, par[kern._RTIP] - rc, int(par[kern._Z])
@@ -73,9 +118,6 @@ def profile(plant, ls: float = LS) -> tuple[np.ndarray, np.ndarray]:
     u1 = cfx - np.sqrt(rho**2 - (rf - cfy) ** 2)
     a1 = np.arctan2(rf - cfy, u1 - cfx)
     tz = np.tan(np.pi / z)
-
-    def pieces(length):
-        return np.linspace(0.0, 1.0, max(1, int(round(length / ls))) + 1)
 
     # the flank arc from the floor up to the tip line or to the tooth's middle line
     # (ut = un tan(pi / z)), whichever comes first: where the arcs of both sides meet below
@@ -90,37 +132,63 @@ def profile(plant, ls: float = LS) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = (lo, mid) if stop(mid) else (mid, hi)
     a2 = lo
     u2, n2 = cfx + rho * np.cos(a2), cfy + rho * np.sin(a2)
-    s = pieces(u1)
-    floor = np.stack([u1 * s, np.full_like(s, rf)], 1)
-    s = pieces(rho * abs(a2 - a1))[1:]
-    ang = a1 + (a2 - a1) * s
-    arc = np.stack([cfx + rho * np.cos(ang), cfy + rho * np.sin(ang)], 1)
     u3 = rtip * tz
+    s = np.linspace(0.0, 1.0, max(1, int(round(rho * abs(a2 - a1) / ls))) + 1)
+    ang = a1 + (a2 - a1) * s
+    arc = np.stack([cfx + rho * np.cos(ang), cfy + rho * np.sin(ang)], 1)  # floor -> tip
+    # one pocket in its frame (tangential u, normal n): pieces going towards +u, the free
+    # side (away from the wheel) then on the right
+    pieces = {"floor": [np.array([[-u1, rf], [u1, rf]])],
+              "flank": [arc, (arc * [-1, 1])[::-1]]}
     if n2 >= rtip - 1e-12 and u2 < u3:
-        s = pieces(u3 - u2)[1:]
-        tip = np.stack([u2 + (u3 - u2) * s, np.full_like(s, rtip)], 1)
-    else:
-        tip = np.zeros((0, 2))
-    half = np.concatenate([floor, arc, tip])
-    one = np.concatenate([(half[::-1] * [-1, 1])[:-1], half])
-    pts = []
-    for j in range(z):
-        al = 2 * np.pi * j / z
-        ca, sa = np.cos(al), np.sin(al)
-        pts.append(np.stack([one[:, 1] * ca - one[:, 0] * sa,
-                             one[:, 1] * sa + one[:, 0] * ca], 1)[:-1])
-    pts = np.concatenate(pts)
-    seg = np.concatenate([pts, np.roll(pts, -1, 0)], 1)[:, [2, 3, 0, 1]][::-1]
-    lengths = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
-    keep = lengths > 1e-9
-    return np.ascontiguousarray(seg[keep]), lengths[keep]
+        pieces["tip"] = [np.array([[u2, rtip], [u3, rtip]]),
+                         np.array([[-u3, rtip], [-u2, rtip]])]
+
+    def segments(poly):
+        return np.concatenate([poly[:-1], poly[1:]], 1)
+
+    groups = []
+    for name, polys in pieces.items():
+        one = np.concatenate([segments(pl) for pl in polys])
+        rows = []
+        for j in range(z):
+            al = 2 * np.pi * j / z
+            ca, sa = np.cos(al), np.sin(al)
+            for e in (0, 2):  # (u, n) -> body frame: n along the pocket's axis at al
+                u, n = one[:, e], one[:, e + 1]
+                rows.append(np.stack([n * ca - u * sa, n * sa + u * ca], 1))
+            rows[-2] = np.concatenate([rows[-2], rows[-1]], 1)
+            rows.pop()
+        seg = np.concatenate(rows)
+        lengths = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
+        keep = lengths > 1e-9
+        groups.append((name, np.ascontiguousarray(seg[keep]), float(np.mean(lengths[keep]))))
+    return groups
 
 
-def run_exudyn(plant, z0: np.ndarray, times: np.ndarray, *, step: float = 1e-4,
-               ls: float = LS) -> dict:
-    """The same rigid-link loop in Exudyn from ``z0``; the states in the plant's layout."""
+def _check_profile_orientation(groups) -> None:
+    """Every segment's right-hand normal points away from the wheel centre (Exudyn's
+    convention: the exterior on the right going from point 0 to point 1)."""
+    for name, seg, _ in groups:
+        mid = (seg[:, :2] + seg[:, 2:]) / 2
+        d = seg[:, 2:] - seg[:, :2]
+        right = np.stack([d[:, 1], -d[:, 0]], 1)
+        if np.any(np.sum(right * mid, 1) <= 0):
+            raise RuntimeError(f"profile group {name}: a segment faces the wheel centre")
+
+
+def build_exudyn(plant, z0: np.ndarray, *, ls: float = LS, tension_only: bool = True):
+    """The multibody plant's loop as an Exudyn system, its reference configuration ``z0``.
+
+    ``tension_only``: the bearings' force ``max(k (l - l0) + c l', 0)`` by a symbolic
+    (compiled, C++-side) ``springForceUserFunction`` (chaintension's law); otherwise
+    Exudyn's bilateral spring-damper. Returns ``(SC, mbs, info)``, ``info`` holding the
+    ODE2 indices of the links (``ix``) and sprockets (``sx``), the contact and bearing
+    object lists, the setup time and the profile's segment count and spread.
+    """
     import exudyn as exu
     from exudyn import itemInterface as ii
+    from exudyn.utilities import CreateSymbolicUserFunction
 
     par = plant._par
     nl = plant.n_links
@@ -166,45 +234,108 @@ def run_exudyn(plant, z0: np.ndarray, times: np.ndarray, *, step: float = 1e-4,
         bodies.append(body)
         nodes.append(nd)
     ah, av = par[kern._AH], par[kern._AV]
+    bearings = []
     for i in range(nl):
         j = (i + 1) % nl
         ai, aj = (ah, -av) if i % 2 == 0 else (av, -ah)
         mi = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=bodies[i], localPosition=[ai, 0, 0]))
         mj = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=bodies[j], localPosition=[aj, 0, 0]))
-        mbs.AddObject(ii.ObjectConnectorSpringDamper(
+        bearings.append(mbs.AddObject(ii.ObjectConnectorSpringDamper(
             markerNumbers=[mi, mj], referenceLength=float(par[kern._L0]),
-            stiffness=float(par[kern._K]), damping=float(par[kern._C])))
-    seg, lens = profile(plant, ls)
-    l_ref = float(np.median(lens))
-    seg_mc = exu.MatrixContainer(seg)
+            stiffness=float(par[kern._K]), damping=float(par[kern._C]))))
+    symbolic = None
+    if tension_only:
+        esym = exu.symbolic
+
+        def tension(mbs_, t, item, u, v, k, d, f0):
+            return esym.max(k * u + d * v, 0.0)
+
+        # kept alive with the system: the items hold a reference to the compiled function
+        symbolic = CreateSymbolicUserFunction(mbs, tension, "springForceUserFunction",
+                                              bearings[0])
+        for b in bearings:
+            mbs.SetObjectParameter(b, "springForceUserFunction", symbolic)
+    groups = profile(plant, ls)
+    _check_profile_orientation(groups)
+    containers = [(exu.MatrixContainer(seg), len(seg), lseg) for _, seg, lseg in groups]
     rc = float(par[kern._RE])
-    xa, xb = par[kern._XA] + par[kern._RAMPW] / 2, par[kern._XB] - par[kern._RAMPW] / 2
+    xa, xb = par[kern._XA], par[kern._XB]
     deck = np.array([[xb, par[kern._YU] - rc, xa, par[kern._YU] - rc],
                      [xa, par[kern._YL] - rc, xb, par[kern._YL] - rc]])
     deck_mc = exu.MatrixContainer(deck)
     kt, ctd = par[kern._KT] / (xb - xa), par[kern._CT] / (xb - xa)
+    wheel_contacts, deck_contacts = [], []
     for i in range(0, nl, 2):
         for side in (-1.0, 1.0):
             mw = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=bodies[i],
                                                   localPosition=[side * ah, 0, 0]))
             for q in range(2):
-                nd = mbs.AddNode(ii.NodeGenericData(initialCoordinates=[-1, 0, 0] * len(seg),
-                                                    numberOfDataCoordinates=3 * len(seg)))
-                mbs.AddObject(ii.ObjectContactCurveCircles(
-                    markerNumbers=[spr_markers[q], mw], nodeNumber=nd, circlesRadii=[rc],
-                    segmentsData=seg_mc, contactStiffness=float(par[kern._KC] / l_ref),
-                    contactDamping=float(par[kern._CC] / l_ref),
-                    dynamicFriction=float(par[kern._MUS]),
-                    frictionProportionalZone=float(par[kern._VES]),
-                    visualization=ii.VObjectContactCurveCircles(show=False)))
+                for mc, nseg, lseg in containers:
+                    nd = mbs.AddNode(ii.NodeGenericData(initialCoordinates=[-1, 0, 0] * nseg,
+                                                        numberOfDataCoordinates=3 * nseg))
+                    wheel_contacts.append(mbs.AddObject(ii.ObjectContactCurveCircles(
+                        markerNumbers=[spr_markers[q], mw], nodeNumber=nd, circlesRadii=[rc],
+                        segmentsData=mc, contactStiffness=float(par[kern._KC] / lseg),
+                        contactDamping=float(par[kern._CC] / lseg),
+                        dynamicFriction=float(par[kern._MUS]),
+                        frictionProportionalZone=float(par[kern._VES]),
+                        visualization=ii.VObjectContactCurveCircles(show=False))))
             nd = mbs.AddNode(ii.NodeGenericData(initialCoordinates=[-1, 0, 0] * 2,
                                                 numberOfDataCoordinates=6))
-            mbs.AddObject(ii.ObjectContactCurveCircles(
+            deck_contacts.append(mbs.AddObject(ii.ObjectContactCurveCircles(
                 markerNumbers=[m_ground, mw], nodeNumber=nd, circlesRadii=[rc],
                 segmentsData=deck_mc, contactStiffness=float(kt), contactDamping=float(ctd),
                 dynamicFriction=float(par[kern._MUC]),
                 frictionProportionalZone=float(par[kern._VE]),
-                visualization=ii.VObjectContactCurveCircles(show=False)))
+                visualization=ii.VObjectContactCurveCircles(show=False))))
+    mbs.Assemble()
+    info = {"ix": np.array([mbs.GetNodeODE2Index(n) for n in nodes]),
+            "sx": [mbs.GetNodeODE2Index(n) for n in spr_nodes], "bearings": bearings,
+            "wheel_contacts": wheel_contacts, "deck_contacts": deck_contacts,
+            "symbolic": symbolic, "setup_s": time.perf_counter() - t_build,
+            "segments": sum(len(g[1]) for g in groups),
+            "segment_length": {g[0]: g[2] for g in groups}}
+    return SC, mbs, info
+
+
+def to_exudyn(info: dict, z: np.ndarray, z0: np.ndarray, nl: int, size: int):
+    """A plant state ``z`` as Exudyn's ODE2 coordinates and velocities (displacements from
+    the reference configuration ``z0``)."""
+    q, v = np.zeros(size), np.zeros(size)
+    ix, sx = info["ix"], info["sx"]
+    for c in range(3):
+        q[ix + c] = z[c * nl:(c + 1) * nl] - z0[c * nl:(c + 1) * nl]
+        v[ix + c] = z[(3 + c) * nl:(4 + c) * nl]
+    for k in range(2):
+        q[sx[k] + 2] = z[6 * nl + k] - z0[6 * nl + k]
+        v[sx[k] + 2] = z[6 * nl + 2 + k]
+    return q, v
+
+
+def exudyn_settings(step: float, end: float):
+    import exudyn as exu
+
+    s = exu.SimulationSettings()
+    ti = s.timeIntegration
+    ti.endTime = float(end)
+    ti.numberOfSteps = max(1, int(round(end / step)))
+    ti.generalizedAlpha.spectralRadius = 0.9
+    ti.newton.useModifiedNewton = True
+    ti.verboseMode = 0
+    s.linearSolver.solverType = exu.LinearSolverType.EigenSparse
+    s.solution.file.write = False
+    s.show.computationTime = False
+    s.show.statistics = False
+    return s
+
+
+def run_exudyn(plant, z0: np.ndarray, times: np.ndarray, *, step: float = 1e-4,
+               ls: float = LS, tension_only: bool = True) -> dict:
+    """The same rigid-link loop in Exudyn from ``z0``; the states in the plant's layout."""
+    import exudyn as exu
+
+    nl = plant.n_links
+    SC, mbs, info = build_exudyn(plant, z0, ls=ls, tension_only=tension_only)
     rows = []
     nxt = [0]
 
@@ -216,21 +347,7 @@ def run_exudyn(plant, z0: np.ndarray, times: np.ndarray, *, step: float = 1e-4,
         return True
 
     mbs.SetPreStepUserFunction(pre_step)
-    mbs.Assemble()
-    ix = np.array([mbs.GetNodeODE2Index(n) for n in nodes])
-    sx = [mbs.GetNodeODE2Index(n) for n in spr_nodes]
-    build_s = time.perf_counter() - t_build
-    s = exu.SimulationSettings()
-    ti = s.timeIntegration
-    ti.endTime = float(times[-1]) + step / 2
-    ti.numberOfSteps = int(round(ti.endTime / step))
-    ti.generalizedAlpha.spectralRadius = 0.9
-    ti.newton.useModifiedNewton = True
-    ti.verboseMode = 0
-    s.linearSolverType = exu.LinearSolverType.EigenSparse
-    s.solutionSettings.writeSolutionToFile = False
-    s.displayComputationTime = False
-    s.displayStatistics = False
+    s = exudyn_settings(step, float(times[-1]) + step / 2)
     t1, c1 = time.perf_counter(), time.process_time()
     mbs.SolveDynamic(s, solverType=exu.DynamicSolverType.GeneralizedAlpha)
     run_s, run_cpu_s = time.perf_counter() - t1, time.process_time() - c1
@@ -239,6 +356,7 @@ def run_exudyn(plant, z0: np.ndarray, times: np.ndarray, *, step: float = 1e-4,
                      np.asarray(mbs.systemData.GetODE2Coordinates_t()).copy()))
     q = np.array([r[0] for r in rows])[:times.size]
     v = np.array([r[1] for r in rows])[:times.size]
+    ix, sx = info["ix"], info["sx"]
     states = np.tile(z0, (times.size, 1))
     for c in range(3):
         states[:, c * nl:(c + 1) * nl] += q[:, ix + c]
@@ -246,19 +364,96 @@ def run_exudyn(plant, z0: np.ndarray, times: np.ndarray, *, step: float = 1e-4,
     for k in range(2):
         states[:, 6 * nl + k] = z0[6 * nl + k] + q[:, sx[k] + 2]
         states[:, 6 * nl + 2 + k] = v[:, sx[k] + 2]
-    return {"plant": plant, "states": states, "setup_s": build_s, "run_s": run_s,
-            "run_cpu_s": run_cpu_s, "segments": len(seg),
-            "segment_spread": float(np.max(np.abs(lens / l_ref - 1)))}
+    return {"plant": plant, "states": states, "setup_s": info["setup_s"], "run_s": run_s,
+            "run_cpu_s": run_cpu_s, "segments": info["segments"]}
+
+
+def frozen_state(plant, z0: np.ndarray, states: np.ndarray, times: np.ndarray,
+                 at: list[float], *, ls: float = LS) -> list[dict]:
+    """The same states given to both codes: each link's force and moment (gravity,
+    bearings, wheel and deck contact) from chaintension's right-hand side and from
+    Exudyn's ODE2 right-hand side at that state, and the bearing tensions of both.
+
+    Returns one row per time in ``at``: the largest differences (N, N m) and the largest
+    force on a link (for scale)."""
+    import exudyn as exu
+
+    nl = plant.n_links
+    SC, mbs, info = build_exudyn(plant, z0, ls=ls)
+    size = mbs.systemData.ODE2Size()
+    solver = exu.MainSolverImplicitSecondOrder()
+    s = exudyn_settings(1e-4, 1.0)
+    solver.InitializeSolver(mbs, s)
+    m, inertia = plant.link_dry_mass, plant.link_inertia
+    ix = info["ix"]
+    rows = []
+    for t in at:
+        k = int(np.argmin(np.abs(times - t)))
+        z = states[k]
+        q, v = to_exudyn(info, z, z0, nl, size)
+        mbs.systemData.SetODE2Coordinates(q, configuration=exu.ConfigurationType.Current)
+        mbs.systemData.SetODE2Coordinates_t(v, configuration=exu.ConfigurationType.Current)
+        mbs.systemData.SetTime(float(times[k]))
+        for _ in range(2):  # the contacts' active sets from this state
+            solver.PostNewton(mbs, s)
+        solver.ComputeODE2RHS(mbs)
+        r = np.asarray(solver.GetSystemResidual())[:size]
+        fe = np.stack([r[ix], r[ix + 1], r[ix + 2]], 1)
+        dz = plant.rhs(float(times[k]), z)
+        fc = np.stack([dz[3 * nl:4 * nl] * m, dz[4 * nl:5 * nl] * m,
+                       dz[5 * nl:6 * nl] * inertia], 1)
+        te = np.array([np.linalg.norm(mbs.GetObjectOutput(b, exu.OutputVariableType.Force))
+                       for b in info["bearings"]])
+        tc = plant.bearing_tension(z)[0]
+        d = np.abs(fe - fc)
+        rows.append({"t": float(times[k]), "bearing": float(np.max(np.abs(te - tc))),
+                     "force": float(np.max(np.hypot(d[:, 0], d[:, 1]))),
+                     "moment": float(np.max(d[:, 2])),
+                     "link": int(np.argmax(np.hypot(d[:, 0], d[:, 1]))),
+                     "scale": float(np.max(np.hypot(fc[:, 0], fc[:, 1])))})
+    return rows
+
+
+def plot(path: Path, times: np.ndarray, res: dict, label: str) -> None:
+    """Tension at the tight side, slack side and tail entry against time, both codes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    names = {"tight": "tight side into the head", "slack": "slack side out of the head",
+             "tail": "tail entry (return strand)"}
+    for ax, key in zip(axes, names):
+        for code, style in (("chaintension", "-"), ("exudyn", "--")):
+            ax.plot(times, res[code]["series"][key] / 1e3, style, lw=0.8, label=code)
+        ax.set_ylabel(f"{names[key]}\n(kN)", fontsize=8)
+    axes[0].legend(loc="upper right")
+    axes[0].set_title(label, fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", nargs="+", default=["19:7", "40:9"])
-    ap.add_argument("--duration", type=float, default=2.0)
-    ap.add_argument("--window", type=float, nargs=2, default=(1.0, 2.0))
+    ap.add_argument("--cases", nargs="+", default=["19:7", "19:9"])
+    ap.add_argument("--duration", type=float, default=1.0)
+    ap.add_argument("--window", type=float, nargs=2, default=(0.6, 1.0))
     ap.add_argument("--ramp", type=float, default=0.5)
     ap.add_argument("--exudyn-step", type=float, default=1e-4)
     ap.add_argument("--segment", type=float, default=LS)
+    ap.add_argument("--sprocket-friction", type=float, default=0.0)
+    ap.add_argument("--contact-damping", type=float, default=0.0,
+                    help="wheel contact damping, fraction of critical for one link mass")
+    ap.add_argument("--bilateral", action="store_true",
+                    help="Exudyn's bearings two-way springs (default: tension-only)")
+    ap.add_argument("--frozen", type=float, nargs="*", default=None,
+                    help="also compare both codes' forces at chaintension's states at "
+                         "these times (s)")
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="tension against time, both codes, first case (PNG)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     times = np.round(np.arange(0.0, args.duration + 5e-4, 1e-3), 12)
@@ -267,17 +462,30 @@ def main(argv: list[str] | None = None) -> int:
         ns, z = (int(v) for v in case.split(":"))
         cfg = case_config(ns, z, coal=0.0, ramp=args.ramp)
         t0 = time.perf_counter()
-        plant, z0 = matched_plant(cfg)
+        plant, z0 = matched_plant(cfg, args.sprocket_friction, args.contact_damping)
         setup = time.perf_counter() - t0
         t1, c1 = time.perf_counter(), time.process_time()
         states = integrate(plant, times, solver="rk4", z0=z0)
         a_run = {"plant": plant, "states": states, "setup_s": setup,
                  "run_s": time.perf_counter() - t1, "run_cpu_s": time.process_time() - c1}
-        b_run = run_exudyn(plant, z0, times, step=args.exudyn_step, ls=args.segment)
+        print(f"\n### {2 * ns + 2 * z} links (Ns = {ns}), {z} pockets, no coal; wheel "
+              f"friction {args.sprocket_friction:g}, contact damping "
+              f"{args.contact_damping:g} of critical; bearings in Exudyn "
+              f"{'bilateral' if args.bilateral else 'tension-only (symbolic user function)'}")
+        if args.frozen is not None:
+            rows = frozen_state(plant, z0, states, times, args.frozen or [0.0], ls=args.segment)
+            print("\nFrozen states (chaintension's), Exudyn's forces minus chaintension's:\n")
+            print("| t (s) | bearing tension, max diff (N) | link force, max diff (N) | "
+                  "link moment, max diff (N m) | at link | largest link force (N) |")
+            print("|---|---|---|---|---|---|")
+            for r in rows:
+                print(f"| {r['t']:.3f} | {r['bearing']:.3g} | {r['force']:.3g} | "
+                      f"{r['moment']:.3g} | {r['link']} | {r['scale']:.3g} |")
+        b_run = run_exudyn(plant, z0, times, step=args.exudyn_step, ls=args.segment,
+                           tension_only=not args.bilateral)
         a, b = figures(a_run, times, args.window), figures(b_run, times, args.window)
         slack = float(np.min(plant.bearing_tension(b_run["states"][::10])))
-        print(f"\n### {2 * ns + 2 * z} links (Ns = {ns}), {z} pockets, no coal, linear contact "
-              f"damping; window {args.window[0]:g}-{args.window[1]:g} s; Exudyn h = "
+        print(f"\nwindow {args.window[0]:g}-{args.window[1]:g} s; Exudyn h = "
               f"{args.exudyn_step:g} s, {b_run['segments']} segments a sprocket; Exudyn's "
               f"lowest bearing tension {slack / 1e3:.1f} kN\n")
         print("| quantity | chaintension multibody | Exudyn | Exudyn / chaintension - 1 |")
@@ -291,6 +499,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{b_run['run_cpu_s'] / d:.2f} | x{b_run['run_cpu_s'] / a_run['run_cpu_s']:.0f} |")
         print(f"| start-up s | {a_run['setup_s']:.1f} | {b_run['setup_s']:.1f} | |")
         sys.stdout.flush()
+        if args.figure and not results:
+            plot(args.figure, times, {"chaintension": a, "exudyn": b},
+                 f"{2 * ns + 2 * z} links, {z} pockets (python benchmarks/"
+                 f"crosscheck_multibody_exudyn.py {' '.join(argv or sys.argv[1:])})")
         results[case] = {"chaintension": {k: v for k, v in a.items() if k != "series"},
                          "exudyn": {k: v for k, v in b.items() if k != "series"}}
     if args.json:
