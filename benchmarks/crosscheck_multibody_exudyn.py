@@ -414,6 +414,60 @@ def frozen_state(plant, z0: np.ndarray, states: np.ndarray, times: np.ndarray,
     return rows
 
 
+def contact_probe(k: float = 1e9, pen: float = 1e-5, r: float = 0.024, big: float = 0.3,
+                  mu: float = 0.1, v_reg: float = 0.1) -> list[tuple[str, float, float]]:
+    """Exudyn's ``ObjectContactCurveCircles`` on one circle pressed ``pen`` into a flat
+    curve at ``y = big`` on a body turning about the origin: the force on the circle
+    (tangential, normal), against what a penalty contact with regularised Coulomb friction
+    gives (``k pen``; ``-mu k pen sat(v_slip / v_reg)``, ``v_slip`` the contact point's
+    slip). Returns ``(case, Exudyn's ratio to k pen (tangential), (normal))`` rows and the
+    expected ratios in the case name."""
+    import exudyn as exu
+    from exudyn import itemInterface as ii
+
+    def one(omega_curve, v_circle, omega_circle, segs):
+        SC = exu.SystemContainer()
+        mbs = SC.AddSystem()
+        nd = mbs.AddNode(ii.NodeRigidBody2D(referenceCoordinates=[0, 0, 0],
+                                            initialVelocities=[0, 0, omega_curve]))
+        m0 = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=mbs.AddObject(
+            ii.ObjectRigidBody2D(nodeNumber=nd, mass=1, inertia=1))))
+        nc = mbs.AddNode(ii.NodeRigidBody2D(referenceCoordinates=[0, big + r - pen, 0],
+                                            initialVelocities=[v_circle, 0, omega_circle]))
+        m1 = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=mbs.AddObject(
+            ii.ObjectRigidBody2D(nodeNumber=nc, mass=1, inertia=1))))
+        seg = np.array(segs, float)
+        lseg = float(np.hypot(seg[0, 2] - seg[0, 0], seg[0, 3] - seg[0, 1]))
+        dn = mbs.AddNode(ii.NodeGenericData(initialCoordinates=[-1, 0, 0] * len(seg),
+                                            numberOfDataCoordinates=3 * len(seg)))
+        mbs.AddObject(ii.ObjectContactCurveCircles(
+            markerNumbers=[m0, m1], nodeNumber=dn, circlesRadii=[r],
+            segmentsData=exu.MatrixContainer(seg), contactStiffness=k / lseg,
+            dynamicFriction=mu, frictionProportionalZone=v_reg,
+            visualization=ii.VObjectContactCurveCircles(show=False)))
+        mbs.Assemble()
+        s = exudyn_settings(1e-4, 1.0)
+        sol = exu.MainSolverImplicitSecondOrder()
+        sol.InitializeSolver(mbs, s)
+        for _ in range(2):
+            sol.PostNewton(mbs, s)
+        sol.ComputeODE2RHS(mbs)
+        f = np.asarray(sol.GetSystemResidual())[3:5] / (k * pen)
+        return float(f[0]), float(f[1])
+
+    flat = [[0.05, big, -0.05, big]]
+    w, rr = 1.0, big + r
+    return [("one segment, at rest (expected 0, 1)", *one(0, 0, 0, flat)),
+            ("two collinear segments, joint 0.3 mm off (expected 0, 1)",
+             *one(0, 0, 0, [[0.05, big, 3e-4, big], [3e-4, big, -0.05, big]])),
+            ("circle carried round with the turning curve, no slip (expected 0, 1)",
+             *one(w, -w * rr, w, flat)),
+            (f"circle at rest, curve turning, slip {w * rr:.2f} m/s (expected "
+             f"{-mu * np.sign(w):.2f}, 1)", *one(w, 0, 0, flat)),
+            (f"circle spinning, contact point slip {5 * r:.2f} m/s (expected "
+             f"{-mu * min(5 * r / v_reg, 1):.2f}, 1)", *one(0, 0, 5.0, flat))]
+
+
 def plot(path: Path, times: np.ndarray, res: dict, label: str) -> None:
     """Tension at the tight side, slack side and tail entry against time, both codes."""
     import matplotlib
@@ -455,7 +509,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", type=Path, default=None,
                     help="tension against time, both codes, first case (PNG)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--probe-contact", action="store_true",
+                    help="only Exudyn's curve-circle contact on one circle (the pitfalls)")
     args = ap.parse_args(argv)
+    if args.probe_contact:
+        print("| case | Exudyn tangential / (k pen) | Exudyn normal / (k pen) |")
+        print("|---|---|---|")
+        for name, ft, fn in contact_probe():
+            print(f"| {name} | {ft:+.3f} | {fn:.3f} |")
+        return 0
     times = np.round(np.arange(0.0, args.duration + 5e-4, 1e-3), 12)
     results = {}
     for case in args.cases:
