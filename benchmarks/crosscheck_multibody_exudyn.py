@@ -312,14 +312,14 @@ def to_exudyn(info: dict, z: np.ndarray, z0: np.ndarray, nl: int, size: int):
     return q, v
 
 
-def exudyn_settings(step: float, end: float):
+def exudyn_settings(step: float, end: float, spectral_radius: float = 0.9):
     import exudyn as exu
 
     s = exu.SimulationSettings()
     ti = s.timeIntegration
     ti.endTime = float(end)
     ti.numberOfSteps = max(1, int(round(end / step)))
-    ti.generalizedAlpha.spectralRadius = 0.9
+    ti.generalizedAlpha.spectralRadius = spectral_radius
     ti.newton.useModifiedNewton = True
     ti.verboseMode = 0
     s.linearSolver.solverType = exu.LinearSolverType.EigenSparse
@@ -330,7 +330,8 @@ def exudyn_settings(step: float, end: float):
 
 
 def run_exudyn(plant, z0: np.ndarray, times: np.ndarray, *, step: float = 1e-4,
-               ls: float = LS, tension_only: bool = True) -> dict:
+               ls: float = LS, tension_only: bool = True,
+               spectral_radius: float = 0.9) -> dict:
     """The same rigid-link loop in Exudyn from ``z0``; the states in the plant's layout."""
     import exudyn as exu
 
@@ -347,7 +348,7 @@ def run_exudyn(plant, z0: np.ndarray, times: np.ndarray, *, step: float = 1e-4,
         return True
 
     mbs.SetPreStepUserFunction(pre_step)
-    s = exudyn_settings(step, float(times[-1]) + step / 2)
+    s = exudyn_settings(step, float(times[-1]) + step / 2, spectral_radius)
     t1, c1 = time.perf_counter(), time.process_time()
     mbs.SolveDynamic(s, solverType=exu.DynamicSolverType.GeneralizedAlpha)
     run_s, run_cpu_s = time.perf_counter() - t1, time.process_time() - c1
@@ -490,6 +491,66 @@ def plot(path: Path, times: np.ndarray, res: dict, label: str) -> None:
     plt.close(fig)
 
 
+def convergence(case: str, args, times: np.ndarray, path: Path | None) -> None:
+    """Each code's figures against its own numerics on one case: chaintension's RK4 step
+    halved; Exudyn's step halved, its flank chords halved, its generalized-alpha without
+    numerical damping (spectral radius 1). Prints each variant's change from its code's
+    baseline and draws them (``path``)."""
+    ns, z = (int(v) for v in case.split(":"))
+    cfg = case_config(ns, z, coal=0.0, ramp=args.ramp)
+    plant, z0 = matched_plant(cfg, args.sprocket_friction, args.contact_damping)
+
+    def ct(step=None):
+        st = integrate(plant, times, solver="rk4", z0=z0, step=step)
+        return figures({"plant": plant, "states": st}, times, args.window)
+
+    def ex(**kw):
+        opts = {"step": args.exudyn_step, "ls": args.segment, "tension_only": True,
+                "spectral_radius": 0.9} | kw
+        return figures(run_exudyn(plant, z0, times, **opts), times, args.window)
+
+    base_ct, base_ex = ct(), ex()
+    variants = [("chaintension, RK4 step / 2", ct(plant.max_step / 2), base_ct),
+                ("Exudyn, step / 2", ex(step=args.exudyn_step / 2), base_ex),
+                ("Exudyn, flank chords / 2", ex(ls=args.segment / 2), base_ex),
+                ("Exudyn, spectral radius 1", ex(spectral_radius=1.0), base_ex)]
+    keys = [(row, key) for row, key, _ in ROWS]
+    print(f"\nConvergence, {2 * ns + 2 * z} links, {z} pockets (change from the code's "
+          f"own baseline, %); baseline Exudyn / chaintension - 1 in the last column\n")
+    print("| quantity | " + " | ".join(v[0] for v in variants) + " | Exudyn vs chaintension |")
+    print("|---|" + "---|" * (len(variants) + 1))
+    table = np.zeros((len(keys), len(variants)))
+    for r, (row, key) in enumerate(keys):
+        for c, (_, fig, base) in enumerate(variants):
+            table[r, c] = (fig[key] / base[key] - 1) * 100 if abs(base[key]) > 1e-12 else 0
+        gap = (base_ex[key] / base_ct[key] - 1) * 100 if abs(base_ct[key]) > 1e-12 else 0
+        print(f"| {row} | " + " | ".join(f"{v:+.1f}" for v in table[r]) + f" | {gap:+.1f} |")
+    if path is None:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 5))
+    y = np.arange(len(keys))
+    hgt = 0.8 / (len(variants) + 1)
+    for c, (name, _, _) in enumerate(variants):
+        ax.barh(y + c * hgt, table[:, c], hgt, label=name)
+    gap = [(base_ex[k] / base_ct[k] - 1) * 100 if abs(base_ct[k]) > 1e-12 else 0
+           for _, k in keys]
+    ax.barh(y + len(variants) * hgt, gap, hgt, color="k", label="Exudyn vs chaintension")
+    ax.set_yticks(y + 0.4, [row for row, _ in keys], fontsize=7)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set_xlabel("change (%)")
+    ax.legend(fontsize=7)
+    ax.set_title(f"{2 * ns + 2 * z} links, {z} pockets: each code against its own numerics",
+                 fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", nargs="+", default=["19:7", "19:9"])
@@ -509,6 +570,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", type=Path, default=None,
                     help="tension against time, both codes, first case (PNG)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--convergence", type=Path, nargs="?", const=Path("-"), default=None,
+                    help="only the convergence study on the first case (figure: PNG path)")
     ap.add_argument("--probe-contact", action="store_true",
                     help="only Exudyn's curve-circle contact on one circle (the pitfalls)")
     args = ap.parse_args(argv)
@@ -519,6 +582,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {name} | {ft:+.3f} | {fn:.3f} |")
         return 0
     times = np.round(np.arange(0.0, args.duration + 5e-4, 1e-3), 12)
+    if args.convergence is not None:
+        convergence(args.cases[0], args, times,
+                    None if str(args.convergence) == "-" else args.convergence)
+        return 0
     results = {}
     for case in args.cases:
         ns, z = (int(v) for v in case.split(":"))
