@@ -70,12 +70,8 @@ from chaintension.simulation.integrate import integrate  # noqa: E402
 from chaintension.simulation.plants import _multibody_kernel as kern  # noqa: E402
 from chaintension.simulation.plants import make_plant  # noqa: E402
 
+#: Chord length of the flank arcs in Exudyn's profile (m).
 LS = 0.001
-#: The decks' end ramp in the matched plant (m): a step, as Exudyn's one deck segment.
-DECK_EDGE = 1e-9
-#: Where the decks start in the matched plant, pitches from a wheel's centre (the plant's
-#: own decks start at half a pitch, under the wheel, where the polygon's vertices dip).
-DECK_START = 1.5
 
 
 def matched_plant(cfg, sprocket_friction: float = 0.0, contact_damping: float = 0.0):
@@ -85,12 +81,7 @@ def matched_plant(cfg, sprocket_friction: float = 0.0, contact_damping: float = 
     of a rotating curve wrong, see the module docstring)."""
     plant = make_plant("multibody", build_model(cfg))
     par = plant._par
-    par[kern._RAMPW] = DECK_EDGE  # the decks end sharply (one ground segment in Exudyn)
     z0 = plant.initial_state()
-    # and start beyond the wheels' reach, where the strand has left the wheel (after the
-    # settling, which lays the strands on the plant's own decks)
-    par[kern._XA] = DECK_START * plant.pitch
-    par[kern._XB] = plant.length - DECK_START * plant.pitch
     par[kern._MUS] = sprocket_friction
     par[kern._HC] = 0.0
     par[kern._CC] = 2 * contact_damping * np.sqrt(par[kern._KC] * plant.link_dry_mass.min())
@@ -126,11 +117,13 @@ def profile(plant, ls: float = LS) -> list[tuple[str, np.ndarray, float]]:
         ut, un = cfx + rho * np.cos(a), cfy + rho * np.sin(a)
         return un >= rtip or ut >= un * tz
 
-    lo, hi = a1, a1 + np.pi / 2
+    # from the floor's end the flank climbs: n grows as the angle about cf falls (the floor
+    # meets the arc left of its centre)
+    lo, hi = 0.0, np.pi / 2
     for _ in range(60):
         mid = (lo + hi) / 2
-        lo, hi = (lo, mid) if stop(mid) else (mid, hi)
-    a2 = lo
+        lo, hi = (lo, mid) if stop(a1 - mid) else (mid, hi)
+    a2 = a1 - lo
     u2, n2 = cfx + rho * np.cos(a2), cfy + rho * np.sin(a2)
     u3 = rtip * tz
     s = np.linspace(0.0, 1.0, max(1, int(round(rho * abs(a2 - a1) / ls))) + 1)
@@ -175,6 +168,38 @@ def _check_profile_orientation(groups) -> None:
         right = np.stack([d[:, 1], -d[:, 0]], 1)
         if np.any(np.sum(right * mid, 1) <= 0):
             raise RuntimeError(f"profile group {name}: a segment faces the wheel centre")
+
+
+def _deck_law(par: np.ndarray):
+    """The kernel's deck law on one end wire as the ``springForceUserFunction`` of an
+    Exudyn ``CartesianSpringDamper`` from a ground point at the origin to the wire's
+    centre (written with ``exudyn.symbolic`` so that Exudyn compiles it): the decks at
+    ``y = y_u`` and ``y = y_l`` between ``x_a`` and ``x_b``, their support ramped in over
+    ``w`` at both ends, ``F_n = w (k_t pen - c_t y')`` while ``0 < pen < band`` and
+    ``F_n > 0``, friction ``-mu F_n tanh(x' / v_e)``. Exudyn's curve-circle contact was
+    not used: its deck end is a segment end point, a corner that pushed wires sideways by
+    up to 232 kN where the kernel's half plane has a ramp. Differences left: the friction
+    acts at the wire's centre and slips with it (the kernel: at the contact point, ``d /
+    2`` below, with the link's spin), so the deck friction's moment ``F_f d / 2`` is not
+    in Exudyn's model."""
+    import exudyn as exu
+
+    esym = exu.symbolic
+    xa, xb, rw = (float(par[i]) for i in (kern._XA, kern._XB, kern._RAMPW))
+    yu, yl, band = (float(par[i]) for i in (kern._YU, kern._YL, kern._BAND))
+    kt, ct, mu, ve = (float(par[i]) for i in (kern._KT, kern._CT, kern._MUC, kern._VE))
+
+    def deck(mbs, t, item, u, v, k, d, offset):
+        x, y = u[0], u[1]
+        pen = esym.IfThenElse(y > 0, esym.Real(yu), esym.Real(yl)) - y
+        w = (esym.max(esym.min((x - xa) / rw, 1.0), 0.0)
+             * esym.max(esym.min((xb - x) / rw, 1.0), 0.0))
+        fn = w * (kt * pen - ct * v[1])
+        fn = esym.IfThenElse((pen > 0) * (pen < band) * (fn > 0), fn, esym.Real(0.0))
+        ff = -mu * fn * esym.tanh(v[0] / ve)
+        return [-ff, -fn, 0.0]  # the connector's force acts on the wire with a minus
+
+    return deck
 
 
 def build_exudyn(plant, z0: np.ndarray, *, ls: float = LS, tension_only: bool = True):
@@ -259,11 +284,7 @@ def build_exudyn(plant, z0: np.ndarray, *, ls: float = LS, tension_only: bool = 
     _check_profile_orientation(groups)
     containers = [(exu.MatrixContainer(seg), len(seg), lseg) for _, seg, lseg in groups]
     rc = float(par[kern._RE])
-    xa, xb = par[kern._XA], par[kern._XB]
-    deck = np.array([[xb, par[kern._YU] - rc, xa, par[kern._YU] - rc],
-                     [xa, par[kern._YL] - rc, xb, par[kern._YL] - rc]])
-    deck_mc = exu.MatrixContainer(deck)
-    kt, ctd = par[kern._KT] / (xb - xa), par[kern._CT] / (xb - xa)
+    deck_law = _deck_law(par)
     wheel_contacts, deck_contacts = [], []
     for i in range(0, nl, 2):
         for side in (-1.0, 1.0):
@@ -280,19 +301,17 @@ def build_exudyn(plant, z0: np.ndarray, *, ls: float = LS, tension_only: bool = 
                         dynamicFriction=float(par[kern._MUS]),
                         frictionProportionalZone=float(par[kern._VES]),
                         visualization=ii.VObjectContactCurveCircles(show=False))))
-            nd = mbs.AddNode(ii.NodeGenericData(initialCoordinates=[-1, 0, 0] * 2,
-                                                numberOfDataCoordinates=6))
-            deck_contacts.append(mbs.AddObject(ii.ObjectContactCurveCircles(
-                markerNumbers=[m_ground, mw], nodeNumber=nd, circlesRadii=[rc],
-                segmentsData=deck_mc, contactStiffness=float(kt), contactDamping=float(ctd),
-                dynamicFriction=float(par[kern._MUC]),
-                frictionProportionalZone=float(par[kern._VE]),
-                visualization=ii.VObjectContactCurveCircles(show=False))))
+            deck_contacts.append(mbs.AddObject(ii.CartesianSpringDamper(
+                markerNumbers=[m_ground, mw], springForceUserFunction=deck_law)))
+    deck_symbolic = CreateSymbolicUserFunction(mbs, deck_law, "springForceUserFunction",
+                                               deck_contacts[0])
+    for o in deck_contacts:
+        mbs.SetObjectParameter(o, "springForceUserFunction", deck_symbolic)
     mbs.Assemble()
     info = {"ix": np.array([mbs.GetNodeODE2Index(n) for n in nodes]),
             "sx": [mbs.GetNodeODE2Index(n) for n in spr_nodes], "bearings": bearings,
             "wheel_contacts": wheel_contacts, "deck_contacts": deck_contacts,
-            "symbolic": symbolic, "setup_s": time.perf_counter() - t_build,
+            "symbolic": (symbolic, deck_symbolic), "setup_s": time.perf_counter() - t_build,
             "segments": sum(len(g[1]) for g in groups),
             "segment_length": {g[0]: g[2] for g in groups}}
     return SC, mbs, info
