@@ -488,6 +488,34 @@ def contact_probe(k: float = 1e9, pen: float = 1e-5, r: float = 0.024, big: floa
              f"{-mu * min(5 * r / v_reg, 1):.2f}, 1)", *one(0, 0, 5.0, flat))]
 
 
+def flank_ratio(plant, ls: float, pen: float) -> tuple[float, float, float]:
+    """What Exudyn's curve-circle contact makes of the kernel's flank: wire centres
+    ``pen`` inside the kernel's flank arc (pocket 0, along the arc from the floor), the
+    kernel's force ``k_c pen`` against Exudyn's ``sum_j l_j (k_c / l_j) pen_j`` over every
+    chord of :func:`profile` the wire overlaps (geometry only, no Exudyn needed).
+    Returns the ratio's (min, mean, max)."""
+    par = plant._par
+    rc, kc, z = par[kern._RE], par[kern._KC], par[kern._Z]
+    cfx, cfy, rho, rf = par[kern._CFX], par[kern._CFY], par[kern._RHO], par[kern._RF]
+    flank = dict((g[0], g[1]) for g in profile(plant, ls))["flank"]
+    a, d = flank[:, :2], flank[:, 2:] - flank[:, :2]
+    a1 = np.arctan2(rf - cfy, -np.sqrt(rho**2 - (rf - cfy) ** 2))
+    out = []
+    for da in np.linspace(0.0, 0.5, 41)[1:-1]:
+        u = cfx + (rho - pen) * np.cos(a1 - da)
+        n = cfy + (rho - pen) * np.sin(a1 - da)
+        if u > n * np.tan(np.pi / z):  # past the tooth's middle: the other pocket's
+            continue
+        f = kern._pocket(n, u, 0.0, 0.0, 0.0, 0.0, 0.0, par)
+        if f[0] == 0.0 and f[1] == 0.0:
+            continue
+        p = np.array([n, u])
+        t = np.clip(np.sum((p - a) * d, 1) / np.sum(d * d, 1), 0.0, 1.0)
+        dist = np.hypot(*(a + t[:, None] * d - p).T)
+        out.append(np.sum(np.clip(rc - dist, 0.0, None)) * kc / np.hypot(f[0], f[1]))
+    return float(np.min(out)), float(np.mean(out)), float(np.max(out))
+
+
 def plot(path: Path, times: np.ndarray, res: dict, label: str) -> None:
     """Tension at the tight side, slack side and tail entry against time, both codes."""
     import matplotlib
@@ -599,6 +627,16 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---|---|")
         for name, ft, fn in contact_probe():
             print(f"| {name} | {ft:+.3f} | {fn:.3f} |")
+        ns, z = (int(v) for v in args.cases[0].split(":"))
+        plant, _ = matched_plant(case_config(ns, z, coal=0.0, ramp=args.ramp))
+        print(f"\nThe flank in Exudyn ({z} pockets): force over every overlapped chord / the "
+              f"kernel's k_c pen, min / mean / max along the arc\n")
+        pens = (5e-6, 2e-5, 1e-4)
+        print("| chord (mm) | " + " | ".join(f"pen {p * 1e6:.0f} um" for p in pens) + " |")
+        print("|---|" + "---|" * len(pens))
+        for ls in (0.0005, 0.001, 0.002, 0.004):
+            cells = ["{:.2f} / {:.2f} / {:.2f}".format(*flank_ratio(plant, ls, p)) for p in pens]
+            print(f"| {ls * 1e3:g} | " + " | ".join(cells) + " |")
         return 0
     times = np.round(np.arange(0.0, args.duration + 5e-4, 1e-3), 12)
     if args.convergence is not None:
