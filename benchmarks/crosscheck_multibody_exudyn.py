@@ -159,15 +159,41 @@ def profile(plant, ls: float = LS) -> list[tuple[str, np.ndarray, float]]:
     return groups
 
 
-def _check_profile_orientation(groups) -> None:
-    """Every segment's right-hand normal points away from the wheel centre (Exudyn's
-    convention: the exterior on the right going from point 0 to point 1)."""
-    for name, seg, _ in groups:
-        mid = (seg[:, :2] + seg[:, 2:]) / 2
+def _check_profile(plant, groups, tol: float = 5e-6) -> None:
+    """Every segment against the kernel's surfaces (the wire centre's surfaces, in the
+    nearest pocket's frame ``u, n``): a wire centre ``d / 2 + tol`` to the right of a
+    segment's midpoint (Exudyn's exterior side) lies on that segment's kernel surface
+    (floor ``n = r_f``; flank ``|q - c_f| = rho`` above the floor and past ``a / 2``),
+    within ``tol`` plus the chord's sagitta, and ``d / 2 - tol`` to the right it
+    penetrates it (flank chords within ``d / 2`` of the floor's end, where such a wire is
+    on the floor, excepted). Raises RuntimeError naming the first segment that fails."""
+    par = plant._par
+    rc, z, rf = par[kern._RE], par[kern._Z], par[kern._RF]
+    cfx, cfy, rho = par[kern._CFX], par[kern._CFY], par[kern._RHO]
+    for name, seg, lseg in groups:
+        sag = lseg**2 / (8 * (rho - rc)) if name == "flank" else 0.0
         d = seg[:, 2:] - seg[:, :2]
-        right = np.stack([d[:, 1], -d[:, 0]], 1)
-        if np.any(np.sum(right * mid, 1) <= 0):
-            raise RuntimeError(f"profile group {name}: a segment faces the wheel centre")
+        right = np.stack([d[:, 1], -d[:, 0]], 1) / np.hypot(d[:, 0], d[:, 1])[:, None]
+        mid = (seg[:, :2] + seg[:, 2:]) / 2
+        for j in range(len(seg)):
+            gaps, corner = [], False
+            for off in (rc + tol, rc - tol):
+                q = mid[j] + off * right[j]
+                al = 2 * np.pi / z * np.round(np.arctan2(q[1], q[0]) * z / (2 * np.pi))
+                u = -q[0] * np.sin(al) + q[1] * np.cos(al)
+                n = q[0] * np.cos(al) + q[1] * np.sin(al)
+                if name == "floor":
+                    gaps.append(n - rf)
+                else:
+                    flank_ok = n >= rf - tol and abs(u) > par[kern._A] / 2
+                    # within d / 2 of the floor's end a wire on the flank is on the floor
+                    corner = corner or (not flank_ok and n > rf - rc)
+                    dq = np.hypot(abs(u) - cfx, n - cfy)
+                    gaps.append(dq - rho if flank_ok else np.inf)
+            ok = corner or ((abs(gaps[0] - tol) <= tol + sag + 1e-9) and gaps[1] < 0)
+            if not ok:
+                raise RuntimeError(f"profile group {name}, segment {j}: not the kernel's "
+                                   f"wheel surface (gaps {gaps[0]:.3g}, {gaps[1]:.3g} m)")
 
 
 def _deck_law(par: np.ndarray):
@@ -281,7 +307,7 @@ def build_exudyn(plant, z0: np.ndarray, *, ls: float = LS, tension_only: bool = 
         for b in bearings:
             mbs.SetObjectParameter(b, "springForceUserFunction", symbolic)
     groups = profile(plant, ls)
-    _check_profile_orientation(groups)
+    _check_profile(plant, groups)
     containers = [(exu.MatrixContainer(seg), len(seg), lseg) for _, seg, lseg in groups]
     rc = float(par[kern._RE])
     deck_law = _deck_law(par)
