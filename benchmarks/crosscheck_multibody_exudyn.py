@@ -713,8 +713,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()
         if args.figure and not results:
             plot(args.figure, times, {"chaintension": a, "exudyn": b},
-                 f"{2 * ns + 2 * z} links, {z} pockets (python benchmarks/"
-                 f"crosscheck_multibody_exudyn.py {' '.join(argv or sys.argv[1:])})")
+                 f"{2 * ns + 2 * z} links, {z} pockets, head at {cfg.drive.speed:g} rad/s, "
+                 f"tail free: chaintension multibody against Exudyn "
+                 f"(crosscheck_multibody_exudyn.py)")
         results[case] = {"chaintension": {k: v for k, v in a.items() if k != "series"},
                          "exudyn": {k: v for k, v in b.items() if k != "series"}}
     if args.json:
