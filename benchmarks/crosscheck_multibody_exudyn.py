@@ -717,7 +717,26 @@ def main(argv: list[str] | None = None) -> int:
                  f"tail free: chaintension multibody against Exudyn "
                  f"(crosscheck_multibody_exudyn.py)")
         results[case] = {"chaintension": {k: v for k, v in a.items() if k != "series"},
-                         "exudyn": {k: v for k, v in b.items() if k != "series"}}
+                         "exudyn": {k: v for k, v in b.items() if k != "series"},
+                         "links": 2 * ns + 2 * z, "pockets": z,
+                         "cpu_s_per_s": [a_run["run_cpu_s"] / d, b_run["run_cpu_s"] / d]}
+    if len(results) > 1:
+        print("\nAll cases:\n")
+        print("| quantity | " + " | ".join(
+            f"{r['links']} links, z = {r['pockets']}: chaintension | Exudyn | diff"
+            for r in results.values()) + " |")
+        print("|---" * (1 + 3 * len(results)) + "|")
+        for row, key, spec in ROWS:
+            cells = []
+            for r in results.values():
+                va, vb = r["chaintension"][key], r["exudyn"][key]
+                rel = f"{(vb / va - 1) * 100:+.0f} %" if abs(va) > 1e-12 else "n/a"
+                cells += [fmt(va, spec), fmt(vb, spec), rel]
+            print(f"| {row} | " + " | ".join(cells) + " |")
+        print("| CPU s per simulated s | " + " | ".join(
+            f"{r['cpu_s_per_s'][0]:.2f} | {r['cpu_s_per_s'][1]:.1f} | "
+            f"x{r['cpu_s_per_s'][1] / r['cpu_s_per_s'][0]:.0f}" for r in results.values())
+            + " |")
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
     return 0
