@@ -16,38 +16,50 @@ The Exudyn model (``exudyn>=1.13``, the ``crosscheck`` extra):
   plain two-way spring);
 - each end wire of a horizontal link is a circle of radius ``d / 2`` in
   ``ObjectContactCurveCircles`` with each sprocket's pocket profile (:func:`profile`:
-  floors and tips one segment each, the flank arcs in chords of about ``LS``; one contact
-  object per wire, sprocket and group, stiffness ``k_c / l_seg``); the decks are one
-  ground segment each under the same wires;
+  floors one segment each, the flank arcs in chords of about ``LS``; one contact object
+  per wire, sprocket and group, stiffness ``k_c / l_seg``; checked segment by segment
+  against the kernel's surfaces, :func:`_check_profile`);
+- the decks are the kernel's own law, one ``CartesianSpringDamper`` per end wire with a
+  symbolic user function (:func:`_deck_law`);
 - the sprockets and the head's speed servo as in ``crosscheck_exudyn.py``.
 
 What made the two codes part (``--frozen``: the same states given to both, each link's
-force and moment from both right-hand sides), all in Exudyn 1.13.6's
-``ObjectContactCurveCircles`` or in how it was fed, none in the kernel:
+force and moment from both right-hand sides; ``--probe-contact``: Exudyn's contact on one
+circle), all in Exudyn 1.13.6's ``ObjectContactCurveCircles`` or in how it was fed, none
+in the kernel:
 
 1. it sums ``l_seg k pen`` over every segment a circle overlaps: a circle over the joint
-   of two collinear segments gets 1.8x the force (so straight pieces are now one segment),
+   of two collinear segments gets 1.82x the force (so straight pieces are one segment),
    and with one stiffness per object segments of 0.69-1.33 times the median length had
    that much more or less stiffness (now one object per group of equal segments);
 2. chords of 6 mm on the flank arcs (radius 76 mm) lie 59 um inside the arc, three to six
-   times the contact's penetration (10-20 um): now 1 mm chords (1.6 um);
+   times the contact's penetration (10-20 um);
 3. its relative velocity on a *rotating* curve is wrong: a circle carried round with the
    curve (no slip) gets the full friction force, a circle at rest beside the turning curve
    a quarter of it; the circle's own spin is ignored. So every wrapped link felt friction
    and contact damping it should not (moments of about 1,200 N m on each wrapped link
    at a frozen state, +176 % head torque): the cross-check runs with no chain-sprocket
    friction and no wheel contact damping in both codes (``--sprocket-friction``,
-   ``--contact-damping`` to put them back);
-4. a deck's end is a segment end point, which pushes a wire sideways (43-232 kN on a wire
+   ``--contact-damping`` put them back);
+4. a deck's end is a segment end point, which pushed a wire sideways (43-232 kN on a wire
    8 mm below the deck where the polygon's vertices dip under the head), while the
-   kernel's deck is a half plane with a ramp: the matched plant's decks end sharply
-   (:data:`DECK_EDGE`) and start 1.5 pitches from the wheel centres (:data:`DECK_START`);
-5. Exudyn's two-way bearings pushed where the kernel's go slack (lowest bearing tension 0).
+   kernel's deck is a half plane with a ramp: now the kernel's law itself;
+5. Exudyn's two-way bearings pushed where the kernel's go slack (lowest bearing tension 0);
+6. the profile's flank arcs went from the floor into the wheel body: Exudyn's wheels had
+   no flanks.
+
+Left (printed by ``--frozen``): the deck friction acts at the wire's centre in Exudyn
+(its moment ``F_f d / 2``, 30-340 N m on a link, is missing) and, during engagement, the
+flanks: the sum over the chords a wire overlaps is 1.3-3.5x the kernel's ``k_c pen`` at
+1 mm chords, and no chord length gives ``k_c pen`` (the sum grows with the overlap).
 
 Run::
 
+    python benchmarks/crosscheck_multibody_exudyn.py --probe-contact
     python benchmarks/crosscheck_multibody_exudyn.py --cases 19:7 19:9 33:7 --duration 1 \
-        --window 0.6 1 --frozen 0 0.5 1 --figure crosscheck_multibody_exudyn.png
+        --window 0.6 1 --frozen 0 0.25 0.5 0.75 1 --figure crosscheck_multibody_exudyn.png
+    python benchmarks/crosscheck_multibody_exudyn.py --cases 19:7 --duration 0.6 \
+        --window 0.3 0.6 --ramp 0.3 --convergence convergence.png
 """
 
 from __future__ import annotations
