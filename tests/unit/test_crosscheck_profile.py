@@ -1,4 +1,4 @@
-"""The Exudyn cross-check's pocket profile (``benchmarks/crosscheck_multibody_exudyn.py``)
+"""The Exudyn cross-check's pocket profile (``benchmarks/multibody_exudyn_contact.py``)
 is the multibody kernel's wheel surface: every segment checked against the kernel's floor
 and flank laws, and a profile moved into the wheel or turned inside out is refused (the
 flank arcs once went into the wheel body, leaving Exudyn's wheels without flanks).
