@@ -103,6 +103,29 @@ def test_outliers_need_repeating_to_flag() -> None:
     assert mon.outliers[0] == 5 and math.isclose(mon.fault_time[0], 1.8)
 
 
+def test_a_slack_chain_reading_zero_is_not_a_stuck_sensor() -> None:
+    """After a chain break the slack sensors read exactly 0 N (the noise scales with the
+    reading): the stuck and saturated rules leave zero or less to the residual test, and
+    still flag a channel stuck at a positive value."""
+    rng = np.random.default_rng(3)
+    for stuck_at, flagged in ((0.0, False), (-1.0, False), (3e4, True)):
+        mon = FaultMonitor(FaultSettings(), np.ones(6, bool), 1e-3, sigma=SIGMA_6)
+        var, ok = np.ones(6), np.ones(6, bool)
+        for k in range(1500):
+            t = k * 1e-3
+            y = 5e4 + rng.normal(0.0, 1.0, 6) * SIGMA_6
+            nu = rng.normal(0.0, 1.0, 6)
+            if t >= 1.0:
+                y[1] = stuck_at  # from 1 s: 500 equal readings
+            out = mon.screen(t, y, nu, ok)
+            mon.observe(t, y, nu, ok & ~out, var)
+        assert bool(mon.flagged[1]) is flagged, stuck_at
+        assert mon.flagged.sum() == flagged
+
+
+SIGMA_6 = np.array([100.0] * 4 + [1e-3] * 2)
+
+
 @pytest.mark.parametrize(("field", "value"), [("jump_gate", 0.0), ("z_gate", -1.0),
                                               ("outlier_count", 0), ("outlier_count", 1.5),
                                               ("rest_tolerance", float("nan"))])

@@ -20,6 +20,10 @@ not dropped for it. A channel is **flagged** (and no longer used) by any of:
   noise is not zero;
 - **saturated:** the channel's largest (or smallest) reading so far recurs exactly
   ``flat_samples`` times, not necessarily in a row (a rail value among noisy readings);
+  neither rule judges a tension reading of zero or less: that is a slack chain (after a
+  break the slack sensors read their zero, exactly where the noise scales with the
+  reading), a state of the chain and not of the sensor; a sensor dead at zero on a running
+  chain is far outside its prediction, which the residual test below sees;
 - **wrong at rest:** while the record starts at standstill (both sprocket speeds below
   ``rest_speed`` times the nominal speed) every tension sensor reads the same tension up to
   the noise and the start-up wave; one that differs from the median of all by more than
@@ -389,8 +393,12 @@ class FaultMonitor:
         # a missing sample is no evidence that the reading changed: it keeps the run
         self._run = np.where(same, self._run + 1, np.where(available, 0, self._run))
         self._last = np.where(available, y, self._last)
+        slack = np.zeros(y.size, dtype=bool)
+        with np.errstate(invalid="ignore"):
+            slack[:-2] = available[:-2] & (y[:-2] <= 0.0)  # a slack chain, not a stuck sensor
         new = self._noisy & (self._run >= f.flat_samples) & ~self.flagged
         new |= self._saturated(y, available)
+        new &= ~slack
         elapsed = t - self._t0
         new |= self._at_rest(y, available)
         if self._base_from <= elapsed < self._base_from + f.baseline_s:
