@@ -25,8 +25,17 @@ are truths the configuration does not describe, outside the calibration's design
 the last two (``pockets-9-coal+30%-off``, ``centre-15.2m-pretension-15%-off``) were added
 after the calibration's features had been chosen on the others.
 
+The plants: ``--truth-plant`` (``prototype`` by default, or ``multibody``, the rigid-link
+plant) makes the truths; ``--calibration-plants`` (comma-separated, default ``prototype``)
+the virtual runs each calibration is fitted on, one calibration per plant and observer
+configuration. A calibration on the other plant than the truth's is the cross-family
+(robustness) figure. Each calibrated row gives the coverage of its band three ways: the
+default (held-out residuals, widened by the record's held-out-sensor check, whose ratio it
+prints), the held-out band alone, and the in-sample fit band.
+
 Run ``python benchmarks/prototype_variants.py [--cases paper,pockets-6] [--duration 5]
-[--estimators default,structured,calibrated]`` (about 20 s per case on one core, plus
+[--estimators default,structured,calibrated] [--truth-plant multibody]
+[--calibration-plants prototype,multibody]`` (about 20 s per case on one core, plus
 about 30 s per calibration).
 """
 
@@ -48,7 +57,7 @@ from chaintension import (
 )
 from chaintension.config import config_to_toml
 from chaintension.memory import avoid_hugepage_stalls
-from chaintension.observe import ObserverNoise, fit_calibration
+from chaintension.observe import CalibrationSettings, ObserverNoise, fit_calibration
 from chaintension.observe.pipeline import record_layout
 from chaintension.simulation.run import run_windows
 from chaintension.study.evaluate import compare_to_baseline
@@ -121,18 +130,26 @@ def main() -> None:
     ap.add_argument("--q", type=int, default=8)
     ap.add_argument("--estimators", default="default,structured,calibrated",
                     help="comma-separated: default, structured, calibrated")
+    ap.add_argument("--truth-plant", default="prototype", choices=("prototype", "multibody"))
+    ap.add_argument("--calibration-plants", default="prototype",
+                    help="comma-separated plants to fit calibrations on")
     args = ap.parse_args()
     which = args.estimators.split(",")
+    if "calibrated" in which:
+        i = which.index("calibrated")
+        which[i:i + 1] = [f"calibrated/{p}" for p in args.calibration_plants.split(",")]
     calibrations = {}
     avoid_hugepage_stalls()
     cases = _cases(load_preset("paper"))
     names = args.cases.split(",") if args.cases else list(cases)
+    print(f"# truth plant {args.truth_plant}; {time.strftime('%Y-%m-%d %H:%M')}")
     print("case | estimator | RMS % | worst % | cover 2s (min-max over points) | "
-          "baseline RMS % | skill | baseline wins | bars")
+          "baseline RMS % | skill | baseline wins | bars | calibrated: check ratio, "
+          "cover held-out band alone, cover fit band")
     for name in names:
         truth_cfg, obs_cfg = cases[name]
         t0 = time.perf_counter()
-        truth = simulate(build_model(truth_cfg), duration=args.duration, plant="prototype",
+        truth = simulate(build_model(truth_cfg), duration=args.duration, plant=args.truth_plant,
                          solver="rk4", sample_rate=truth_cfg.sensors.rate).to_xarray()
         sim_s = time.perf_counter() - t0
         model = build_model(obs_cfg)
@@ -140,14 +157,29 @@ def main() -> None:
                           rng=np.random.default_rng(1))
         base = estimate_from_data(model, data, method="interpolate").to_xarray()
         for label in which:
-            if label == "calibrated":
-                key = config_to_toml(obs_cfg)
+            extra = ""
+            if label.startswith("calibrated/"):
+                plant = label.split("/")[1]
+                key = (config_to_toml(obs_cfg), plant)
+                layout = record_layout(model, data)
                 if key not in calibrations:
-                    calibrations[key] = fit_calibration(model, record_layout(model, data))
-                    print(f"# calibration for {name}'s configuration: "
+                    calibrations[key] = fit_calibration(
+                        model, layout, settings=CalibrationSettings(plant=plant))
+                    print(f"# {plant} calibration for {name}'s configuration: "
                           f"{calibrations[key].fit_s:.0f} s wall", flush=True)
-                est = calibrations[key].apply(model, data,
-                                              record_layout(model, data)).to_xarray()
+                cal = calibrations[key]
+                res = cal.apply(model, data, layout)
+                est = res.to_xarray()
+                other = []
+                for sigma in (cal.sigma, cal.sigma_fit):
+                    alt = dataclasses.replace(cal, sigma=sigma, settings=dataclasses.replace(
+                        cal.settings, check=False)).apply(model, data, layout).to_xarray()
+                    a = compare_to_baseline(alt, base, truth, window=run_windows(alt)["steady"])
+                    cpa = a.estimate.coverage_points
+                    other.append(f"{a.estimate.coverage_2sigma:.3f} ({cpa.min():.3f}-"
+                                 f"{cpa.max():.3f})")
+                extra = (f" | {res.attrs.get('calibration_check_ratio', float('nan')):.2f}, "
+                         f"{other[0]}, {other[1]}")
             else:
                 est = estimate_from_data(model, data, noise=NOISES[label]).to_xarray()
             win = run_windows(est)["steady"]
@@ -159,7 +191,8 @@ def main() -> None:
                   f"{e.coverage_2sigma:.3f} ({cp.min():.3f} pt {e.contact_point[cp.argmin()]}-"
                   f"{cp.max():.3f} pt {e.contact_point[cp.argmax()]}) | "
                   f"{100 * b.rms_relative:.2f} | {c.skill:.3f} | "
-                  f"{c.baseline_wins.size}/{e.contact_point.size} | {_bars(c)}", flush=True)
+                  f"{c.baseline_wins.size}/{e.contact_point.size} | {_bars(c)}{extra}",
+                  flush=True)
         print(f"# {name}: truth {sim_s:.0f} s wall, window {win[0]:g}-{win[1]:g} s",
               flush=True)
 

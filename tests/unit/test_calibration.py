@@ -1,7 +1,10 @@
 """The model-error correction fitted on virtual-prototype runs (observe.calibration): the
-least-squares core against a known map, the features' closed forms, the virtual design, the
-error paths, and the whole route on a short conveyor whose truth the configuration does
-not describe (load and pretension off), judged against the interpolation baseline."""
+least-squares core against a known map, the held-out residuals' closed form, the features'
+closed forms, the virtual design, the error paths, the whole route on a short conveyor whose
+truth the configuration does not describe (load and pretension off), judged against the
+interpolation baseline, the held-out-sensor check that widens the band, and the calibration
+as a file (observe.calibration_file; a hypothesis round trip, the CLI's calibrate and
+estimate --calibration, and their refusals)."""
 
 from __future__ import annotations
 
@@ -9,8 +12,12 @@ import dataclasses
 
 import numpy as np
 import pytest
+import xarray as xr
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from chaintension.config import load_preset
+from chaintension.cli import main
+from chaintension.config import config_to_toml, load_preset
 from chaintension.errors import ConfigError, DataError
 from chaintension.io.sensors import SensorData, layout_from_config, synthesize
 from chaintension.model.chain import build_model
@@ -20,8 +27,18 @@ from chaintension.observe import (
     calibration_configs,
     estimate_from_data,
     fit_calibration,
+    read_calibration,
+    write_calibration,
 )
-from chaintension.observe.calibration import FEATURE_LAGS, calibration_features, fit_map
+from chaintension.observe.calibration import (
+    FEATURE_LAGS,
+    Calibration,
+    calibration_features,
+    calibration_key,
+    fit_map,
+    held_out_residuals,
+)
+from chaintension.observe.calibration_file import feature_names
 from chaintension.observe.pipeline import record_layout
 from chaintension.simulation.run import simulate
 from chaintension.study.evaluate import compare_to_baseline
@@ -49,6 +66,35 @@ def test_fit_map_band_holds_the_two_sigma_share_of_a_skewed_residual():
     w, sigma = fit_map(phi, resid)
     inside = np.abs(resid - phi @ w) <= 2 * sigma
     np.testing.assert_allclose(inside.mean(axis=0), 0.9545, atol=2e-3)
+
+
+def test_held_out_residuals_see_what_the_other_runs_do_not():
+    rng = np.random.default_rng(5)
+    w_true = np.array([[3.0], [0.0]])
+    feats, targets = [], []
+    for offset in (0.0, 100.0, 200.0):  # each run carries its own constant error
+        phi = np.hstack([rng.normal(size=(2000, 1)), np.ones((2000, 1))])
+        feats.append(phi)
+        targets.append(phi @ w_true + offset)
+    res = held_out_residuals(feats, targets)
+    # left out, a run's offset is predicted by the others' mean: -150, 0, +150
+    np.testing.assert_allclose([r.mean() for r in res], [-150.0, 0.0, 150.0], atol=0.1)
+    _, in_sample = fit_map(np.vstack(feats), np.vstack(targets))
+    assert 0.5 * np.quantile(np.abs(np.vstack(res)), 0.9545) > 1.4 * in_sample[0]
+    with pytest.raises(DataError, match="needs at least two runs"):
+        held_out_residuals(feats[:1], targets[:1])
+
+
+def test_calibration_key_is_the_physics_and_the_sensors_noise():
+    cfg = load_preset("paper")
+    key = calibration_key(cfg)
+    assert len(key) == 64
+    same = dataclasses.replace(cfg, name="renamed", monitor=dataclasses.replace(
+        cfg.monitor, over_tension_alarm=0.35))
+    assert calibration_key(same) == key
+    assert calibration_key(_with(cfg, "sensors", tension_points=4)) == key
+    assert calibration_key(_with(cfg, "conveyor", pretension=49e3)) != key
+    assert calibration_key(_with(cfg, "sensors", tension_noise=0.02)) != key
 
 
 def test_features_closed_form():
@@ -108,6 +154,8 @@ def test_calibration_configs_one_at_a_time():
     ({"duration": 0.05}, "calibration duration = 0.05: expected more than 0.1 s"),
     ({"vary": ("pretension", "length")},
      "calibration vary = 'length': expected one of coal, pretension, speed"),
+    ({"plant": "exudyn"}, "calibration plant = 'exudyn': expected one of .*prototype"),
+    ({"band": "loo"}, "calibration band = 'loo': expected one of held-out, fit"),
 ])
 def test_settings_validated(kw, match):
     with pytest.raises(ConfigError, match=match):
@@ -181,3 +229,193 @@ def test_calibration_refuses_another_layout(short_face):
         cal.apply(model, data, dataclasses.replace(layout, rate=500.0))
     with pytest.raises(DataError, match="another I0 or conveyor"):
         cal.check(build_model(cfg, I0=2), layout)
+
+
+@pytest.mark.slow
+def test_held_out_band_is_wider_than_the_fit_and_covers(short_face):
+    cfg, model, truth, data, layout, cal = short_face
+    assert cal.settings.band == "held-out"
+    assert np.all(cal.sigma >= cal.sigma_fit * 0.999)
+    assert cal.check_weights.shape == (cal.weights.shape[0], 4)
+    assert np.all(cal.check_rms > 0)
+
+
+@pytest.mark.slow
+def test_check_widens_the_band_where_the_record_is_not_like_the_runs(short_face):
+    cfg, model, truth, data, layout, cal = short_face
+    like = cal.check_ratio(model, data)
+    assert like < 1.5  # a record of the same physics: about as predictable as the runs
+    res = cal.apply(model, data, layout)
+    assert res.attrs["calibration_check_ratio"] == pytest.approx(like)
+    assert res.attrs["calibration_plant"] == "prototype"
+    np.testing.assert_allclose(res.tension_std[0], max(1.0, like) * cal.sigma)
+    # one sensor 5 % off (a chain or a sensor unlike the virtual prototype there)
+    tension = data.tension.copy()
+    tension[:, 2] *= 1.05
+    odd = dataclasses.replace(data, tension=tension)
+    ratio = cal.check_ratio(model, odd)
+    assert ratio > 1.5 and ratio > 2 * like
+    res = cal.apply(model, odd, layout)
+    assert res.attrs["calibration_band_factor"] == pytest.approx(ratio)
+    np.testing.assert_allclose(res.tension_std[0], ratio * cal.sigma)
+    off = dataclasses.replace(cal, settings=dataclasses.replace(cal.settings, check=False))
+    np.testing.assert_allclose(off.apply(model, odd, layout).tension_std[0], cal.sigma)
+
+
+@pytest.mark.slow
+def test_calibration_refuses_another_conveyor(short_face):
+    cfg, model, truth, data, layout, cal = short_face
+    other = build_model(_with(cfg, "load", coal_per_metre=400.0))
+    with pytest.raises(DataError, match="fitted for another conveyor .configuration key "
+                                        f"{cal.config_key[:12]}, this one"):
+        cal.apply(other, data, layout)
+
+
+def _calibrations():
+    """Small synthetic calibrations (no virtual runs)."""
+    @st.composite
+    def build(draw):
+        q = draw(st.integers(1, 4))
+        points = sorted(draw(st.sets(st.integers(0, 145), min_size=q, max_size=q)))
+        n = draw(st.integers(1, 6))
+        f = (1 + len(FEATURE_LAGS)) * q + 5
+        finite = st.floats(-1e6, 1e6, allow_nan=False, width=64)
+        arr = lambda *shape: np.array(draw(st.lists(finite, min_size=int(np.prod(shape)),  # noqa: E731
+                                                    max_size=int(np.prod(shape))))).reshape(shape)
+        check = draw(st.booleans()) and q >= 2
+        vary = tuple(draw(st.lists(st.sampled_from(["coal", "pretension", "speed"]),
+                                   unique=True)))
+        settings_ = CalibrationSettings(
+            spread=draw(st.floats(0.01, 0.99)),
+            duration=draw(st.one_of(st.none(), st.floats(0.2, 100.0))),
+            plant=draw(st.sampled_from(["prototype", "multibody"])),
+            seed=draw(st.integers(0, 2**31 - 1)), vary=vary,
+            band=draw(st.sampled_from(["held-out", "fit"])), check=check)
+        return Calibration(
+            points=tuple(points), rate=draw(st.floats(1.0, 1e5)),
+            contact_point=np.array(sorted(draw(st.sets(st.integers(0, 1000), min_size=n,
+                                                       max_size=n)))),
+            weights=arr(f, n), sigma=np.abs(arr(n)), sigma_fit=np.abs(arr(n)),
+            check_weights=arr(f, q) if check else None,
+            check_rms=np.abs(arr(q)) if check else None, feature_mean=arr(f),
+            runs=tuple(draw(st.lists(st.text("abcx .0123456789", min_size=1, max_size=12)
+                                     .map(str.strip).filter(bool), max_size=7))),
+            settings=settings_, fit_s=draw(st.floats(0.0, 1e4)),
+            config_key=draw(st.text("0123456789abcdef", min_size=64, max_size=64)),
+            created="2026-12-15T12:00:00+00:00", version="0.1.0")
+    return build()
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(cal=_calibrations())
+def test_calibration_file_round_trip(tmp_path_factory, cal):
+    path = tmp_path_factory.mktemp("cal") / "cal.nc"
+    write_calibration(cal, path, config_toml="name = 'x'\n")
+    back = read_calibration(path)
+    for name in ("points", "rate", "runs", "settings", "fit_s", "config_key", "created",
+                 "version"):
+        assert getattr(back, name) == getattr(cal, name), name
+    for name in ("contact_point", "weights", "sigma", "sigma_fit", "feature_mean",
+                 "check_weights", "check_rms"):
+        a, b = getattr(back, name), getattr(cal, name)
+        assert (a is None) == (b is None), name
+        if a is not None:
+            np.testing.assert_array_equal(a, b)
+
+
+def test_feature_names():
+    names = feature_names([3, 9])
+    assert names[:2] == ["d_3", "d_9"] and names[2:4] == ["d_3-lag2ms", "d_9-lag2ms"]
+    assert names[-5:] == ["speed_head", "speed_tail", "torque_head", "torque_tail", "1"]
+    assert len(names) == (1 + len(FEATURE_LAGS)) * 2 + 5
+
+
+def test_read_calibration_refuses_what_is_not_one(tmp_path):
+    with pytest.raises(DataError, match="no such calibration file"):
+        read_calibration(tmp_path / "absent.nc")
+    (tmp_path / "junk.nc").write_text("not netCDF")
+    with pytest.raises(DataError, match="junk.nc: not a netCDF calibration"):
+        read_calibration(tmp_path / "junk.nc")
+    xr.Dataset(attrs={"title": "chaintension estimate"}).to_netcdf(tmp_path / "est.nc")
+    with pytest.raises(DataError, match="not a chaintension calibration .title "
+                                        "'chaintension estimate'"):
+        read_calibration(tmp_path / "est.nc")
+    xr.Dataset(attrs={"title": "chaintension calibration",
+                      "feature_lags_s": [0.005, 0.02]}).to_netcdf(tmp_path / "old.nc")
+    with pytest.raises(DataError, match=r"made with other features \(lags \[0.005, 0.02\] s"):
+        read_calibration(tmp_path / "old.nc")
+
+
+def _short_config(tmp_path, cfg):
+    path = tmp_path / "short.toml"
+    path.write_text(config_to_toml(cfg))
+    return path
+
+
+def test_cli_calibrate_writes_a_calibration(tmp_path, capsys):
+    cfg = load_preset("paper")
+    cfg = _with(cfg, "conveyor", centre_distance=40 * cfg.chain.pitch)
+    toml = _short_config(tmp_path, cfg)
+    out = tmp_path / "cal.nc"
+    rc = main(["calibrate", str(toml), "--q", "4", "--plant", "linear", "--duration", "0.3",
+               "--vary", "speed", "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert "calibrating on 3 virtual linear runs of 0.3 s each" in cap.err
+    assert cap.err.count("calibration run ") == 3 and "calibration run 3/3 (speed x1.25" in cap.err
+    assert f"wrote {out}: calibration of paper (I0 = 1) for tension sensors at 0, " in cap.out
+    cal = read_calibration(out)
+    assert cal.settings.plant == "linear" and cal.runs == ("configured", "speed x0.75",
+                                                           "speed x1.25")
+    assert cal.config_key == calibration_key(cfg) and len(cal.points) == 4
+    assert xr.load_dataset(out).attrs["config"] == config_to_toml(cfg)
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["--spread", "1.5"], "calibration spread = 1.5"),
+    (["--vary", "coal,length"], "calibration vary = 'length'"),
+    (["--data", "s.csv", "--rate", "500"], "--rate comes from the record with --data"),
+])
+def test_cli_calibrate_errors(tmp_path, capsys, argv, match):
+    (tmp_path / "s.csv").write_text("time\n0\n")
+    rc = main(["calibrate", "--preset", "paper", "--out", str(tmp_path / "c.nc"),
+               *[str(tmp_path / a) if a == "s.csv" else a for a in argv]])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and match in err, err
+    assert not (tmp_path / "c.nc").exists()
+
+
+@pytest.mark.slow
+def test_cli_estimate_reuses_a_calibration_and_refuses_another_conveyors(
+        tmp_path, capsys, short_face):
+    cfg, model, truth, data, layout, cal = short_face
+    toml = _short_config(tmp_path, cfg)
+    calpath = tmp_path / "cal.nc"
+    write_calibration(cal, calpath, config_toml=config_to_toml(cfg))
+    csv = tmp_path / "s.csv"
+    data.to_frame().to_csv(csv, index=False)
+    est = tmp_path / "est.nc"
+    rc = main(["estimate", str(toml), "--data", str(csv), "--observer", "calibrated",
+               "--calibration", str(calpath), "--out", str(est)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert "calibrated on prototype runs, band x" in cap.out
+    ds = xr.load_dataset(est)
+    assert ds.attrs["observer"] == "calibrated" and ds.attrs["calibration_plant"] == "prototype"
+    direct = cal.apply(model, data, layout)
+    np.testing.assert_allclose(ds["tension"].values, direct.tension, rtol=1e-6, atol=1e-3)
+    other = _short_config(tmp_path / "o", _with(cfg, "load", coal_per_metre=400.0)) \
+        if (tmp_path / "o").mkdir() is None else None
+    rc = main(["estimate", str(other), "--data", str(csv), "--observer", "calibrated",
+               "--calibration", str(calpath), "--out", str(tmp_path / "e2.nc")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "fitted for another conveyor" in err, err
+    rc = main(["estimate", str(toml), "--data", str(csv), "--calibration", str(calpath),
+               "--out", str(tmp_path / "e3.nc")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--calibration and --calibration-plant need --observer calibrated" in err
+    rc = main(["estimate", str(toml), "--data", str(csv), "--observer", "calibrated",
+               "--calibration", str(calpath), "--calibration-plant", "multibody",
+               "--out", str(tmp_path / "e4.nc")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not both" in err

@@ -1,6 +1,6 @@
 """Estimate every link's tension, judge it, and ask what the sensors can see.
 
-``estimate``, ``evaluate``, ``observability``.
+``estimate``, ``calibrate``, ``evaluate``, ``observability``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,9 @@ import sys
 from ..errors import ChaintensionError
 from ..io.ncappend import COMPRESSIONS, DEFAULT_COMPRESSION
 from ..observe.baseline import BASELINES
+from ..observe.calibration import BANDS
 from ..observe.design import OBSERVERS
+from ..simulation.plants import PLANTS
 from ._common import (
     add_source,
     conveyor_config,
@@ -39,7 +41,14 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
     if args.tuning_plot is not None and not args.tune_noise:
         raise ChaintensionError("--tuning-plot needs --tune-noise")
-    inputs = [args.data, args.config]
+    if args.observer != "calibrated" and (args.calibration is not None
+                                          or args.calibration_plant is not None):
+        raise ChaintensionError("--calibration and --calibration-plant need --observer "
+                                "calibrated")
+    if args.calibration is not None and args.calibration_plant is not None:
+        raise ChaintensionError("give either --calibration FILE (its plant is in the file) "
+                                "or --calibration-plant, not both")
+    inputs = [args.data, args.config, args.calibration]
     if args.tuning_plot is not None:
         check_output(args.tuning_plot, inputs=[*inputs, args.out], what="--tuning-plot",
                      probe=True)
@@ -157,9 +166,13 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data, out) -> tuple
         raise ChaintensionError(f"--observer {args.observer} keeps the whole estimate in "
                                 f"memory ({size / 1e9:.1f} GB here): give it a shorter "
                                 "stretch of the record")
-    res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer,
-                             reading_check="off",  # checked by _estimate_into
-                             say=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    say = None if args.quiet else (lambda m: print(m, file=sys.stderr))
+    if args.observer == "calibrated":
+        res = _calibrated(args, cfg, model, data, say)
+    else:
+        res = estimate_from_data(model, data, sensors=cfg.sensors, method=args.observer,
+                                 reading_check="off",  # checked by _estimate_into
+                                 say=say)
     ds = res.to_xarray()
     if model.table.I0 != 1:
         ds = to_full_resolution(ds, build_model(cfg))
@@ -168,7 +181,74 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data, out) -> tuple
     wrote = (f"wrote {args.out}: {res.time.size} samples x {cfg.n_elements} contact points, "
              f"baseline {args.observer} (no model states, I0 = {args.I0}); estimation "
              f"{res.run_s:.2f} s = {res.realtime_factor:.3g}x real time")
+    if res.attrs.get("calibration_plant"):
+        a = res.attrs
+        ratio = a.get("calibration_check_ratio")
+        wrote += (f"; calibrated on {a['calibration_plant']} runs, band "
+                  f"x{a['calibration_band_factor']:.3g}"
+                  + (f" (held-out-sensor check {ratio:.3g} of the virtual runs')"
+                     if ratio is not None else ""))
     return wrote, []
+
+
+def _calibrated(args: argparse.Namespace, cfg, model, data, say):
+    """The calibrated estimate: with the calibration of ``--calibration``, or fitted here."""
+    from ..observe.calibration import CalibrationSettings, calibrated_estimate
+    from ..observe.calibration_file import read_calibration
+    from ..observe.pipeline import record_layout
+
+    layout = record_layout(model, data, sensors=cfg.sensors)
+    if args.calibration is not None:
+        return calibrated_estimate(model, data, layout,
+                                   calibration=read_calibration(args.calibration))
+    settings = CalibrationSettings(plant=args.calibration_plant or "prototype")
+    if say is not None:
+        say(_calibration_plan(cfg, settings))
+    return calibrated_estimate(model, data, layout, settings=settings, say=say)
+
+
+def _calibration_plan(cfg, settings) -> str:
+    """The line said before a calibration's virtual runs."""
+    from ..observe.calibration import calibration_configs
+
+    n = len(calibration_configs(cfg, settings.spread, settings.vary))
+    dur = settings.duration or float(cfg.drive.ramp_time) + 4.0
+    return (f"calibrating on {n} virtual {settings.plant} runs of {dur:g} s each "
+            "(each a minute or more on the paper preset)")
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from ..config import config_to_toml
+    from ..io.output import AtomicOutput
+    from ..io.sensors import layout_from_config, read_sensor_table
+    from ..observe.calibration import CalibrationSettings, fit_calibration
+    from ..observe.calibration_file import write_calibration
+    from ..observe.pipeline import record_layout
+
+    cfg, model = _observer_model(args)
+    settings = CalibrationSettings(plant=args.plant, spread=args.spread,
+                                   duration=args.duration, band=args.band,
+                                   check=not args.no_check,
+                                   vary=tuple(v.strip() for v in args.vary.split(",")
+                                              if v.strip()))
+    if args.data is not None:
+        if args.rate is not None:
+            raise ChaintensionError("--rate comes from the record with --data: drop one")
+        data = read_sensor_table(args.data, n_contacts=cfg.n_elements)
+        layout = record_layout(model, data, sensors=cfg.sensors)
+    else:
+        layout = layout_from_config(cfg, q=args.q, points=args.points, rate=args.rate)
+    say = None if args.quiet else (lambda m: print(m, file=sys.stderr))
+    with AtomicOutput(args.out, inputs=[args.config, args.data], what="--out") as out:
+        if say is not None:
+            say(_calibration_plan(cfg, settings))
+        cal = fit_calibration(model, layout, settings=settings, say=say)
+        write_calibration(cal, out.partial, config_toml=config_to_toml(cfg))
+    print(f"wrote {args.out}: calibration of {cfg.name} (I0 = {args.I0}) for tension sensors "
+          f"at {', '.join(str(p) for p in cal.points)}, {cal.rate:g} Hz; {len(cal.runs)} "
+          f"virtual {settings.plant} runs, {cal.fit_s:.1f} s; band ({settings.band}) "
+          f"{float(cal.sigma.min()) / 1e3:.3g}-{float(cal.sigma.max()) / 1e3:.3g} kN")
+    return 0
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -291,6 +371,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--modes", type=int, default=None,
                    help="large-scale modal observer keeping this many modes (0: the nodal "
                         "observer; default: nodal up to 1000 states, modal beyond)")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="with --observer calibrated: a calibration written by `chaintension "
+                        "calibrate` for this conveyor and sensor layout (default: fit one "
+                        "first)")
+    p.add_argument("--calibration-plant", choices=list(PLANTS), default=None,
+                   help="with --observer calibrated and no --calibration: the plant of the "
+                        "virtual runs (default prototype)")
     p.add_argument("--compression", choices=list(COMPRESSIONS), default=DEFAULT_COMPRESSION,
                    help="lossless storage filter of the estimate (see simulate --help)")
     p.add_argument("--no-reading-check", action="store_true",
@@ -299,6 +386,36 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "beyond physics are still treated as missing")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_estimate)
+
+    p = sub.add_parser("calibrate", help="fit the calibrated estimator's model-error "
+                                         "correction on virtual runs and write it to a file")
+    add_source(p)
+    p.add_argument("--out", required=True, help="output netCDF (the calibration)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--q", type=positive_int, default=None,
+                   help="that many equal-interval tension sensors (default: config)")
+    g.add_argument("--points", type=int_list, default=None, help="contact points, e.g. 0,18")
+    g.add_argument("--data", default=None,
+                   help="take the sensors and the rate from this sensor table")
+    p.add_argument("--rate", type=positive_float, default=None,
+                   help="sample rate, Hz (default: config)")
+    p.add_argument("--I0", type=positive_int, default=1,
+                   help="for the observer model that lumps I0 links per element")
+    p.add_argument("--plant", choices=list(PLANTS), default="prototype",
+                   help="the plant of the virtual runs")
+    p.add_argument("--spread", type=positive_float, default=0.25,
+                   help="coal, pretension and speed at 1 -/+ SPREAD times the configured")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="length of each virtual run, s (default: the drive ramp plus 4 s)")
+    p.add_argument("--vary", default="coal,pretension,speed",
+                   help="what the virtual runs move away from the configuration, "
+                        "comma-separated (each adds two runs)")
+    p.add_argument("--band", choices=list(BANDS), default="held-out",
+                   help="the 1 sigma from held-out runs' residuals or the in-sample fit's")
+    p.add_argument("--no-check", action="store_true",
+                   help="do not widen the band by the held-out-sensor check on each record")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(handler=_cmd_calibrate)
 
     p = sub.add_parser("evaluate", help="RMS error of an estimate against a truth run")
     p.add_argument("estimate", help="estimate netCDF")

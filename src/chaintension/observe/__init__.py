@@ -34,6 +34,7 @@ from .calibration import (
     calibration_configs,
     fit_calibration,
 )
+from .calibration_file import read_calibration, write_calibration
 from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, EstimateSample, Estimator, estimate
 from .faults import FaultMonitor, FaultSettings
@@ -60,5 +61,5 @@ __all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "Calibration", "C
            "READING_CHECKS", "auto_modes", "calibrated_estimate", "calibration_configs",
            "checked_record", "design_for_data", "design_observer", "estimate",
            "estimate_blocks", "estimate_from_data", "estimate_to_file", "fit_calibration",
-           "interpolate_estimate", "observability", "q_min", "to_full_resolution",
-           "tune_force_noise"]
+           "interpolate_estimate", "observability", "q_min", "read_calibration",
+           "to_full_resolution", "tune_force_noise", "write_calibration"]

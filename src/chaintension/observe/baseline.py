@@ -44,6 +44,7 @@ gap between two non-adjacent sensors is fitted from the samples where both are p
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -85,6 +86,9 @@ class BaselineResult:
         Wall time, s.
     description : str
         What the tension is (the netCDF ``long_name``).
+    attrs : dict
+        More global attributes of :meth:`to_xarray` (e.g. what a calibration was fitted
+        on); plain numbers and strings.
     """
 
     name: str
@@ -99,6 +103,7 @@ class BaselineResult:
     run_s: float
     description: str = ("estimated link tension (steady profile plus interpolation between "
                         "sensors)")
+    attrs: dict = dataclasses.field(default_factory=dict)
 
     @property
     def sensor_fault(self) -> np.ndarray:
@@ -164,6 +169,7 @@ class BaselineResult:
         }
         if self.model.config is not None:
             attrs["config"] = config_to_toml(self.model.config)
+        attrs.update(self.attrs)
         return xr.Dataset(data, coords=coords, attrs=attrs)
 
     def write(self, path) -> None:

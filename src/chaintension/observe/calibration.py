@@ -37,11 +37,24 @@ configuration alone, and then applied to the real record:
    map runs sample by sample like an observer). With the differences over 5 and 20 ms only,
    the head sprocket's tight side of a 6-pocket conveyor came out at 3 % RMS; with the
    seven lags at 1.4 %.
-4. The estimate is ``T_hat = T_baseline + W^T phi(t)``; its 1 sigma at each contact point is
-   half the 95.45 % quantile of the fit's absolute residual there over the virtual runs, so
-   that 2 sigma holds the share of the virtual runs' errors a normal error would (the
-   residual is not normal near the sprockets; its RMS as 1 sigma covered 99.4 % there).
-   The band of a model-error correction is its own fit error, not a filter covariance.
+4. The estimate is ``T_hat = T_baseline + W^T phi(t)``. Its 1 sigma at each contact point
+   is half the 95.45 % quantile of the absolute residual there over the virtual runs, so
+   that 2 sigma holds the share of the errors a normal error would (the residual is not
+   normal near the sprockets). By default (``band = "held-out"``) the residual of each run
+   is that of the map fitted on the *other* runs (leave one run out): the error of a truth
+   the map has not seen, not its in-sample fit error, which is narrower.
+5. A held-out-sensor check on the record itself widens the band when the record is not
+   like the virtual runs: for each tension sensor a map is fitted, on the same runs, from
+   the features with that sensor's reading replaced by its neighbours' interpolation to
+   the reading itself. On a record, each sensor is predicted so and the RMS of the misses,
+   pooled over sensors, is divided by the same on the virtual runs (held out by run); the
+   band is multiplied by that ratio where it exceeds 1 (:meth:`Calibration.check_ratio`).
+   This is the model-form term: the virtual plant's error between sensors shows in how
+   well it predicts a sensor it is not given.
+
+The plant of the virtual runs is a setting (``CalibrationSettings.plant``, a key of
+:data:`chaintension.simulation.plants.PLANTS`; the ``prototype`` by default), recorded in
+the result's attributes with the band and the check's ratio.
 
 What it is not: the truth's load, pretension or speed are never given to it; it uses the
 record's tension sensors, the two encoders and the two drive torques. It does not use the
@@ -61,21 +74,26 @@ mean; such samples get the larger of the two estimates' 1 sigma.
 from __future__ import annotations
 
 import dataclasses
+import datetime as _dt
+import hashlib
 import time as _time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import ConveyorConfig
+from .._version import __version__
+from ..config import ConveyorConfig, MonitorSpec, SensorSpec, config_to_toml
 from ..errors import ConfigError, DataError
 from ..io.sensors import SensorData, SensorLayout, synthesize
 from ..model.chain import ChainModel, build_model
 from ..model.elements import element_table
+from ..simulation.plants import PLANTS
 from ..simulation.run import simulate
-from .baseline import BASELINES, BaselineResult, interpolate_estimate
+from .baseline import BASELINES, BaselineResult, interpolate_estimate, loop_interpolation
 
-__all__ = ["VARIED", "Calibration", "CalibrationSettings", "calibrated_estimate",
-           "calibration_configs", "calibration_features", "fit_calibration", "fit_map"]
+__all__ = ["BANDS", "VARIED", "Calibration", "CalibrationSettings", "calibrated_estimate",
+           "calibration_configs", "calibration_features", "calibration_key",
+           "fit_calibration", "fit_map", "held_out_residuals"]
 
 #: The readings' differences over these lags (s) are features (wave direction).
 FEATURE_LAGS = (0.002, 0.005, 0.010, 0.020, 0.040, 0.080, 0.160)
@@ -87,6 +105,10 @@ VARIED = {"coal": ("load", "coal_per_metre"), "pretension": ("conveyor", "preten
 
 #: The fraction of a normal variable within 2 sigma.
 _TWO_SIGMA = 0.9545
+
+#: How the 1 sigma of a calibration is taken from its virtual runs (see
+#: :class:`CalibrationSettings`).
+BANDS = ("held-out", "fit")
 
 
 @dataclass(frozen=True)
@@ -108,6 +130,14 @@ class CalibrationSettings:
     vary : tuple of str
         What the virtual runs move away from the configuration, each a key of
         :data:`VARIED` (default all three: 7 runs; one: 3 runs).
+    band : str
+        The 1 sigma: ``"held-out"`` (default) from the residuals of maps fitted with one
+        virtual run left out, each on the run it did not see; ``"fit"`` from the in-sample
+        residual of the map fitted on all runs (narrower: the map has seen those errors).
+        With one virtual run there is nothing to hold out and the fit's residual is used.
+    check : bool
+        Whether :meth:`Calibration.apply` widens the band by the held-out-sensor check on
+        the record (:data:`BANDS`; default ``True``).
     """
 
     spread: float = 0.25
@@ -115,6 +145,8 @@ class CalibrationSettings:
     plant: str = "prototype"
     seed: int = 1000
     vary: tuple[str, ...] = ("coal", "pretension", "speed")
+    band: str = "held-out"
+    check: bool = True
 
     def __post_init__(self):
         if not (np.isfinite(self.spread) and 0 < self.spread < 1):
@@ -128,6 +160,27 @@ class CalibrationSettings:
         if bad:
             raise ConfigError(f"calibration vary = {bad[0]!r}: expected one of "
                               f"{', '.join(VARIED)}")
+        if self.plant not in PLANTS:
+            raise ConfigError(f"calibration plant = {self.plant!r}: expected one of "
+                              f"{', '.join(PLANTS)}")
+        if self.band not in BANDS:
+            raise ConfigError(f"calibration band = {self.band!r}: expected one of "
+                              f"{', '.join(BANDS)}")
+
+
+def calibration_key(cfg: ConveyorConfig) -> str:
+    """The SHA-256 (hex) of what a calibration depends on in a configuration (pure).
+
+    The conveyor's physics (chain, conveyor, sprockets, load, friction, drive) and the
+    sensors' rate and noise; not its name, the configured tension points (a calibration
+    checks its layout's points itself), the sensor placement's ``allowed``, the monitor's
+    settings or the scenarios, which a calibration does not depend on.
+    """
+    neutral = dataclasses.replace(
+        cfg, name="", monitor=MonitorSpec(), scenarios=(),
+        sensors=dataclasses.replace(cfg.sensors, tension_points=SensorSpec.tension_points,
+                                    allowed=()))
+    return hashlib.sha256(config_to_toml(neutral).encode()).hexdigest()
 
 
 def calibration_configs(cfg: ConveyorConfig, spread: float = 0.25,
@@ -214,8 +267,19 @@ class Calibration:
     weights : ndarray, (8 q + 5, n)
         ``W``: the correction is ``phi(t) @ W``, N.
     sigma : ndarray, (n,), N
-        The 1 sigma at each contact point: half the fit residual's 95.45 % quantile over
-        the virtual runs.
+        The 1 sigma at each contact point before the record's check: half the 95.45 %
+        quantile of the absolute residual there over the virtual runs (held out or in
+        sample, ``settings.band``).
+    sigma_fit : ndarray, (n,), N
+        The same from the in-sample residual (for comparison; equal to ``sigma`` with
+        ``band = "fit"``).
+    check_weights : ndarray, (8 q + 5, q) or None
+        One map per tension sensor, fitted with that sensor held out, from the features
+        (the held-out reading replaced by its neighbours' interpolation) to its reading
+        minus that interpolation; ``None`` with one sensor or ``settings.check`` false.
+    check_rms : ndarray, (q,) or None, N
+        RMS over the virtual runs of each held-out sensor's residual, each run predicted
+        by the maps fitted on the other runs.
     feature_mean : ndarray, (8 q + 5,)
         The features' mean over the virtual runs (fills missing speeds and torques).
     runs : tuple of str
@@ -223,6 +287,12 @@ class Calibration:
     settings : CalibrationSettings
     fit_s : float
         Wall time of the runs and the fit, s.
+    config_key : str
+        :func:`calibration_key` of the configuration it was fitted for ("" : not checked).
+    created : str
+        When it was fitted (ISO 8601, UTC).
+    version : str
+        The chaintension version that fitted it.
     """
 
     points: tuple[int, ...]
@@ -230,13 +300,26 @@ class Calibration:
     contact_point: np.ndarray
     weights: np.ndarray
     sigma: np.ndarray
+    sigma_fit: np.ndarray
+    check_weights: np.ndarray | None
+    check_rms: np.ndarray | None
     feature_mean: np.ndarray
     runs: tuple[str, ...]
     settings: CalibrationSettings
     fit_s: float
+    config_key: str = ""
+    created: str = ""
+    version: str = ""
 
     def check(self, model: ChainModel, layout: SensorLayout) -> None:
-        """Raise :class:`DataError` unless fitted for this model's points and this layout."""
+        """Raise :class:`DataError` unless fitted for this conveyor (configuration key),
+        this model's contact points and this sensor layout."""
+        if (self.config_key and model.config is not None
+                and calibration_key(model.config) != self.config_key):
+            raise DataError(f"the calibration was fitted for another conveyor (configuration "
+                            f"key {self.config_key[:12]}, this one "
+                            f"{calibration_key(model.config)[:12]}): fit one for it "
+                            "(chaintension calibrate)")
         if tuple(int(p) for p in layout.points) != self.points:
             raise DataError(f"the calibration was fitted for sensors at {list(self.points)}, "
                             f"the record has {[int(p) for p in layout.points]}")
@@ -248,14 +331,49 @@ class Calibration:
             raise DataError(f"the calibration estimates {self.contact_point.size} contact "
                             f"points, the model has {pts.size} (another I0 or conveyor)")
 
+    def check_ratio(self, model: ChainModel, data: SensorData) -> float | None:
+        """The held-out-sensor check on a record: how much worse than on the virtual runs
+        the calibration predicts a sensor it is not given.
+
+        For each tension sensor ``i`` its reading is predicted from the others (their
+        interpolation plus the held-out map ``check_weights[:, i]``) and compared with
+        the reading, over the samples with every channel present.
+
+        Returns
+        -------
+        float or None
+            ``sqrt(sum_i rms_i^2 / sum_i check_rms_i^2)``: about 1 (or less) on a record
+            like the virtual runs, larger where the chain is not like the virtual
+            prototype; ``None`` without check maps or without a complete sample.
+        """
+        if self.check_weights is None:
+            return None
+        ok = ~(np.isnan(data.tension).any(axis=1) | np.isnan(data.speed).any(axis=1)
+               | np.isnan(data.torque).any(axis=1))
+        if not ok.any():
+            return None
+        profile = _sensor_profile(model, self.points)
+        pos, loop = _sensor_positions(model, self.points)
+        rec = np.empty(len(self.points))
+        for i in range(len(self.points)):
+            pred, phi = _held_out_sensor(data, profile, pos, loop, i)
+            e = data.tension[:, i] - pred - phi @ self.check_weights[:, i]
+            rec[i] = np.sqrt(np.mean(e[ok] ** 2))
+        return float(np.sqrt(np.sum(rec**2) / max(np.sum(self.check_rms**2), 1e-30)))
+
     def apply(self, model: ChainModel, data: SensorData, layout: SensorLayout
               ) -> BaselineResult:
         """The corrected estimate over a record: baseline plus ``phi(t) @ W``.
 
+        Its 1 sigma is :attr:`sigma` times ``max(1, ratio)``, the ratio of
+        :meth:`check_ratio` on this record (with ``settings.check``): the band widens when
+        the record's held-out sensors are predicted worse than the virtual runs' were.
+
         Returns
         -------
         BaselineResult
-            Named ``"calibrated"``.
+            Named ``"calibrated"``; its ``attrs`` say the calibration's plant, band, runs,
+            the check's ratio and the factor the band was widened by.
         """
         self.check(model, layout)
         t0 = _time.perf_counter()
@@ -267,16 +385,44 @@ class Calibration:
                                    if idx is not None else None,
                                    fill_speed_torque=self.feature_mean[k:k + 4])
         tension = base.tension + phi @ self.weights
+        ratio = self.check_ratio(model, data) if self.settings.check else None
+        factor = 1.0 if ratio is None else max(1.0, ratio)
         missing = (np.isnan(data.tension).any(axis=1) | np.isnan(data.speed).any(axis=1)
                    | np.isnan(data.torque).any(axis=1))
-        std = np.broadcast_to(self.sigma, tension.shape).copy()
+        std = np.broadcast_to(factor * self.sigma, tension.shape).copy()
         if missing.any():
             std[missing] = np.maximum(std[missing], base.tension_std[missing])
+        attrs = {"calibration_plant": self.settings.plant,
+                 "calibration_band": self.settings.band,
+                 "calibration_runs": ", ".join(self.runs),
+                 "calibration_band_factor": float(factor)}
+        if ratio is not None:
+            attrs["calibration_check_ratio"] = float(ratio)
         return dataclasses.replace(
             base, name="calibrated", tension=tension, tension_std=std,
-            run_s=base.run_s + _time.perf_counter() - t0,
+            run_s=base.run_s + _time.perf_counter() - t0, attrs=attrs,
             description="estimated link tension (interpolation between sensors plus a "
-                        "model-error correction fitted on virtual-prototype runs)")
+                        f"model-error correction fitted on virtual {self.settings.plant} "
+                        "runs)")
+
+
+def _sensor_positions(model: ChainModel, points) -> tuple[np.ndarray, float]:
+    """The sensors' positions along the loop (m) and the loop's length (m)."""
+    full = model.table if model.table.I0 == 1 else element_table(model.config)
+    return full.contact_position[np.asarray(points, dtype=int)], float(full.loop_length)
+
+
+def _held_out_sensor(data: SensorData, profile: np.ndarray, positions: np.ndarray,
+                     loop_length: float, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sensor ``i`` held out: its reading predicted by its neighbours' interpolation
+    ``(T,)`` N, and the features with that interpolation in its place ``(T, 8 q + 5)``."""
+    others = np.delete(np.arange(positions.size), i)
+    w, *_ = loop_interpolation(positions[[i]], positions[others], loop_length)
+    d = np.nan_to_num(data.tension[:, others] - profile[others])
+    pred = profile[i] + d @ w.toarray()[0]
+    y = data.tension.copy()
+    y[:, i] = pred
+    return pred, calibration_features(dataclasses.replace(data, tension=y), profile)
 
 
 def _sensor_columns(model: ChainModel, points) -> np.ndarray | None:
@@ -321,6 +467,39 @@ def fit_map(phi: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return w, sigma
 
 
+def held_out_residuals(feats: list[np.ndarray], targets: list[np.ndarray]
+                       ) -> list[np.ndarray]:
+    """Each run's residual under the map fitted on the other runs (pure).
+
+    Parameters
+    ----------
+    feats : list of ndarray, each (S_k, f)
+        The features of each run.
+    targets : list of ndarray, each (S_k, n)
+        The corrections of each run.
+
+    Returns
+    -------
+    list of ndarray, each (S_k, n)
+        ``targets[k] - feats[k] @ W_{-k}``, ``W_{-k}`` fitted by :func:`fit_map` without
+        run ``k`` (needs two runs or more).
+    """
+    if len(feats) < 2:
+        raise DataError("a held-out residual needs at least two runs")
+    out = []
+    for k in range(len(feats)):
+        phi = np.vstack([f for j, f in enumerate(feats) if j != k])
+        r = np.vstack([t for j, t in enumerate(targets) if j != k])
+        w, _ = fit_map(phi, r)
+        out.append(targets[k] - feats[k] @ w)
+    return out
+
+
+def _half_quantile(residuals: list[np.ndarray]) -> np.ndarray:
+    """Half the 95.45 % quantile of the absolute residuals pooled over runs, per column."""
+    return 0.5 * np.quantile(np.abs(np.vstack(residuals)), _TWO_SIGMA, axis=0)
+
+
 def fit_calibration(model: ChainModel, layout: SensorLayout, *,
                     settings: CalibrationSettings | None = None, say=None) -> Calibration:
     """Fit the model-error correction on virtual-prototype runs of the configuration.
@@ -354,7 +533,10 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     pts = np.asarray(model.table.contact_origin, dtype=int)
     profile = _sensor_profile(model, layout.points)
     configs = calibration_configs(cfg, settings.spread, settings.vary)
-    feats, targets = [], []
+    pos, loop = _sensor_positions(model, layout.points)
+    q = len(layout.points)
+    checking = settings.check and q >= 2
+    feats, targets, check_feats, check_targets = [], [], [], []
     for k, (name, c) in enumerate(configs.items()):
         t1 = _time.perf_counter()
         truth = simulate(build_model(c), duration=duration, plant=settings.plant,
@@ -364,19 +546,42 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
         act = truth["tension"].sel(contact_point=pts).interp(time=data.time).values
         feats.append(calibration_features(data, profile))
         targets.append(act - base.tension)
+        if checking:
+            held = [_held_out_sensor(data, profile, pos, loop, i) for i in range(q)]
+            check_feats.append([phi for _, phi in held])
+            check_targets.append([data.tension[:, i] - pred for i, (pred, _) in
+                                  enumerate(held)])
         if say is not None:
-            say(f"calibration run {k + 1}/{len(configs)} ({name}): "
-                f"{_time.perf_counter() - t1:.1f} s")
+            say(f"calibration run {k + 1}/{len(configs)} ({name}, {settings.plant} "
+                f"plant): {_time.perf_counter() - t1:.1f} s")
     phi = np.vstack(feats)
     r = np.vstack(targets)
     if phi.shape[0] <= phi.shape[1]:
         raise DataError(f"the calibration runs have {phi.shape[0]} samples for "
                         f"{phi.shape[1]} features: make them longer")
-    w, sigma = fit_map(phi, r)
+    w, sigma_fit = fit_map(phi, r)
+    held_out = len(feats) >= 2
+    sigma = (_half_quantile(held_out_residuals(feats, targets))
+             if held_out and settings.band == "held-out" else sigma_fit)
+    check_w = check_rms = None
+    if checking:
+        check_w = np.empty((phi.shape[1], q))
+        check_rms = np.empty(q)
+        for i in range(q):
+            fi = [cf[i] for cf in check_feats]
+            ti = [ct[i][:, None] for ct in check_targets]
+            check_w[:, i] = fit_map(np.vstack(fi), np.vstack(ti))[0][:, 0]
+            res = held_out_residuals(fi, ti) if held_out else [
+                t - f @ check_w[:, i:i + 1] for f, t in zip(fi, ti, strict=True)]
+            check_rms[i] = np.sqrt(np.mean(np.vstack(res) ** 2))
     return Calibration(points=tuple(int(p) for p in layout.points), rate=float(layout.rate),
-                       contact_point=pts, weights=w, sigma=sigma,
+                       contact_point=pts, weights=w, sigma=sigma, sigma_fit=sigma_fit,
+                       check_weights=check_w, check_rms=check_rms,
                        feature_mean=phi.mean(axis=0), runs=tuple(configs),
-                       settings=settings, fit_s=_time.perf_counter() - t0)
+                       settings=settings, fit_s=_time.perf_counter() - t0,
+                       config_key=calibration_key(cfg),
+                       created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                       version=__version__)
 
 
 def calibrated_estimate(model: ChainModel, data: SensorData, layout: SensorLayout, *,

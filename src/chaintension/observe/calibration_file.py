@@ -1,0 +1,150 @@
+"""A fitted calibration (:mod:`.calibration`) as a file: netCDF, the project's format.
+
+A calibration costs its virtual runs (minutes); the map it leaves is small (``(8 q + 5) x
+n`` numbers). ``chaintension calibrate`` writes it once, ``chaintension estimate --observer
+calibrated --calibration FILE`` reuses it. The file says what it was fitted for, and
+:meth:`Calibration.check <chaintension.observe.calibration.Calibration.check>` refuses it
+for another conveyor (:func:`~chaintension.observe.calibration.calibration_key` of the
+configuration), another sensor layout (points, rate) or another observer model (its
+contact points):
+
+========================  =================================================================
+variable                  what
+========================  =================================================================
+``weights``               ``(feature, contact_point)``: ``W``, N per feature unit
+``sigma``                 ``(contact_point,)``: the band before the record's check, N
+``sigma_fit``             ``(contact_point,)``: the in-sample band, N
+``check_weights``         ``(feature, sensor)``: the held-out-sensor maps (absent: none)
+``check_rms``             ``(sensor,)``: their RMS over the virtual runs, N
+``feature_mean``          ``(feature,)``: the features' mean over the virtual runs
+========================  =================================================================
+
+with coordinates ``contact_point`` (full-model numbering), ``sensor_point`` (the layout's
+contact points) and ``feature`` (names, e.g. ``d_18``, ``d_18-lag20ms``, ``speed_head``,
+``1``); and the global attributes ``title`` (``chaintension calibration``),
+``config_key``, ``config`` (the TOML it was fitted for), ``rate``, ``I0``, ``plant``,
+``spread``, ``duration`` (-1: the configured ramp plus 4 s), ``seed``, ``vary``, ``band``,
+``check``, ``runs``, ``feature_lags_s``, ``fit_s``, ``created`` and
+``chaintension_version``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from ..errors import DataError
+from ..io.sensors import SPEED_COLUMNS, TORQUE_COLUMNS
+from .calibration import FEATURE_LAGS, Calibration, CalibrationSettings
+
+__all__ = ["CALIBRATION_TITLE", "feature_names", "read_calibration", "write_calibration"]
+
+#: The ``title`` attribute of a calibration file.
+CALIBRATION_TITLE = "chaintension calibration"
+
+
+def feature_names(points) -> list[str]:
+    """The names of the features of a layout with sensors at ``points`` (pure), in the
+    order of :func:`~chaintension.observe.calibration.calibration_features`."""
+    names = [f"d_{int(p)}" for p in points]
+    for lag in FEATURE_LAGS:
+        names += [f"d_{int(p)}-lag{1000 * lag:g}ms" for p in points]
+    return [*names, *SPEED_COLUMNS, *TORQUE_COLUMNS, "1"]
+
+
+def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
+    """The calibration as an :class:`xarray.Dataset` (the file's layout)."""
+    s = cal.settings
+    data = {
+        "weights": (("feature", "contact_point"), cal.weights,
+                    {"units": "N per feature unit",
+                     "long_name": "correction = features @ weights"}),
+        "sigma": (("contact_point",), cal.sigma,
+                  {"units": "N", "long_name": f"1-sigma ({s.band} residual)"}),
+        "sigma_fit": (("contact_point",), cal.sigma_fit,
+                      {"units": "N", "long_name": "1-sigma (in-sample residual)"}),
+        "feature_mean": (("feature",), cal.feature_mean,
+                         {"long_name": "the features' mean over the virtual runs"}),
+    }
+    if cal.check_weights is not None:
+        data["check_weights"] = (("feature", "sensor"), cal.check_weights,
+                                 {"long_name": "held-out-sensor maps"})
+        data["check_rms"] = (("sensor",), cal.check_rms,
+                             {"units": "N", "long_name": "held-out-sensor RMS, virtual runs"})
+    coords = {"contact_point": ("contact_point", np.asarray(cal.contact_point, dtype=int)),
+              "sensor_point": ("sensor", np.asarray(cal.points, dtype=int)),
+              "feature": ("feature", feature_names(cal.points))}
+    attrs = {"title": CALIBRATION_TITLE, "config_key": cal.config_key, "config": config_toml,
+             "rate": float(cal.rate), "plant": s.plant, "spread": float(s.spread),
+             "duration": -1.0 if s.duration is None else float(s.duration),
+             "seed": int(s.seed), "vary": ",".join(s.vary), "band": s.band,
+             "check": int(s.check), "runs": "\n".join(cal.runs),
+             "feature_lags_s": np.asarray(FEATURE_LAGS, dtype=float),
+             "fit_s": float(cal.fit_s), "created": cal.created,
+             "chaintension_version": cal.version}
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def write_calibration(cal: Calibration, path: str | os.PathLike, *,
+                      config_toml: str = "") -> None:
+    """Write a calibration to a netCDF file (the layout of the module docstring).
+
+    Parameters
+    ----------
+    cal : Calibration
+    path : path-like
+        Written as is (the CLI writes to a partial name and renames).
+    config_toml : str
+        The configuration it was fitted for, kept for the reader (not checked: the key is).
+    """
+    calibration_dataset(cal, config_toml).to_netcdf(Path(path), engine="netcdf4")
+
+
+def read_calibration(path: str | os.PathLike) -> Calibration:
+    """Read a calibration written by :func:`write_calibration`.
+
+    Raises
+    ------
+    DataError
+        A file that is not a chaintension calibration, or one made with other features
+        (another version's lags).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"{p}: no such calibration file")
+    try:
+        ds = xr.load_dataset(p, engine="netcdf4")
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{p}: not a netCDF calibration ({exc})") from None
+    a = ds.attrs
+    if a.get("title") != CALIBRATION_TITLE:
+        raise DataError(f"{p}: not a chaintension calibration (title "
+                        f"{str(a.get('title', ''))!r})")
+    lags = np.atleast_1d(np.asarray(a.get("feature_lags_s", []), dtype=float))
+    if lags.shape != (len(FEATURE_LAGS),) or not np.allclose(lags, FEATURE_LAGS):
+        raise DataError(f"{p}: made with other features (lags {[float(x) for x in lags]} s, "
+                        f"this version uses {list(FEATURE_LAGS)} s): fit it again")
+    points = tuple(int(x) for x in ds["sensor_point"].values)
+    if list(ds["feature"].values) != feature_names(points):
+        raise DataError(f"{p}: its features do not match its sensors {list(points)}")
+    duration = float(a["duration"])
+    settings = CalibrationSettings(
+        spread=float(a["spread"]), duration=None if duration < 0 else duration,
+        plant=str(a["plant"]), seed=int(a["seed"]),
+        vary=tuple(v for v in str(a["vary"]).split(",") if v), band=str(a["band"]),
+        check=bool(int(a["check"])))
+    has_check = "check_weights" in ds
+    return Calibration(
+        points=points, rate=float(a["rate"]),
+        contact_point=ds["contact_point"].values.astype(int),
+        weights=ds["weights"].values, sigma=ds["sigma"].values,
+        sigma_fit=ds["sigma_fit"].values,
+        check_weights=ds["check_weights"].values if has_check else None,
+        check_rms=ds["check_rms"].values if has_check else None,
+        feature_mean=ds["feature_mean"].values,
+        runs=tuple(r for r in str(a["runs"]).split("\n") if r), settings=settings,
+        fit_s=float(a["fit_s"]), config_key=str(a["config_key"]),
+        created=str(a["created"]), version=str(a["chaintension_version"]))
