@@ -37,6 +37,7 @@ from chaintension.observe.calibration import (
     calibration_key,
     fit_map,
     held_out_residuals,
+    virtual_runs,
 )
 from chaintension.observe.calibration_file import feature_names
 from chaintension.observe.pipeline import record_layout
@@ -156,6 +157,8 @@ def test_calibration_configs_one_at_a_time():
      "calibration vary = 'length': expected one of coal, pretension, speed"),
     ({"plant": "exudyn"}, "calibration plant = 'exudyn': expected one of .*prototype"),
     ({"band": "loo"}, "calibration band = 'loo': expected one of held-out, fit"),
+    ({"base": "calibrated"}, "calibration base = 'calibrated': expected one of interpolate, "
+                             "kalman"),
 ])
 def test_settings_validated(kw, match):
     with pytest.raises(ConfigError, match=match):
@@ -186,9 +189,14 @@ def short_face():
     model = build_model(cfg)
     data = synthesize(truth, layout_from_config(cfg, q=4), rng=np.random.default_rng(1))
     layout = record_layout(model, data)
-    cal = fit_calibration(model, layout, settings=CalibrationSettings(
-        duration=1.6, vary=("pretension",)))
+    settings_ = CalibrationSettings(duration=1.6, vary=("pretension",))
+    runs = virtual_runs(cfg, layout, settings_)
+    cal = fit_calibration(model, layout, settings=settings_, runs=runs)
+    _RUNS["short_face"] = (settings_, runs)
     return cfg, model, truth, data, layout, cal
+
+
+_RUNS = {}  # the short face's virtual runs, for fits of other models on them
 
 
 @pytest.mark.slow
@@ -290,7 +298,8 @@ def _calibrations():
             duration=draw(st.one_of(st.none(), st.floats(0.2, 100.0))),
             plant=draw(st.sampled_from(["prototype", "multibody"])),
             seed=draw(st.integers(0, 2**31 - 1)), vary=vary,
-            band=draw(st.sampled_from(["held-out", "fit"])), check=check)
+            band=draw(st.sampled_from(["held-out", "fit"])), check=check,
+            base=draw(st.sampled_from(["interpolate", "kalman"])))
         return Calibration(
             points=tuple(points), rate=draw(st.floats(1.0, 1e5)),
             contact_point=np.array(sorted(draw(st.sets(st.integers(0, 1000), min_size=n,
@@ -419,3 +428,26 @@ def test_cli_estimate_reuses_a_calibration_and_refuses_another_conveyors(
                "--out", str(tmp_path / "e4.nc")])
     err = capsys.readouterr().err
     assert rc == 2 and "not both" in err
+
+
+@pytest.mark.slow
+def test_correction_on_top_of_a_reduced_observer(short_face):
+    """The correction fitted on top of the Kalman observer of a lumped model (I0 = 2), on
+    the same virtual runs: better than that observer alone (< 0.5 x) and than the
+    baseline (0.74 x measured; the correction on top of the baseline itself does better, see
+    benchmarks/calibrated_reduced.py)."""
+    cfg, model, truth, data, layout, cal = short_face
+    settings_, runs = _RUNS["short_face"]
+    lumped = build_model(cfg, I0=2)
+    cal2 = fit_calibration(lumped, layout, runs=runs,
+                           settings=dataclasses.replace(settings_, base="kalman"))
+    assert cal2.runs == cal.runs
+    res = cal2.apply(lumped, data, layout)
+    assert res.attrs["calibration_base"] == "kalman"
+    est = res.to_xarray()
+    alone = estimate_from_data(lumped, data).to_xarray()
+    base = estimate_from_data(lumped, data, method="interpolate").to_xarray()
+    c = compare_to_baseline(est, base, truth, window=(1.0, 1.6))
+    a = compare_to_baseline(alone, base, truth, window=(1.0, 1.6))
+    assert c.estimate.rms_overall < 0.5 * a.estimate.rms_overall, (c, a)
+    assert c.estimate.rms_overall < 0.85 * c.baseline.rms_overall, c

@@ -228,7 +228,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     cfg, model = _observer_model(args)
     settings = CalibrationSettings(plant=args.plant, spread=args.spread,
                                    duration=args.duration, band=args.band,
-                                   check=not args.no_check,
+                                   check=not args.no_check, base=args.base,
                                    vary=tuple(v.strip() for v in args.vary.split(",")
                                               if v.strip()))
     if args.data is not None:
@@ -407,6 +407,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="coal, pretension and speed at 1 -/+ SPREAD times the configured")
     p.add_argument("--duration", type=positive_float, default=None,
                    help="length of each virtual run, s (default: the drive ramp plus 4 s)")
+    p.add_argument("--base", choices=["interpolate", *OBSERVERS], default="interpolate",
+                   help="the estimate the correction is fitted on top of: the baseline, or "
+                        "an observer of the --I0 model")
     p.add_argument("--vary", default="coal,pretension,speed",
                    help="what the virtual runs move away from the configuration, "
                         "comma-separated (each adds two runs)")

@@ -90,10 +90,13 @@ from ..model.elements import element_table
 from ..simulation.plants import PLANTS
 from ..simulation.run import simulate
 from .baseline import BASELINES, BaselineResult, interpolate_estimate, loop_interpolation
+from .design import OBSERVERS, design_observer
+from .estimator import estimate
 
 __all__ = ["BANDS", "VARIED", "Calibration", "CalibrationSettings", "calibrated_estimate",
            "calibration_configs", "calibration_features", "calibration_key",
-           "fit_calibration", "fit_map", "held_out_residuals"]
+           "base_estimate", "fit_calibration", "fit_map", "held_out_residuals",
+           "virtual_runs"]
 
 #: The readings' differences over these lags (s) are features (wave direction).
 FEATURE_LAGS = (0.002, 0.005, 0.010, 0.020, 0.040, 0.080, 0.160)
@@ -138,6 +141,11 @@ class CalibrationSettings:
     check : bool
         Whether :meth:`Calibration.apply` widens the band by the held-out-sensor check on
         the record (:data:`BANDS`; default ``True``).
+    base : str
+        The estimate the correction is fitted on top of: ``"interpolate"`` (the baseline,
+        default) or an observer of :data:`chaintension.observe.OBSERVERS` (e.g. ``"kalman"``
+        on a lumped model: the correction of a dimension-minimized observer), designed
+        with its default noise for the model and layout.
     """
 
     spread: float = 0.25
@@ -147,6 +155,7 @@ class CalibrationSettings:
     vary: tuple[str, ...] = ("coal", "pretension", "speed")
     band: str = "held-out"
     check: bool = True
+    base: str = "interpolate"
 
     def __post_init__(self):
         if not (np.isfinite(self.spread) and 0 < self.spread < 1):
@@ -163,6 +172,9 @@ class CalibrationSettings:
         if self.plant not in PLANTS:
             raise ConfigError(f"calibration plant = {self.plant!r}: expected one of "
                               f"{', '.join(PLANTS)}")
+        if self.base not in ("interpolate", *OBSERVERS):
+            raise ConfigError(f"calibration base = {self.base!r}: expected one of "
+                              f"interpolate, {', '.join(OBSERVERS)}")
         if self.band not in BANDS:
             raise ConfigError(f"calibration band = {self.band!r}: expected one of "
                               f"{', '.join(BANDS)}")
@@ -377,7 +389,7 @@ class Calibration:
         """
         self.check(model, layout)
         t0 = _time.perf_counter()
-        base = interpolate_estimate(model, data, layout)
+        base = base_estimate(model, data, layout, self.settings.base)
         k = (1 + len(FEATURE_LAGS)) * len(self.points)  # the speeds' column
         idx = _sensor_columns(model, self.points)
         profile = _sensor_profile(model, self.points)
@@ -393,6 +405,7 @@ class Calibration:
         if missing.any():
             std[missing] = np.maximum(std[missing], base.tension_std[missing])
         attrs = {"calibration_plant": self.settings.plant,
+                 "calibration_base": self.settings.base,
                  "calibration_band": self.settings.band,
                  "calibration_runs": ", ".join(self.runs),
                  "calibration_band_factor": float(factor)}
@@ -404,6 +417,23 @@ class Calibration:
             description="estimated link tension (interpolation between sensors plus a "
                         f"model-error correction fitted on virtual {self.settings.plant} "
                         "runs)")
+
+
+def base_estimate(model: ChainModel, data: SensorData, layout: SensorLayout, base: str,
+                  design=None) -> BaselineResult:
+    """The estimate a correction is fitted on top of (``CalibrationSettings.base``).
+
+    ``"interpolate"``: the baseline; an observer: its estimate (designed here for ``model``
+    and ``layout`` unless ``design`` is given) in the baseline's result, whose residual and
+    measured flags are the baseline's.
+    """
+    interp = interpolate_estimate(model, data, layout)
+    if base == "interpolate":
+        return interp
+    design = design or design_observer(model, layout, method=base)
+    res = estimate(design, data)
+    return dataclasses.replace(interp, tension=res.tension, tension_std=res.tension_std,
+                               run_s=interp.run_s + res.run_s)
 
 
 def _sensor_positions(model: ChainModel, points) -> tuple[np.ndarray, float]:
@@ -500,8 +530,48 @@ def _half_quantile(residuals: list[np.ndarray]) -> np.ndarray:
     return 0.5 * np.quantile(np.abs(np.vstack(residuals)), _TWO_SIGMA, axis=0)
 
 
+def virtual_runs(cfg: ConveyorConfig, layout: SensorLayout,
+                 settings: CalibrationSettings | None = None, say=None
+                 ) -> list[tuple[str, object, SensorData]]:
+    """The virtual runs of a calibration: simulated and sampled with the layout.
+
+    Parameters
+    ----------
+    cfg : ConveyorConfig
+        The configured conveyor (:func:`calibration_configs` makes the runs' conveyors).
+    layout : SensorLayout
+    settings : CalibrationSettings, optional
+    say : callable, optional
+        Called with a line of text per run.
+
+    Returns
+    -------
+    list of (name, truth, data)
+        The run's name, its truth (:class:`xarray.Dataset` of
+        :func:`chaintension.simulation.run.simulate`) and its sensor record (run ``k``'s
+        noise seeded ``settings.seed + k``). Reusable for every observer model of the
+        configuration (:func:`fit_calibration`'s ``runs``).
+    """
+    settings = settings or CalibrationSettings()
+    element_table(cfg)  # validates the conveyor before the runs
+    duration = settings.duration or float(cfg.drive.ramp_time) + 4.0
+    configs = calibration_configs(cfg, settings.spread, settings.vary)
+    out = []
+    for k, (name, c) in enumerate(configs.items()):
+        t1 = _time.perf_counter()
+        truth = simulate(build_model(c), duration=duration, plant=settings.plant,
+                         solver="rk4", sample_rate=layout.rate).to_xarray()
+        data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed + k))
+        out.append((name, truth, data))
+        if say is not None:
+            say(f"calibration run {k + 1}/{len(configs)} ({name}, {settings.plant} "
+                f"plant): {_time.perf_counter() - t1:.1f} s")
+    return out
+
+
 def fit_calibration(model: ChainModel, layout: SensorLayout, *,
-                    settings: CalibrationSettings | None = None, say=None) -> Calibration:
+                    settings: CalibrationSettings | None = None, say=None,
+                    runs: list | None = None) -> Calibration:
     """Fit the model-error correction on virtual-prototype runs of the configuration.
 
     Parameters
@@ -513,6 +583,9 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     settings : CalibrationSettings, optional
     say : callable, optional
         Called with a line of text per virtual run.
+    runs : list, optional
+        The runs of :func:`virtual_runs` for this configuration, layout and settings (made
+        here when ``None``); the fit then costs the base estimates and the least squares.
 
     Returns
     -------
@@ -527,22 +600,19 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
         raise DataError("a calibration needs the model's configuration (build_model(cfg))")
     settings = settings or CalibrationSettings()
     cfg = model.config
-    element_table(cfg)  # validates the conveyor before the runs
     t0 = _time.perf_counter()
-    duration = settings.duration or float(cfg.drive.ramp_time) + 4.0
+    if runs is None:
+        runs = virtual_runs(cfg, layout, settings, say=say)
     pts = np.asarray(model.table.contact_origin, dtype=int)
     profile = _sensor_profile(model, layout.points)
-    configs = calibration_configs(cfg, settings.spread, settings.vary)
     pos, loop = _sensor_positions(model, layout.points)
     q = len(layout.points)
     checking = settings.check and q >= 2
+    design = (None if settings.base == "interpolate"
+              else design_observer(model, layout, method=settings.base))
     feats, targets, check_feats, check_targets = [], [], [], []
-    for k, (name, c) in enumerate(configs.items()):
-        t1 = _time.perf_counter()
-        truth = simulate(build_model(c), duration=duration, plant=settings.plant,
-                         solver="rk4", sample_rate=layout.rate).to_xarray()
-        data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed + k))
-        base = interpolate_estimate(model, data, layout)
+    for _, truth, data in runs:
+        base = base_estimate(model, data, layout, settings.base, design=design)
         act = truth["tension"].sel(contact_point=pts).interp(time=data.time).values
         feats.append(calibration_features(data, profile))
         targets.append(act - base.tension)
@@ -551,9 +621,6 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
             check_feats.append([phi for _, phi in held])
             check_targets.append([data.tension[:, i] - pred for i, (pred, _) in
                                   enumerate(held)])
-        if say is not None:
-            say(f"calibration run {k + 1}/{len(configs)} ({name}, {settings.plant} "
-                f"plant): {_time.perf_counter() - t1:.1f} s")
     phi = np.vstack(feats)
     r = np.vstack(targets)
     if phi.shape[0] <= phi.shape[1]:
@@ -577,7 +644,7 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     return Calibration(points=tuple(int(p) for p in layout.points), rate=float(layout.rate),
                        contact_point=pts, weights=w, sigma=sigma, sigma_fit=sigma_fit,
                        check_weights=check_w, check_rms=check_rms,
-                       feature_mean=phi.mean(axis=0), runs=tuple(configs),
+                       feature_mean=phi.mean(axis=0), runs=tuple(n for n, _, _ in runs),
                        settings=settings, fit_s=_time.perf_counter() - t0,
                        config_key=calibration_key(cfg),
                        created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

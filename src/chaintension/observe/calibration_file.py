@@ -22,7 +22,7 @@ variable                  what
 with coordinates ``contact_point`` (full-model numbering), ``sensor_point`` (the layout's
 contact points) and ``feature`` (names, e.g. ``d_18``, ``d_18-lag20ms``, ``speed_head``,
 ``1``); and the global attributes ``title`` (``chaintension calibration``),
-``config_key``, ``config`` (the TOML it was fitted for), ``rate``, ``I0``, ``plant``,
+``config_key``, ``config`` (the TOML it was fitted for), ``rate``, ``plant``, ``base``,
 ``spread``, ``duration`` (-1: the configured ramp plus 4 s), ``seed``, ``vary``, ``band``,
 ``check``, ``runs``, ``feature_lags_s``, ``fit_s``, ``created`` and
 ``chaintension_version``.
@@ -79,7 +79,7 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
               "feature": ("feature", feature_names(cal.points))}
     attrs = {"title": CALIBRATION_TITLE, "config_key": cal.config_key, "config": config_toml,
              "rate": float(cal.rate), "plant": s.plant, "spread": float(s.spread),
-             "duration": -1.0 if s.duration is None else float(s.duration),
+             "duration": -1.0 if s.duration is None else float(s.duration), "base": s.base,
              "seed": int(s.seed), "vary": ",".join(s.vary), "band": s.band,
              "check": int(s.check), "runs": "\n".join(cal.runs),
              "feature_lags_s": np.asarray(FEATURE_LAGS, dtype=float),
@@ -135,7 +135,7 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         spread=float(a["spread"]), duration=None if duration < 0 else duration,
         plant=str(a["plant"]), seed=int(a["seed"]),
         vary=tuple(v for v in str(a["vary"]).split(",") if v), band=str(a["band"]),
-        check=bool(int(a["check"])))
+        check=bool(int(a["check"])), base=str(a.get("base", "interpolate")))
     has_check = "check_weights" in ds
     return Calibration(
         points=points, rate=float(a["rate"]),
