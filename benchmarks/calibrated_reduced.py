@@ -19,7 +19,8 @@ and at the worst one (% of the mean tension) over the steady window (after the r
 same points, the skill and the issue's bars missed. An ``I0`` the model or an observer
 refuses is printed with the reason.
 
-Run ``python benchmarks/calibrated_reduced.py [--I0 1,2,3,4,6,8,9] [--duration 5]`` (the 7
+Run ``python benchmarks/calibrated_reduced.py [--I0 1,2,3,4,6,8,9] [--duration 5]
+[--bases interpolate,kalman]`` (the 7
 virtual runs and the 2 truths cost one calibration, about 2-8 minutes on 2 cores depending
 on load; then about 10-30 s per I0).
 """
@@ -71,6 +72,8 @@ def main() -> None:
     ap.add_argument("--I0", default="1,2,3,4,6,8,9")
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--q", type=int, default=8)
+    ap.add_argument("--bases", default="interpolate,kalman",
+                    help="comma-separated bases of the correction (cal/<base> rows)")
     args = ap.parse_args()
     avoid_hugepage_stalls()
     cfg = load_preset("paper")
@@ -95,7 +98,7 @@ def main() -> None:
             t1 = time.perf_counter()
             cals = {b: fit_calibration(model, layout, runs=runs,
                                        settings=dataclasses.replace(settings, base=b))
-                    for b in ("interpolate", "kalman")}
+                    for b in args.bases.split(",")}
             fit_s = time.perf_counter() - t1
         except ChaintensionError as exc:
             print(f"{i0} | - | - | refused: {exc}", flush=True)

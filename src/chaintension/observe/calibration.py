@@ -140,7 +140,7 @@ class CalibrationSettings:
         With one virtual run there is nothing to hold out and the fit's residual is used.
     check : bool
         Whether :meth:`Calibration.apply` widens the band by the held-out-sensor check on
-        the record (:data:`BANDS`; default ``True``).
+        the record (:meth:`Calibration.check_ratio`; default ``True``).
     base : str
         The estimate the correction is fitted on top of: ``"interpolate"`` (the baseline,
         default) or an observer of :data:`chaintension.observe.OBSERVERS` (e.g. ``"kalman"``
