@@ -115,8 +115,9 @@ def test_a_slack_chain_reading_zero_is_not_a_stuck_sensor() -> None:
             t = k * 1e-3
             y = 5e4 + rng.normal(0.0, 1.0, 6) * SIGMA_6
             nu = rng.normal(0.0, 1.0, 6)
-            if t >= 1.0:
-                y[1] = stuck_at  # from 1 s: 500 equal readings
+            if t >= 1.0 and (stuck_at > 0 or k % 3):
+                y[1] = stuck_at  # from 1 s: equal readings (zero: between slack-side
+                # readings that are not, as the wave passes; the saturated rule counts them)
             out = mon.screen(t, y, nu, ok)
             mon.observe(t, y, nu, ok & ~out, var)
         assert bool(mon.flagged[1]) is flagged, stuck_at

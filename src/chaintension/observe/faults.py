@@ -396,9 +396,8 @@ class FaultMonitor:
         slack = np.zeros(y.size, dtype=bool)
         with np.errstate(invalid="ignore"):
             slack[:-2] = available[:-2] & (y[:-2] <= 0.0)  # a slack chain, not a stuck sensor
-        new = self._noisy & (self._run >= f.flat_samples) & ~self.flagged
+        new = self._noisy & (self._run >= f.flat_samples) & ~self.flagged & ~slack
         new |= self._saturated(y, available)
-        new &= ~slack
         elapsed = t - self._t0
         new |= self._at_rest(y, available)
         if self._base_from <= elapsed < self._base_from + f.baseline_s:
@@ -439,7 +438,9 @@ class FaultMonitor:
         self._max = np.where(up, y, self._max)
         self._min = np.where(down, y, self._min)
         n = self.settings.flat_samples
-        return self._noisy & ~self.flagged & ((self._at_max >= n) | (self._at_min >= n))
+        low = self._at_min >= n
+        low[:-2] &= ~(self._min[:-2] <= 0.0)  # a recurring zero tension: a slack chain
+        return self._noisy & ~self.flagged & ((self._at_max >= n) | low)
 
     def _at_rest(self, y: np.ndarray, available: np.ndarray) -> np.ndarray:
         new = np.zeros(y.size, dtype=bool)
