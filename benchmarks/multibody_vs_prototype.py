@@ -69,6 +69,13 @@ def run(name: str, cfg, times: np.ndarray) -> dict:
             "run_cpu_s": c2 - c1}
 
 
+def strand_mean(xm, ym, ten, p: float, length: float, upper: bool, w) -> float:
+    """Mean tension (N) over a strand's free span (the carriers between 1.5 pitches from
+    either wheel centre) and the window ``w``: the level of the mean tension profile."""
+    span = ((ym > 0) == upper) & (xm > 1.5 * p) & (xm < length - 1.5 * p)
+    return float((ten[w] * span[w]).sum() / span[w].sum())
+
+
 def figures(r: dict, times: np.ndarray, window) -> dict:
     plant, states = r["plant"], r["states"]
     xm, ym, ten = carriers(plant, states)
@@ -83,6 +90,10 @@ def figures(r: dict, times: np.ndarray, window) -> dict:
     return {"mean_torque": float(out.torque[w, 0].mean()),
             "tight": float(tight[w].mean()), "slack": float(slack[w].mean()),
             "tail": float(tail[w].mean()), "loop_mean": float(ten[w].mean()),
+            "carry_mean": strand_mean(xm, ym, ten, p, L, True, w),
+            "carry_mid": float(strand(xm, ym, ten, L / 2, True)[w].mean()),
+            "return_mean": strand_mean(xm, ym, ten, p, L, False, w),
+            "return_mid": float(strand(xm, ym, ten, L / 2, False)[w].mean()),
             "amp_pocket": amplitude(tight[w], dt, f_pocket),
             "amp_link": amplitude(tight[w], dt, 2 * f_pocket),
             "peak_tight": float(tight[w].max()),
@@ -96,6 +107,10 @@ ROWS = [("mean head torque (N m)", "mean_torque", "{:.0f}"),
         ("slack side out of the head, mean (kN)", "slack", "k"),
         ("tail entry (return strand), mean (kN)", "tail", "k"),
         ("loop mean tension (kN)", "loop_mean", "k"),
+        ("carrying strand's free span, mean (kN)", "carry_mean", "k"),
+        ("carrying strand at mid-span, mean (kN)", "carry_mid", "k"),
+        ("return strand's free span, mean (kN)", "return_mean", "k"),
+        ("return strand at mid-span, mean (kN)", "return_mid", "k"),
         ("tight side amplitude at the pocket frequency (kN)", "amp_pocket", "k"),
         ("tight side amplitude at the link frequency (kN)", "amp_link", "k"),
         ("tight side peak (kN)", "peak_tight", "k"),
