@@ -44,7 +44,7 @@ from chaintension import (
 from chaintension.errors import ChaintensionError
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import CalibrationSettings, fit_calibration
-from chaintension.observe.calibration import virtual_runs
+from chaintension.observe.calibration_runs import virtual_runs
 from chaintension.observe.pipeline import record_layout
 from chaintension.simulation.run import run_windows
 from chaintension.study.evaluate import compare_to_baseline

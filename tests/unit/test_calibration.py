@@ -34,12 +34,11 @@ from chaintension.observe.calibration import (
     FEATURE_LAGS,
     Calibration,
     calibration_features,
-    calibration_key,
     fit_map,
     held_out_residuals,
-    virtual_runs,
 )
 from chaintension.observe.calibration_file import feature_names
+from chaintension.observe.calibration_runs import calibration_key, virtual_runs
 from chaintension.observe.pipeline import record_layout
 from chaintension.simulation.run import simulate
 from chaintension.study.evaluate import compare_to_baseline

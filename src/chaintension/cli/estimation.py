@@ -12,7 +12,7 @@ import sys
 from ..errors import ChaintensionError
 from ..io.ncappend import COMPRESSIONS, DEFAULT_COMPRESSION
 from ..observe.baseline import BASELINES
-from ..observe.calibration import BANDS
+from ..observe.calibration_runs import BANDS
 from ..observe.design import OBSERVERS
 from ..simulation.plants import PLANTS
 from ._common import (
@@ -193,8 +193,9 @@ def _baseline_estimate(args: argparse.Namespace, cfg, model, data, out) -> tuple
 
 def _calibrated(args: argparse.Namespace, cfg, model, data, say):
     """The calibrated estimate: with the calibration of ``--calibration``, or fitted here."""
-    from ..observe.calibration import CalibrationSettings, calibrated_estimate
+    from ..observe.calibration import calibrated_estimate
     from ..observe.calibration_file import read_calibration
+    from ..observe.calibration_runs import CalibrationSettings
     from ..observe.pipeline import record_layout
 
     layout = record_layout(model, data, sensors=cfg.sensors)
@@ -209,7 +210,7 @@ def _calibrated(args: argparse.Namespace, cfg, model, data, say):
 
 def _calibration_plan(cfg, settings) -> str:
     """The line said before a calibration's virtual runs."""
-    from ..observe.calibration import calibration_configs
+    from ..observe.calibration_runs import calibration_configs
 
     n = len(calibration_configs(cfg, settings.spread, settings.vary))
     dur = settings.duration or float(cfg.drive.ramp_time) + 4.0
@@ -221,8 +222,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from ..config import config_to_toml
     from ..io.output import AtomicOutput
     from ..io.sensors import layout_from_config, read_sensor_table
-    from ..observe.calibration import CalibrationSettings, fit_calibration
+    from ..observe.calibration import fit_calibration
     from ..observe.calibration_file import write_calibration
+    from ..observe.calibration_runs import CalibrationSettings
     from ..observe.pipeline import record_layout
 
     cfg, model = _observer_model(args)

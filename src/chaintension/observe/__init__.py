@@ -27,14 +27,9 @@ name             what
 ===============  ===========================================================================
 """
 from .baseline import BASELINES, BaselineResult, interpolate_estimate
-from .calibration import (
-    Calibration,
-    CalibrationSettings,
-    calibrated_estimate,
-    calibration_configs,
-    fit_calibration,
-)
+from .calibration import Calibration, calibrated_estimate, fit_calibration
 from .calibration_file import read_calibration, write_calibration
+from .calibration_runs import CalibrationSettings, calibration_configs
 from .design import OBSERVERS, ObserverDesign, design_observer
 from .estimator import EstimateResult, EstimateSample, Estimator, estimate
 from .faults import FaultMonitor, FaultSettings

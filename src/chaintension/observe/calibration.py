@@ -15,7 +15,7 @@ configuration alone, and then applied to the real record:
 1. From the configured conveyor the tool makes a small design of virtual conveyors: the
    configuration itself and, one at a time, the coal load, the pretension and the drive
    speed at ``1 - spread`` and ``1 + spread`` times the configured value
-   (:func:`calibration_configs`; 7 runs with the default ``spread = 0.25``). The runs span
+   (:func:`.calibration_runs.calibration_configs`; 7 runs with the default ``spread = 0.25``). The runs span
    the operating range the configuration may be wrong by, so the map is not fitted to one
    operating point (fitted on the configured run alone, a truth 20 % below the configured
    pretension came out at 1.1 % RMS but 6 % at the worst contact point).
@@ -75,157 +75,29 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
-import hashlib
 import time as _time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._version import __version__
-from ..config import ConveyorConfig, MonitorSpec, SensorSpec, config_to_toml
-from ..errors import ConfigError, DataError
-from ..io.sensors import SensorData, SensorLayout, synthesize
+from ..errors import DataError
+from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel, build_model
 from ..model.elements import element_table
-from ..simulation.plants import PLANTS
-from ..simulation.run import simulate
 from .baseline import BASELINES, BaselineResult, interpolate_estimate, loop_interpolation
-from .design import OBSERVERS, design_observer
+from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
+from .design import design_observer
 from .estimator import estimate
 
-__all__ = ["BANDS", "VARIED", "Calibration", "CalibrationSettings", "calibrated_estimate",
-           "calibration_configs", "calibration_features", "calibration_key",
-           "base_estimate", "fit_calibration", "fit_map", "held_out_residuals",
-           "virtual_runs"]
+__all__ = ["Calibration", "base_estimate", "calibrated_estimate", "calibration_features",
+           "fit_calibration", "fit_map", "held_out_residuals"]
 
 #: The readings' differences over these lags (s) are features (wave direction).
 FEATURE_LAGS = (0.002, 0.005, 0.010, 0.020, 0.040, 0.080, 0.160)
 
-#: What a calibration's virtual runs may move away from the configuration: name ->
-#: (section, field) of :class:`chaintension.config.ConveyorConfig`.
-VARIED = {"coal": ("load", "coal_per_metre"), "pretension": ("conveyor", "pretension"),
-          "speed": ("drive", "speed")}
-
 #: The fraction of a normal variable within 2 sigma.
 _TWO_SIGMA = 0.9545
-
-#: How the 1 sigma of a calibration is taken from its virtual runs (see
-#: :class:`CalibrationSettings`).
-BANDS = ("held-out", "fit")
-
-
-@dataclass(frozen=True)
-class CalibrationSettings:
-    """How the virtual-prototype runs of a calibration are made.
-
-    Attributes
-    ----------
-    spread : float
-        Relative step of coal load, pretension and drive speed away from the configured
-        values (``0 < spread < 1``); 0.25 by default.
-    duration : float or None, s
-        Length of each virtual run; ``None``: the configured drive ramp plus 4 s.
-    plant : str
-        The truth plant of the virtual runs (a key of
-        :data:`chaintension.simulation.plants.PLANTS`); ``"prototype"``.
-    seed : int
-        Seed of the virtual runs' sensor noise (run ``k`` uses ``seed + k``).
-    vary : tuple of str
-        What the virtual runs move away from the configuration, each a key of
-        :data:`VARIED` (default all three: 7 runs; one: 3 runs).
-    band : str
-        The 1 sigma: ``"held-out"`` (default) from the residuals of maps fitted with one
-        virtual run left out, each on the run it did not see; ``"fit"`` from the in-sample
-        residual of the map fitted on all runs (narrower: the map has seen those errors).
-        With one virtual run there is nothing to hold out and the fit's residual is used.
-    check : bool
-        Whether :meth:`Calibration.apply` widens the band by the held-out-sensor check on
-        the record (:meth:`Calibration.check_ratio`; default ``True``).
-    base : str
-        The estimate the correction is fitted on top of: ``"interpolate"`` (the baseline,
-        default) or an observer of :data:`chaintension.observe.OBSERVERS` (e.g. ``"kalman"``
-        on a lumped model: the correction of a dimension-minimized observer), designed
-        with its default noise for the model and layout.
-    """
-
-    spread: float = 0.25
-    duration: float | None = None
-    plant: str = "prototype"
-    seed: int = 1000
-    vary: tuple[str, ...] = ("coal", "pretension", "speed")
-    band: str = "held-out"
-    check: bool = True
-    base: str = "interpolate"
-
-    def __post_init__(self):
-        if not (np.isfinite(self.spread) and 0 < self.spread < 1):
-            raise ConfigError(f"calibration spread = {float(self.spread)!r}: expected a "
-                              "number between 0 and 1 (exclusive)")
-        if self.duration is not None and not (np.isfinite(self.duration)
-                                              and self.duration > 0.1):
-            raise ConfigError(f"calibration duration = {float(self.duration)!r}: expected "
-                              "more than 0.1 s")
-        bad = [v for v in self.vary if v not in VARIED]
-        if bad:
-            raise ConfigError(f"calibration vary = {bad[0]!r}: expected one of "
-                              f"{', '.join(VARIED)}")
-        if self.plant not in PLANTS:
-            raise ConfigError(f"calibration plant = {self.plant!r}: expected one of "
-                              f"{', '.join(PLANTS)}")
-        if self.base not in ("interpolate", *OBSERVERS):
-            raise ConfigError(f"calibration base = {self.base!r}: expected one of "
-                              f"interpolate, {', '.join(OBSERVERS)}")
-        if self.band not in BANDS:
-            raise ConfigError(f"calibration band = {self.band!r}: expected one of "
-                              f"{', '.join(BANDS)}")
-
-
-def calibration_key(cfg: ConveyorConfig) -> str:
-    """The SHA-256 (hex) of what a calibration depends on in a configuration (pure).
-
-    The conveyor's physics (chain, conveyor, sprockets, load, friction, drive) and the
-    sensors' rate and noise; not its name, the configured tension points (a calibration
-    checks its layout's points itself), the sensor placement's ``allowed``, the monitor's
-    settings or the scenarios, which a calibration does not depend on.
-    """
-    neutral = dataclasses.replace(
-        cfg, name="", monitor=MonitorSpec(), scenarios=(),
-        sensors=dataclasses.replace(cfg.sensors, tension_points=SensorSpec.tension_points,
-                                    allowed=()))
-    return hashlib.sha256(config_to_toml(neutral).encode()).hexdigest()
-
-
-def calibration_configs(cfg: ConveyorConfig, spread: float = 0.25,
-                        vary: tuple[str, ...] = tuple(VARIED)) -> dict[str, ConveyorConfig]:
-    """The virtual conveyors a calibration is fitted on (pure).
-
-    Parameters
-    ----------
-    cfg : ConveyorConfig
-        The configured conveyor.
-    spread : float
-        Relative step (see :class:`CalibrationSettings`).
-    vary : tuple of str
-        Keys of :data:`VARIED`.
-
-    Returns
-    -------
-    dict
-        ``{"configured": cfg, "coal x0.75": ..., "pretension x0.75": ..., ...}``: the
-        configuration and, one at a time, each quantity of ``vary`` at ``1 -+ spread``
-        times the configured value (a coal-free conveyor gets no coal variants).
-    """
-    out = {"configured": cfg}
-    for f in (1 - spread, 1 + spread):
-        for name in vary:
-            section, field = VARIED[name]
-            value = getattr(getattr(cfg, section), field)
-            if value == 0:
-                continue
-            part = dataclasses.replace(getattr(cfg, section), **{field: f * value})
-            out[f"{name} x{f:g}"] = cfg.replace(**{section: part})
-    return out
-
 
 def calibration_features(data: SensorData, profile: np.ndarray, *,
                          filled: np.ndarray | None = None,
@@ -530,45 +402,6 @@ def _half_quantile(residuals: list[np.ndarray]) -> np.ndarray:
     return 0.5 * np.quantile(np.abs(np.vstack(residuals)), _TWO_SIGMA, axis=0)
 
 
-def virtual_runs(cfg: ConveyorConfig, layout: SensorLayout,
-                 settings: CalibrationSettings | None = None, say=None
-                 ) -> list[tuple[str, object, SensorData]]:
-    """The virtual runs of a calibration: simulated and sampled with the layout.
-
-    Parameters
-    ----------
-    cfg : ConveyorConfig
-        The configured conveyor (:func:`calibration_configs` makes the runs' conveyors).
-    layout : SensorLayout
-    settings : CalibrationSettings, optional
-    say : callable, optional
-        Called with a line of text per run.
-
-    Returns
-    -------
-    list of (name, truth, data)
-        The run's name, its truth (:class:`xarray.Dataset` of
-        :func:`chaintension.simulation.run.simulate`) and its sensor record (run ``k``'s
-        noise seeded ``settings.seed + k``). Reusable for every observer model of the
-        configuration (:func:`fit_calibration`'s ``runs``).
-    """
-    settings = settings or CalibrationSettings()
-    element_table(cfg)  # validates the conveyor before the runs
-    duration = settings.duration or float(cfg.drive.ramp_time) + 4.0
-    configs = calibration_configs(cfg, settings.spread, settings.vary)
-    out = []
-    for k, (name, c) in enumerate(configs.items()):
-        t1 = _time.perf_counter()
-        truth = simulate(build_model(c), duration=duration, plant=settings.plant,
-                         solver="rk4", sample_rate=layout.rate).to_xarray()
-        data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed + k))
-        out.append((name, truth, data))
-        if say is not None:
-            say(f"calibration run {k + 1}/{len(configs)} ({name}, {settings.plant} "
-                f"plant): {_time.perf_counter() - t1:.1f} s")
-    return out
-
-
 def fit_calibration(model: ChainModel, layout: SensorLayout, *,
                     settings: CalibrationSettings | None = None, say=None,
                     runs: list | None = None) -> Calibration:
@@ -584,7 +417,7 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     say : callable, optional
         Called with a line of text per virtual run.
     runs : list, optional
-        The runs of :func:`virtual_runs` for this configuration, layout and settings (made
+        The runs of :func:`.calibration_runs.virtual_runs` for this configuration, layout and settings (made
         here when ``None``); the fit then costs the base estimates and the least squares.
 
     Returns

@@ -38,7 +38,8 @@ import xarray as xr
 
 from ..errors import DataError
 from ..io.sensors import SPEED_COLUMNS, TORQUE_COLUMNS
-from .calibration import FEATURE_LAGS, Calibration, CalibrationSettings
+from .calibration import FEATURE_LAGS, Calibration
+from .calibration_runs import CalibrationSettings
 
 __all__ = ["CALIBRATION_TITLE", "feature_names", "read_calibration", "write_calibration"]
 
