@@ -19,8 +19,12 @@ and at the worst one (% of the mean tension) over the steady window (after the r
 same points, the skill and the issue's bars missed. An ``I0`` the model or an observer
 refuses is printed with the reason.
 
+``--plant multibody`` makes both the truths and the virtual runs with the rigid-link plant
+instead of the point-mass ``prototype``. Errors are judged against the truth low-pass
+filtered at 20 Hz (:mod:`chaintension.simulation.band`).
+
 Run ``python benchmarks/calibrated_reduced.py [--I0 1,2,3,4,6,8,9] [--duration 5]
-[--bases interpolate,kalman]`` (the 7
+[--bases interpolate,kalman] [--plant multibody]`` (the 7
 virtual runs and the 2 truths cost one calibration, about 2-8 minutes on 2 cores depending
 on load; then about 10-30 s per I0).
 """
@@ -74,11 +78,14 @@ def main() -> None:
     ap.add_argument("--q", type=int, default=8)
     ap.add_argument("--bases", default="interpolate,kalman",
                     help="comma-separated bases of the correction (cal/<base> rows)")
+    ap.add_argument("--plant", default="prototype", choices=("prototype", "multibody"),
+                    help="the plant of the truths and of the virtual runs")
     args = ap.parse_args()
     avoid_hugepage_stalls()
     cfg = load_preset("paper")
     layout = layout_from_config(cfg, q=args.q)
-    settings = CalibrationSettings()
+    settings = CalibrationSettings(plant=args.plant)
+    print(f"# plant {args.plant}; {time.strftime('%Y-%m-%d %H:%M')}", flush=True)
     t0 = time.perf_counter()
     runs = virtual_runs(cfg, layout, settings, say=lambda m: print(f"# {m}", flush=True))
     print(f"# virtual runs: {time.perf_counter() - t0:.0f} s wall", flush=True)
@@ -87,7 +94,7 @@ def main() -> None:
                                                coal_per_metre=0.7 * cfg.load.coal_per_metre)),
                        ("pretension-20%-off", _with(cfg, "conveyor",
                                                     pretension=0.8 * cfg.conveyor.pretension))):
-        truth = simulate(build_model(tcfg), duration=args.duration, plant="prototype",
+        truth = simulate(build_model(tcfg), duration=args.duration, plant=args.plant,
                          solver="rk4", sample_rate=cfg.sensors.rate).to_xarray()
         truths[name] = (truth, synthesize(truth, layout, rng=np.random.default_rng(1)))
     print("I0 | truth | estimator | RMS % | worst % | cover 2s (min-max over points) | "

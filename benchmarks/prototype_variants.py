@@ -30,8 +30,16 @@ plant) makes the truths; ``--calibration-plants`` (comma-separated, default ``pr
 the virtual runs each calibration is fitted on, one calibration per plant and observer
 configuration. A calibration on the other plant than the truth's is the cross-family
 (robustness) figure. Each calibrated row gives the coverage of its band three ways: the
-default (held-out residuals, widened by the record's held-out-sensor check, whose ratio it
-prints), the held-out band alone, and the in-sample fit band.
+default (``fit+bias``: the in-sample band with the held-out runs' mean error, widened by
+the record's held-out-sensor check, whose ratio it prints), the same band without the
+check, and the in-sample fit band alone.
+
+Errors are judged against the truth low-pass filtered at 20 Hz, zero-phase
+(:mod:`chaintension.simulation.band`); what the truth has above 20 Hz is printed apart for
+each case: its peak at the sprockets' contact points (the two each side of each wheel),
+the estimate's 2 sigma there, the share of the *raw* truth's samples inside the estimate's
+2-sigma band, and the over-tension warning's margin (``monitor.over_tension_warning``
+times the breaking force, less the highest estimated tension).
 
 Run ``python benchmarks/prototype_variants.py [--cases paper,pockets-6] [--duration 5]
 [--estimators default,structured,calibrated] [--truth-plant multibody]
@@ -123,6 +131,26 @@ def _bars(c) -> str:
     return ",".join(miss) or "ok"
 
 
+def _above_band(c, est, cfg, win) -> str:
+    """What the truth has above the band at the sprockets, against the estimate's band and
+    the over-tension warning's margin (one line)."""
+    e = c.estimate
+    n = e.contact_point.size
+    ns = (n - 2) // 2
+    wheels = {"head": [n - 1, 0], "tail": [ns, ns + 1]}
+    sel = est["time"].sel(time=slice(*win))
+    std = est["tension_std"].sel(time=sel).values
+    peak_all = est["tension"].sel(time=sel).values.max()
+    parts = []
+    for name, pts in wheels.items():
+        j = [int(np.flatnonzero(e.contact_point == p)[0]) for p in pts]
+        parts.append(f"{name} peak {e.above_band_peak[j].max() / 1e3:.2f} kN, "
+                     f"2 sigma {2 * np.median(std[:, j]) / 1e3:.2f} kN")
+    margin = cfg.monitor.over_tension_warning * cfg.chain.breaking_force - peak_all
+    return (f"{'; '.join(parts)}; raw truth within 2 sigma {e.coverage_raw:.3f}; "
+            f"over-tension warning margin {margin / 1e3:.0f} kN")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default=None, help="comma-separated case names (default all)")
@@ -145,7 +173,7 @@ def main() -> None:
     print(f"# truth plant {args.truth_plant}; {time.strftime('%Y-%m-%d %H:%M')}")
     print("case | estimator | RMS % | worst % | cover 2s (min-max over points) | "
           "baseline RMS % | skill | baseline wins | bars | calibrated: check ratio, "
-          "cover held-out band alone, cover fit band")
+          "cover band without the check, cover fit band")
     for name in names:
         truth_cfg, obs_cfg = cases[name]
         t0 = time.perf_counter()
@@ -185,6 +213,7 @@ def main() -> None:
             win = run_windows(est)["steady"]
             c = compare_to_baseline(est, base, truth, window=win)
             e, b = c.estimate, c.baseline
+            above = _above_band(c, est, obs_cfg, win)
             cp = e.coverage_points
             print(f"{name} | {label} | {100 * e.rms_relative:.2f} | "
                   f"{100 * e.max_rms_relative:.2f} (pt {e.as_dict()['max_rms_point']}) | "
@@ -193,6 +222,7 @@ def main() -> None:
                   f"{100 * b.rms_relative:.2f} | {c.skill:.3f} | "
                   f"{c.baseline_wins.size}/{e.contact_point.size} | {_bars(c)}{extra}",
                   flush=True)
+            print(f"#   above {e.band:g} Hz: {above}", flush=True)
         print(f"# {name}: truth {sim_s:.0f} s wall, window {win[0]:g}-{win[1]:g} s",
               flush=True)
 

@@ -46,13 +46,18 @@ def sensor_data(draw) -> SensorData:
 
     torque = arr(2)
     torque[0] = draw(st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=2, max_size=2))
-    return SensorData(time=time, points=points, tension=arr(q), speed=arr(2), torque=torque)
+    angle = arr(2) if draw(st.booleans()) else None  # the optional angle columns
+    return SensorData(time=time, points=points, tension=arr(q), speed=arr(2), torque=torque,
+                      angle=angle)
 
 
 def _same(a: SensorData, b: SensorData) -> None:
     np.testing.assert_array_equal(a.points, b.points)
     for f in ("time", "tension", "speed", "torque"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert (a.angle is None) == (b.angle is None)
+    if a.angle is not None:
+        np.testing.assert_array_equal(a.angle, b.angle, err_msg="angle")
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
@@ -110,7 +115,8 @@ def test_malformed_csv_is_refused_in_one_line_or_read(data, edits):
 
 
 _COLUMN = st.sampled_from(["time", "tension_0", "tension_7", "tenson_7", "speed_head",
-                           "speed_tail", "torque_head", "torque_tail", "Unnamed: 0", "x", ""])
+                           "speed_tail", "torque_head", "torque_tail", "angle_head",
+                           "angle_tail", "angel_tail", "Unnamed: 0", "x", ""])
 _VALUES = st.sampled_from(["float", "int", "bool", "str", "datetime", "timedelta", "nan",
                            "inf", "huge", "object"])
 

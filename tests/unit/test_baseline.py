@@ -212,6 +212,20 @@ def test_cli_estimate_interpolate_and_evaluate_with_the_baseline(tmp_path, capsy
                  "--window", "1,1.3"]) == 0
     out2 = capsys.readouterr().out
     assert out2.count("skill") == 1 and out2.splitlines()[-1] == out.splitlines()[-1]
+    assert "judged against the truth low-pass filtered at 20 Hz" in out
+    assert "above 20 Hz the truth peaks at" in out
+    import json
+
+    assert main(["evaluate", str(est), "--truth", str(tpath), "--window", "1,1.3",
+                 "--truth-band", "0", "--json"]) == 0
+    raw = json.loads(capsys.readouterr().out)
+    assert raw["truth_band_Hz"] is None and "above_band_peak_N" not in raw
+    assert main(["evaluate", str(est), "--truth", str(tpath), "--window", "1,1.3",
+                 "--json"]) == 0
+    banded = json.loads(capsys.readouterr().out)
+    assert banded["truth_band_Hz"] == 20.0 and banded["above_band_peak_N"] >= 0
+    assert main(["evaluate", str(est), "--truth", str(tpath), "--truth-band", "-3"]) == 2
+    assert "expected a finite number >= 0" in capsys.readouterr().err
     rc = main(["estimate", "--preset", "paper", "--data", str(dpath), "--out", str(base),
                "--observer", "interpolate", "--tune-noise"])
     err = capsys.readouterr().err

@@ -83,6 +83,16 @@ def test_held_out_residuals_see_what_the_other_runs_do_not():
     assert 0.5 * np.quantile(np.abs(np.vstack(res)), 0.9545) > 1.4 * in_sample[0]
     with pytest.raises(DataError, match="needs at least two runs"):
         held_out_residuals(feats[:1], targets[:1])
+    # the bands of the three kinds, closed form: the fit's, the held-out runs' whole
+    # residual, and the fit's with the held-out runs' mean error (+-150, 0) in quadrature
+    from chaintension.observe.calibration import _band
+
+    assert _band("fit", feats, targets, in_sample) is in_sample
+    np.testing.assert_allclose(_band("held-out", feats, targets, in_sample),
+                               0.5 * np.quantile(np.abs(np.vstack(res)), 0.9545))
+    np.testing.assert_allclose(_band("fit+bias", feats, targets, in_sample),
+                               np.hypot(in_sample, np.sqrt(2 * 150.0**2 / 3)), rtol=1e-3)
+    assert _band("fit+bias", feats[:1], targets[:1], in_sample) is in_sample
 
 
 def test_calibration_key_is_the_physics_and_the_sensors_noise():
@@ -155,9 +165,15 @@ def test_calibration_configs_one_at_a_time():
     ({"vary": ("pretension", "length")},
      "calibration vary = 'length': expected one of coal, pretension, speed"),
     ({"plant": "exudyn"}, "calibration plant = 'exudyn': expected one of .*prototype"),
-    ({"band": "loo"}, "calibration band = 'loo': expected one of held-out, fit"),
+    ({"band": "loo"}, "calibration band = 'loo': expected one of fit\\+bias, held-out, fit"),
     ({"base": "calibrated"}, "calibration base = 'calibrated': expected one of interpolate, "
                              "kalman"),
+    ({"phase_harmonics": -1}, "calibration phase_harmonics = -1: expected an integer in 0..10"),
+    ({"phase_harmonics": 11}, "phase_harmonics = 11"),
+    ({"phase_harmonics": 2.0}, "phase_harmonics = 2.0"),
+    ({"phase_harmonics": True}, "phase_harmonics = True"),
+    ({"truth_band": 0.0}, "calibration truth_band = 0.0: expected a number of Hz > 0"),
+    ({"truth_band": float("nan")}, "truth_band = nan"),
 ])
 def test_settings_validated(kw, match):
     with pytest.raises(ConfigError, match=match):
@@ -188,7 +204,9 @@ def short_face():
     model = build_model(cfg)
     data = synthesize(truth, layout_from_config(cfg, q=4), rng=np.random.default_rng(1))
     layout = record_layout(model, data)
-    settings_ = CalibrationSettings(duration=1.6, vary=("pretension",))
+    # no phase features: 0.6 s of steady running is under two pocket cycles, too little to
+    # fit them on three runs (benchmarks/prototype_variants.py judges them on 5 s runs)
+    settings_ = CalibrationSettings(duration=1.6, vary=("pretension",), phase_harmonics=0)
     runs = virtual_runs(cfg, layout, settings_)
     cal = fit_calibration(model, layout, settings=settings_, runs=runs)
     _RUNS["short_face"] = (settings_, runs)
@@ -241,7 +259,7 @@ def test_calibration_refuses_another_layout(short_face):
 @pytest.mark.slow
 def test_held_out_band_is_wider_than_the_fit_and_covers(short_face):
     cfg, model, truth, data, layout, cal = short_face
-    assert cal.settings.band == "held-out"
+    assert cal.settings.band == "fit+bias"
     assert np.all(cal.sigma >= cal.sigma_fit * 0.999)
     assert cal.check_weights.shape == (cal.weights.shape[0], 4)
     assert np.all(cal.check_rms > 0)
@@ -285,7 +303,8 @@ def _calibrations():
         q = draw(st.integers(1, 4))
         points = sorted(draw(st.sets(st.integers(0, 145), min_size=q, max_size=q)))
         n = draw(st.integers(1, 6))
-        f = (1 + len(FEATURE_LAGS)) * q + 5
+        harmonics = draw(st.sampled_from([0, 1, 3]))
+        f = (1 + len(FEATURE_LAGS)) * q + 5 + 12 * harmonics
         finite = st.floats(-1e6, 1e6, allow_nan=False, width=64)
         arr = lambda *shape: np.array(draw(st.lists(finite, min_size=int(np.prod(shape)),  # noqa: E731
                                                     max_size=int(np.prod(shape))))).reshape(shape)
@@ -297,8 +316,9 @@ def _calibrations():
             duration=draw(st.one_of(st.none(), st.floats(0.2, 100.0))),
             plant=draw(st.sampled_from(["prototype", "multibody"])),
             seed=draw(st.integers(0, 2**31 - 1)), vary=vary,
-            band=draw(st.sampled_from(["held-out", "fit"])), check=check,
-            base=draw(st.sampled_from(["interpolate", "kalman"])))
+            band=draw(st.sampled_from(["fit+bias", "held-out", "fit"])), check=check,
+            base=draw(st.sampled_from(["interpolate", "kalman"])),
+            phase_harmonics=harmonics, truth_band=draw(st.sampled_from([None, 20.0, 12.5])))
         return Calibration(
             points=tuple(points), rate=draw(st.floats(1.0, 1e5)),
             contact_point=np.array(sorted(draw(st.sets(st.integers(0, 1000), min_size=n,
@@ -336,6 +356,44 @@ def test_feature_names():
     assert names[:2] == ["d_3", "d_9"] and names[2:4] == ["d_3-lag2ms", "d_9-lag2ms"]
     assert names[-5:] == ["speed_head", "speed_tail", "torque_head", "torque_tail", "1"]
     assert len(names) == (1 + len(FEATURE_LAGS)) * 2 + 5
+    with_phase = feature_names([3, 9], 2)
+    assert with_phase[:len(names)] == names and len(with_phase) == len(names) + 24
+    assert with_phase[len(names):len(names) + 2] == ["phase_head_cos1", "phase_head_sin1"]
+    assert with_phase[-1] == "phase_tail_sin2*speed"
+
+
+def _turning(n=3000, offset=0.0):
+    """A record of two turning wheels whose torque ripples with the pockets (z = 7, 9)."""
+    t = np.arange(n) * 1e-3
+    theta = np.column_stack([2.5 * t, 2.4 * t])
+    torque = np.column_stack([3000 + 400 * np.cos(7 * theta[:, 0] - 1.0),
+                              2000 + 200 * np.cos(9 * theta[:, 1] + 0.4)])
+    rng = np.random.default_rng(7)
+    return SensorData(time=t, points=np.array([3, 9]),
+                      tension=6e4 + rng.normal(0, 100, (n, 2)),
+                      speed=np.column_stack([np.full(n, 2.5), np.full(n, 2.4)]),
+                      torque=torque, angle=theta + offset), theta
+
+
+def test_phase_features_let_the_map_carry_a_pocket_periodic_error_whatever_the_encoder():
+    from chaintension.observe.phase import PhaseSpec
+
+    spec = PhaseSpec(pockets=(7, 9), harmonics=2, pretension=5e4, speed=2.5)
+    data, theta = _turning()
+    # an error periodic in each wheel's pockets, tied to where the torque ripples
+    r = (300 * np.cos(7 * theta[:, 0] - 1.0 + 0.5) + 80 * np.sin(2 * (9 * theta[:, 1] + 0.4)))
+    profile = np.array([6e4, 6e4])
+    plain = calibration_features(data, profile)
+    phi = calibration_features(data, profile, phase=spec)
+    assert phi.shape[1] == plain.shape[1] + 24
+    np.testing.assert_array_equal(phi[:, :plain.shape[1]], plain)
+    w, sigma = fit_map(phi, r[:, None])
+    assert sigma[0] < 2.0  # carried: the residual is the noise's leak only
+    assert fit_map(plain, r[:, None])[1][0] > 100.0  # without the phase: not carried
+    # the same weights on a record whose encoder zero is elsewhere
+    other, _ = _turning(offset=1.234)
+    np.testing.assert_allclose(calibration_features(other, profile, phase=spec) @ w,
+                               phi @ w, atol=2.0)
 
 
 def test_read_calibration_refuses_what_is_not_one(tmp_path):

@@ -14,12 +14,14 @@ from ..io.ncappend import COMPRESSIONS, DEFAULT_COMPRESSION
 from ..observe.baseline import BASELINES
 from ..observe.calibration_runs import BANDS
 from ..observe.design import OBSERVERS
+from ..simulation.band import TRUTH_BAND
 from ..simulation.plants import PLANTS
 from ._common import (
     add_source,
     conveyor_config,
     int_list,
     non_negative_float,
+    nonnegative_int,
     positive_float,
     positive_int,
     save_figure,
@@ -231,6 +233,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     settings = CalibrationSettings(plant=args.plant, spread=args.spread,
                                    duration=args.duration, band=args.band,
                                    check=not args.no_check, base=args.base,
+                                   phase_harmonics=args.phase_harmonics,
+                                   truth_band=args.truth_band or None,
                                    vary=tuple(v.strip() for v in args.vary.split(",")
                                               if v.strip()))
     if args.data is not None:
@@ -275,10 +279,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                     "give --window START,END")
     rows = {}
     for label, win in windows.items():
-        d = rms_error(est, truth, window=win).as_dict()
+        band = args.truth_band or None
+        d = rms_error(est, truth, window=win, band=band).as_dict()
         d["window_s"] = list(win)
         if base is not None:
-            d.update(compare_to_baseline(est, base, truth, window=win).as_dict())
+            d.update(compare_to_baseline(est, base, truth, window=win, band=band).as_dict())
         rows[label] = d
     if args.json:
         print(json.dumps(rows["window"] if args.window is not None else rows))
@@ -286,8 +291,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     for label, d in rows.items():
         a, b = d["window_s"]
         name = "" if label == "window" else f"{label}: "
+        judged = (f"the truth low-pass filtered at {d['truth_band_Hz']:g} Hz"
+                  if d["truth_band_Hz"] is not None else "the raw truth")
         print(f"{name}window {a:g}-{b:g} s, {est.sizes['contact_point']} contact points, "
-              f"mean actual tension {d['mean_tension_N'] / 1e3:.2f} kN")
+              f"mean actual tension {d['mean_tension_N'] / 1e3:.2f} kN; judged against "
+              f"{judged}")
         print(f"  RMS error overall {d['rms_N']:.1f} N ({100 * d['rms_relative']:.3f} %), "
               f"worst point {d['max_rms_point']}: {d['max_rms_N']:.1f} N "
               f"({100 * d['max_rms_relative']:.3f} %), max |error| {d['max_error_N']:.1f} N, "
@@ -295,6 +303,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
               + (f" (least at point {d['coverage_2sigma_min_point']}: "
                  f"{100 * d['coverage_2sigma_min']:.1f} %)" if "coverage_2sigma_min" in d
                  else ""))
+        if "above_band_peak_N" in d:
+            raw = d["coverage_2sigma_raw"]
+            print(f"  above {d['truth_band_Hz']:g} Hz the truth peaks at "
+                  f"{d['above_band_peak_N'] / 1e3:.2f} kN (point {d['above_band_peak_point']})"
+                  + ("" if raw != raw else
+                     f"; the raw truth within 2 sigma {100 * raw:.1f} %"))
         if base is not None:
             print(f"  baseline (interpolation) RMS {d['baseline_rms_N']:.1f} N "
                   f"({100 * d['baseline_rms_relative']:.3f} %), skill 1 - RMS/RMS_baseline "
@@ -415,10 +429,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vary", default="coal,pretension,speed",
                    help="what the virtual runs move away from the configuration, "
                         "comma-separated (each adds two runs)")
-    p.add_argument("--band", choices=list(BANDS), default="held-out",
-                   help="the 1 sigma from held-out runs' residuals or the in-sample fit's")
+    p.add_argument("--band", choices=list(BANDS), default=BANDS[0],
+                   help="the 1 sigma: the in-sample fit's with the held-out runs' mean "
+                        "error (fit+bias), the held-out runs' whole residual, or the fit's")
     p.add_argument("--no-check", action="store_true",
                    help="do not widen the band by the held-out-sensor check on each record")
+    p.add_argument("--phase-harmonics", type=nonnegative_int, default=3,
+                   help="harmonics of the pocket frequency in the sprocket-phase features "
+                        "(0: none)")
+    p.add_argument("--truth-band", type=non_negative_float, default=TRUTH_BAND,
+                   help="fit to the virtual truths low-pass filtered at this band, Hz "
+                        "(0: the raw truth)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(handler=_cmd_calibrate)
 
@@ -434,6 +455,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "baseline (interpolation between sensors) and print the skill")
     g.add_argument("--baseline", default=None,
                    help="a baseline estimate (estimate --observer interpolate) to judge beside")
+    p.add_argument("--truth-band", type=non_negative_float, default=TRUTH_BAND,
+                   help="judge against the truth low-pass filtered at this band, Hz, "
+                        "zero-phase (0: the raw truth); what lies above it is reported apart")
     p.add_argument("--json", action="store_true",
                    help="JSON: the numbers of --window, or one object per window")
     p.set_defaults(handler=_cmd_evaluate)

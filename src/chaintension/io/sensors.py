@@ -11,7 +11,13 @@ column             meaning
 ``speed_tail``     rad/s, tail sprocket encoder
 ``torque_head``    N m per strand, head drive torque (from motor current)
 ``torque_tail``    N m per strand, tail drive torque
+``angle_head``     rad, head sprocket angle (optional; an encoder's angle)
+``angle_tail``     rad, tail sprocket angle (optional)
 =================  ==========================================================
+
+The angle columns are optional, each on its own: where a record has none, what needs a
+sprocket's angle (the calibrated estimator's pocket phase,
+:mod:`chaintension.observe.phase`) integrates its speed.
 
 An empty or NaN cell is a missing sample of that channel. Missing torque samples are
 held at the last valid value (they are inputs); missing tension and speed samples are
@@ -36,10 +42,12 @@ from ..errors import DataError, DataWarning, plain
 __all__ = ["SensorLayout", "SensorData", "equal_interval_points", "equal_interval_layout",
            "layout_from_config",
            "read_sensor_table", "write_sensor_table", "synthesize", "synthesize_blocks",
-           "SensorTableWriter", "SYNTH_BLOCK_ROWS", "SPEED_COLUMNS", "TORQUE_COLUMNS"]
+           "SensorTableWriter", "SYNTH_BLOCK_ROWS", "SPEED_COLUMNS", "TORQUE_COLUMNS",
+           "ANGLE_COLUMNS"]
 
 SPEED_COLUMNS = ("speed_head", "speed_tail")
 TORQUE_COLUMNS = ("torque_head", "torque_tail")
+ANGLE_COLUMNS = ("angle_head", "angle_tail")
 _TENSION = re.compile(r"^tension_(\d+)$")
 
 
@@ -147,6 +155,9 @@ class SensorData:
     tension : ndarray, shape (T, q), N
     speed : ndarray, shape (T, 2), rad/s
     torque : ndarray, shape (T, 2), N m per strand
+    angle : ndarray, shape (T, 2), rad, or None
+        The sprockets' angles where the record has them (``angle_head``, ``angle_tail``;
+        a column the table lacks is all NaN); ``None``: no angle column.
     """
 
     time: np.ndarray
@@ -154,6 +165,7 @@ class SensorData:
     tension: np.ndarray
     speed: np.ndarray
     torque: np.ndarray
+    angle: np.ndarray | None = None
 
     @property
     def measurements(self) -> np.ndarray:
@@ -177,11 +189,15 @@ class SensorData:
             cols[c] = self.speed[:, j]
         for j, c in enumerate(TORQUE_COLUMNS):
             cols[c] = self.torque[:, j]
+        if self.angle is not None:
+            for j, c in enumerate(ANGLE_COLUMNS):
+                cols[c] = self.angle[:, j]
         return pd.DataFrame(cols)
 
 
 def _known_columns(points) -> list[str]:
-    return ["time", *[f"tension_{p}" for p in points], *SPEED_COLUMNS, *TORQUE_COLUMNS]
+    return ["time", *[f"tension_{p}" for p in points], *SPEED_COLUMNS, *TORQUE_COLUMNS,
+            *ANGLE_COLUMNS]
 
 
 def read_sensor_table(path: str | Path, *, n_contacts: int | None = None) -> SensorData:
@@ -264,7 +280,7 @@ _NUMBERED = re.compile(r"^(.*?)_?(\d+)$")
 
 def _unknown_column(c: str, known: list[str], source: str) -> DataError:
     expected = ("expected time, tension_<contact point>, speed_head, speed_tail, "
-                "torque_head, torque_tail")
+                "torque_head, torque_tail (and optionally angle_head, angle_tail)")
     if _INDEX.match(c):
         return DataError(f"{source}: column {c!r} looks like a row index (pandas writes one "
                          "unless to_csv(index=False)): remove it; " + expected)
@@ -371,7 +387,12 @@ def sensor_data_from_frame(frame: pd.DataFrame, *, n_contacts: int | None = None
     if np.isnan(torque).all(axis=0).any():
         raise DataError(f"{source}: a torque column has no value at all; the drive torques "
                         "are required inputs")
-    return SensorData(time=t, points=points, tension=tension, speed=speed, torque=torque)
+    angle = None
+    if any(c in values for c in ANGLE_COLUMNS):
+        angle = np.column_stack([values.get(c, np.full(t.shape, np.nan))
+                                 for c in ANGLE_COLUMNS])
+    return SensorData(time=t, points=points, tension=tension, speed=speed, torque=torque,
+                      angle=angle)
 
 
 #: Output rows per block of :func:`synthesize_blocks` (and of the ``sensors`` command).

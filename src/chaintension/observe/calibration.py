@@ -15,10 +15,11 @@ configuration alone, and then applied to the real record:
 1. From the configured conveyor the tool makes a small design of virtual conveyors: the
    configuration itself and, one at a time, the coal load, the pretension and the drive
    speed at ``1 - spread`` and ``1 + spread`` times the configured value
-   (:func:`.calibration_runs.calibration_configs`; 7 runs with the default ``spread = 0.25``). The runs span
-   the operating range the configuration may be wrong by, so the map is not fitted to one
-   operating point (fitted on the configured run alone, a truth 20 % below the configured
-   pretension came out at 1.1 % RMS but 6 % at the worst contact point).
+   (:func:`.calibration_runs.calibration_configs`; 7 runs with the default ``spread =
+   0.25``). The runs span the operating range the configuration may be wrong by, so the map
+   is not fitted to one operating point (fitted on the configured run alone, a truth 20 %
+   below the configured pretension came out at 1.1 % RMS but 6 % at the worst contact
+   point).
 2. Each run is sampled with the record's own sensor layout (points, rate, noise) and its own
    noise seed (:func:`chaintension.io.synthesize`).
 3. On every sample of every run the correction ``T_true - T_baseline`` (the interpolation
@@ -36,13 +37,40 @@ configuration alone, and then applied to the real record:
    the phase of the polygon action the readings see (a causal filter of the readings: the
    map runs sample by sample like an observer). With the differences over 5 and 20 ms only,
    the head sprocket's tight side of a 6-pocket conveyor came out at 3 % RMS; with the
-   seven lags at 1.4 %.
+   seven lags at 1.4 %. Then the **sprocket phase** (``settings.phase_harmonics = K``,
+   3 by default; :mod:`.phase`): for each sprocket ``cos k psi``, ``sin k psi``,
+   ``k = 1..K``, ``psi`` the pocket phase (``z theta`` from the ``angle_*`` columns or the
+   integrated speed, referred to the record's own torque ripple), plain and times the
+   load term ``mean(d) / P`` and the speed term ``omega / omega_0 - 1``: ``12 K`` more
+   columns (36). What the phase adds, measured on the multibody plant's paper conveyor
+   (a map fitted on the seven virtual runs, judged on truths of other coal, pretension and
+   speed; ``benchmarks/prototype_variants.py``): RMS 0.73-1.04 % without, 0.64-0.86 % with;
+   the worst contact point 1.34-1.81 % without, 1.00-1.46 % with.
+   The target is the virtual truth **in its band**, low-pass filtered at
+   ``settings.truth_band`` (20 Hz, zero-phase, :mod:`chaintension.simulation.band`), the
+   band estimates are judged in: the meshing impacts above it are no feature's linear
+   function and, fitted to, pull the map off what it can carry (on the multibody plant the
+   fit to the raw truth, judged in the band, was 1.8-2.6 % RMS against 0.7-1.0 %).
 4. The estimate is ``T_hat = T_baseline + W^T phi(t)``. Its 1 sigma at each contact point
    is half the 95.45 % quantile of the absolute residual there over the virtual runs, so
    that 2 sigma holds the share of the errors a normal error would (the residual is not
-   normal near the sprockets). By default (``band = "held-out"``) the residual of each run
-   is that of the map fitted on the *other* runs (leave one run out): the error of a truth
-   the map has not seen, not its in-sample fit error, which is narrower.
+   normal near the sprockets). Which residual (``settings.band``):
+
+   - ``"fit+bias"`` (default): the in-sample residual's band, combined (root sum of
+     squares) at each point with the **operating-point bias**: the RMS over the runs of
+     each run's *mean* residual under the map fitted on the other runs (leave one run
+     out). The fit's residual is the error at an operating point the map has seen; the
+     held-out runs' mean error is how far the map's mean at a point moves at an operating
+     point it has not seen, which is what a record off the configuration adds.
+   - ``"held-out"``: the whole residual of each run under the map fitted on the other
+     runs. With the seven-run design it is an extrapolation (the run at 1.25 x the speed
+     predicted from runs at 1 x at most) and too wide for a record inside the design: on
+     the multibody plant's paper conveyor 99.2-99.8 % of the errors of truths of other
+     load, pretension and speed lay inside 2 sigma, up to 100 % at some points; the
+     in-sample band alone held 94.1-97.5 % overall but 89.1 % at the worst point of a
+     truth with 30 % less coal; ``"fit+bias"`` 95.3-98.0 %, 90.5 % at the worst point
+     (``benchmarks/prototype_variants.py``; the band's choice is a measured one).
+   - ``"fit"``: the in-sample residual alone.
 5. A held-out-sensor check on the record itself widens the band when the record is not
    like the virtual runs: for each tension sensor a map is fitted, on the same runs, from
    the features with that sensor's reading replaced by its neighbours' interpolation to
@@ -57,9 +85,8 @@ The plant of the virtual runs is a setting (``CalibrationSettings.plant``, a key
 the result's attributes with the band and the check's ratio.
 
 What it is not: the truth's load, pretension or speed are never given to it; it uses the
-record's tension sensors, the two encoders and the two drive torques. It does not use the
-sprocket phase (a record starts at an unknown sprocket angle; a map fitted on the virtual
-runs' phase would be wrong by that offset). It carries the virtual prototype's physics
+record's tension sensors, the two encoders (speed, and angle where the record has it) and
+the two drive torques. It carries the virtual prototype's physics
 into the estimate: where the real chain differs from the virtual prototype in a way the
 design of step 1 does not span, the correction is off by that difference; the band is then
 too narrow. The benchmark ``benchmarks/prototype_variants.py`` shows it on truths whose
@@ -85,10 +112,12 @@ from ..errors import DataError
 from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel, build_model
 from ..model.elements import element_table
+from ..simulation.band import band_limited
 from .baseline import BASELINES, BaselineResult, interpolate_estimate, loop_interpolation
 from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
 from .estimator import estimate
+from .phase import PhaseSpec, phase_features
 
 __all__ = ["Calibration", "base_estimate", "calibrated_estimate", "calibration_features",
            "fit_calibration", "fit_map", "held_out_residuals"]
@@ -101,8 +130,9 @@ _TWO_SIGMA = 0.9545
 
 def calibration_features(data: SensorData, profile: np.ndarray, *,
                          filled: np.ndarray | None = None,
-                         fill_speed_torque: np.ndarray | None = None) -> np.ndarray:
-    """The features ``phi(t)`` of the module docstring, ``(T, 8 q + 5)``.
+                         fill_speed_torque: np.ndarray | None = None,
+                         phase: PhaseSpec | None = None) -> np.ndarray:
+    """The features ``phi(t)`` of the module docstring, ``(T, 8 q + 5 [+ 12 K])``.
 
     Parameters
     ----------
@@ -113,13 +143,16 @@ def calibration_features(data: SensorData, profile: np.ndarray, *,
         Replacements for missing tension readings (the baseline at the sensors).
     fill_speed_torque : ndarray, (4,), optional
         Replacements for missing speeds (rad/s) and torques (N m); default 0.
+    phase : PhaseSpec, optional
+        With it (and ``phase.harmonics >= 1``), the sprocket-phase features of
+        :func:`.phase.phase_features` follow the constant.
 
     Returns
     -------
-    ndarray, (T, 8 q + 5)
+    ndarray, (T, 8 q + 5) or (T, 8 q + 5 + 12 K)
         Deviations (N), their differences over each of :data:`FEATURE_LAGS` (N), speeds
-        (rad/s), torques (N m), 1. Before a lag's first sample the difference is taken to
-        the first sample.
+        (rad/s), torques (N m), 1[, the phase features]. Before a lag's first sample the
+        difference is taken to the first sample.
     """
     y = np.array(data.tension, dtype=float)
     if filled is not None:
@@ -134,7 +167,17 @@ def calibration_features(data: SensorData, profile: np.ndarray, *,
         back = np.vstack([np.repeat(d[:1], min(k, d.shape[0]), axis=0), d[:-k]])[:d.shape[0]]
         cols.append(d - back)
     cols += [st, np.ones((d.shape[0], 1))]
+    if phase is not None and phase.harmonics > 0:
+        cols.append(phase_features(dataclasses.replace(data, speed=st[:, :2], torque=st[:, 2:]),
+                                   phase, d))
     return np.hstack(cols)
+
+
+def _phase_spec(model: ChainModel, settings: CalibrationSettings) -> PhaseSpec | None:
+    """The phase features' spec of a model's conveyor, or None without them."""
+    if settings.phase_harmonics == 0 or model.config is None:
+        return None
+    return PhaseSpec.from_config(model.config, settings.phase_harmonics)
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,9 +281,10 @@ class Calibration:
             return None
         profile = _sensor_profile(model, self.points)
         pos, loop = _sensor_positions(model, self.points)
+        phase = _phase_spec(model, self.settings)
         rec = np.empty(len(self.points))
         for i in range(len(self.points)):
-            pred, phi = _held_out_sensor(data, profile, pos, loop, i)
+            pred, phi = _held_out_sensor(data, profile, pos, loop, i, phase)
             e = data.tension[:, i] - pred - phi @ self.check_weights[:, i]
             rec[i] = np.sqrt(np.mean(e[ok] ** 2))
         return float(np.sqrt(np.sum(rec**2) / max(np.sum(self.check_rms**2), 1e-30)))
@@ -265,9 +309,10 @@ class Calibration:
         k = (1 + len(FEATURE_LAGS)) * len(self.points)  # the speeds' column
         idx = _sensor_columns(model, self.points)
         profile = _sensor_profile(model, self.points)
+        phase = _phase_spec(model, self.settings)
         phi = calibration_features(data, profile, filled=base.tension[:, idx]
                                    if idx is not None else None,
-                                   fill_speed_torque=self.feature_mean[k:k + 4])
+                                   fill_speed_torque=self.feature_mean[k:k + 4], phase=phase)
         tension = base.tension + phi @ self.weights
         ratio = self.check_ratio(model, data) if self.settings.check else None
         factor = 1.0 if ratio is None else max(1.0, ratio)
@@ -315,16 +360,18 @@ def _sensor_positions(model: ChainModel, points) -> tuple[np.ndarray, float]:
 
 
 def _held_out_sensor(data: SensorData, profile: np.ndarray, positions: np.ndarray,
-                     loop_length: float, i: int) -> tuple[np.ndarray, np.ndarray]:
+                     loop_length: float, i: int, phase: PhaseSpec | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Sensor ``i`` held out: its reading predicted by its neighbours' interpolation
-    ``(T,)`` N, and the features with that interpolation in its place ``(T, 8 q + 5)``."""
+    ``(T,)`` N, and the features with that interpolation in its place ``(T, f)``."""
     others = np.delete(np.arange(positions.size), i)
     w, *_ = loop_interpolation(positions[[i]], positions[others], loop_length)
     d = np.nan_to_num(data.tension[:, others] - profile[others])
     pred = profile[i] + d @ w.toarray()[0]
     y = data.tension.copy()
     y[:, i] = pred
-    return pred, calibration_features(dataclasses.replace(data, tension=y), profile)
+    return pred, calibration_features(dataclasses.replace(data, tension=y), profile,
+                                      phase=phase)
 
 
 def _sensor_columns(model: ChainModel, points) -> np.ndarray | None:
@@ -360,7 +407,12 @@ def fit_map(phi: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Half the 95.45 % quantile of the absolute residual in each column.
     """
     scale = phi.std(axis=0)
-    scale[scale == 0] = 1.0
+    # a constant column (a speed held, the constant itself) keeps its own size: its std is
+    # rounding (1e-16 of its value), and divided by it the column would be 1e16 and make
+    # every other column look singular to the least squares
+    level = np.abs(phi).max(axis=0)
+    flat = scale <= 1e-9 * level
+    scale[flat] = np.where(level[flat] > 0, level[flat], 1.0)
     w, *_ = np.linalg.lstsq(phi / scale, r, rcond=None)
     w = w / scale[:, None]
     # The band: half the fit residual's 95.45 % quantile at each point (a normal error's
@@ -397,6 +449,31 @@ def held_out_residuals(feats: list[np.ndarray], targets: list[np.ndarray]
     return out
 
 
+def _truth_in_band(truth, points: np.ndarray, times: np.ndarray,
+                   band: float | None) -> np.ndarray:
+    """A virtual truth's tension at ``points``, low-pass filtered at ``band`` Hz
+    (zero-phase; ``None``: raw) and interpolated to ``times``, ``(T, m)`` N."""
+    ten = truth["tension"].sel(contact_point=points)
+    tt = truth["time"].values
+    if band is not None and tt.size > 1:
+        ten = ten.copy(data=band_limited(ten.values, 1.0 / float(np.median(np.diff(tt))),
+                                         band))
+    return ten.interp(time=times).values
+
+
+def _band(kind: str, feats: list[np.ndarray], targets: list[np.ndarray],
+          sigma_fit: np.ndarray) -> np.ndarray:
+    """The 1 sigma of ``settings.band`` (module docstring, step 4), ``(n,)`` N; with one
+    run there is nothing to hold out and the fit's is used."""
+    if kind == "fit" or len(feats) < 2:
+        return sigma_fit
+    held = held_out_residuals(feats, targets)
+    if kind == "held-out":
+        return _half_quantile(held)
+    bias = np.sqrt(np.mean([h.mean(axis=0) ** 2 for h in held], axis=0))
+    return np.hypot(sigma_fit, bias)
+
+
 def _half_quantile(residuals: list[np.ndarray]) -> np.ndarray:
     """Half the 95.45 % quantile of the absolute residuals pooled over runs, per column."""
     return 0.5 * np.quantile(np.abs(np.vstack(residuals)), _TWO_SIGMA, axis=0)
@@ -417,8 +494,9 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     say : callable, optional
         Called with a line of text per virtual run.
     runs : list, optional
-        The runs of :func:`.calibration_runs.virtual_runs` for this configuration, layout and settings (made
-        here when ``None``); the fit then costs the base estimates and the least squares.
+        The runs of :func:`.calibration_runs.virtual_runs` for this configuration, layout
+        and settings (made here when ``None``); the fit then costs the base estimates and
+        the least squares.
 
     Returns
     -------
@@ -443,14 +521,15 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     checking = settings.check and q >= 2
     design = (None if settings.base == "interpolate"
               else design_observer(model, layout, method=settings.base))
+    phase = _phase_spec(model, settings)
     feats, targets, check_feats, check_targets = [], [], [], []
     for _, truth, data in runs:
         base = base_estimate(model, data, layout, settings.base, design=design)
-        act = truth["tension"].sel(contact_point=pts).interp(time=data.time).values
-        feats.append(calibration_features(data, profile))
-        targets.append(act - base.tension)
+        feats.append(calibration_features(data, profile, phase=phase))
+        targets.append(_truth_in_band(truth, pts, data.time, settings.truth_band)
+                       - base.tension)
         if checking:
-            held = [_held_out_sensor(data, profile, pos, loop, i) for i in range(q)]
+            held = [_held_out_sensor(data, profile, pos, loop, i, phase) for i in range(q)]
             check_feats.append([phi for _, phi in held])
             check_targets.append([data.tension[:, i] - pred for i, (pred, _) in
                                   enumerate(held)])
@@ -460,9 +539,8 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
         raise DataError(f"the calibration runs have {phi.shape[0]} samples for "
                         f"{phi.shape[1]} features: make them longer")
     w, sigma_fit = fit_map(phi, r)
+    sigma = _band(settings.band, feats, targets, sigma_fit)
     held_out = len(feats) >= 2
-    sigma = (_half_quantile(held_out_residuals(feats, targets))
-             if held_out and settings.band == "held-out" else sigma_fit)
     check_w = check_rms = None
     if checking:
         check_w = np.empty((phi.shape[1], q))

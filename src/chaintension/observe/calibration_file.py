@@ -21,11 +21,13 @@ variable                  what
 
 with coordinates ``contact_point`` (full-model numbering), ``sensor_point`` (the layout's
 contact points) and ``feature`` (names, e.g. ``d_18``, ``d_18-lag20ms``, ``speed_head``,
-``1``); and the global attributes ``title`` (``chaintension calibration``),
-``config_key``, ``config`` (the TOML it was fitted for), ``rate``, ``plant``, ``base``,
-``spread``, ``duration`` (-1: the configured ramp plus 4 s), ``seed``, ``vary``, ``band``,
-``check``, ``runs``, ``feature_lags_s``, ``fit_s``, ``created`` and
-``chaintension_version``.
+``1``, ``phase_head_cos1``, ``phase_tail_sin2*load``); and the global attributes ``title``
+(``chaintension calibration``), ``config_key``, ``config`` (the TOML it was fitted for),
+``rate``, ``plant``, ``base``, ``spread``, ``duration`` (-1: the configured ramp plus
+4 s), ``seed``, ``vary``, ``band``, ``check``, ``runs``, ``phase_harmonics``,
+``truth_band_Hz`` (-1: the raw truth), ``feature_lags_s``, ``fit_s``, ``created`` and
+``chaintension_version``. A file without ``phase_harmonics`` (written before the phase
+features) is read as made without them and against the raw truth, as it was.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from ..errors import DataError
 from ..io.sensors import SPEED_COLUMNS, TORQUE_COLUMNS
 from .calibration import FEATURE_LAGS, Calibration
 from .calibration_runs import CalibrationSettings
+from .phase import phase_feature_names
 
 __all__ = ["CALIBRATION_TITLE", "feature_names", "read_calibration", "write_calibration"]
 
@@ -47,13 +50,15 @@ __all__ = ["CALIBRATION_TITLE", "feature_names", "read_calibration", "write_cali
 CALIBRATION_TITLE = "chaintension calibration"
 
 
-def feature_names(points) -> list[str]:
-    """The names of the features of a layout with sensors at ``points`` (pure), in the
-    order of :func:`~chaintension.observe.calibration.calibration_features`."""
+def feature_names(points, harmonics: int = 0) -> list[str]:
+    """The names of the features of a layout with sensors at ``points`` and ``harmonics``
+    of the pocket phase (pure), in the order of
+    :func:`~chaintension.observe.calibration.calibration_features`."""
     names = [f"d_{int(p)}" for p in points]
     for lag in FEATURE_LAGS:
         names += [f"d_{int(p)}-lag{1000 * lag:g}ms" for p in points]
-    return [*names, *SPEED_COLUMNS, *TORQUE_COLUMNS, "1"]
+    phase = phase_feature_names(harmonics) if harmonics else []
+    return [*names, *SPEED_COLUMNS, *TORQUE_COLUMNS, "1", *phase]
 
 
 def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
@@ -77,12 +82,14 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
                              {"units": "N", "long_name": "held-out-sensor RMS, virtual runs"})
     coords = {"contact_point": ("contact_point", np.asarray(cal.contact_point, dtype=int)),
               "sensor_point": ("sensor", np.asarray(cal.points, dtype=int)),
-              "feature": ("feature", feature_names(cal.points))}
+              "feature": ("feature", feature_names(cal.points, s.phase_harmonics))}
     attrs = {"title": CALIBRATION_TITLE, "config_key": cal.config_key, "config": config_toml,
              "rate": float(cal.rate), "plant": s.plant, "spread": float(s.spread),
              "duration": -1.0 if s.duration is None else float(s.duration), "base": s.base,
              "seed": int(s.seed), "vary": ",".join(s.vary), "band": s.band,
              "check": int(s.check), "runs": "\n".join(cal.runs),
+             "phase_harmonics": int(s.phase_harmonics),
+             "truth_band_Hz": -1.0 if s.truth_band is None else float(s.truth_band),
              "feature_lags_s": np.asarray(FEATURE_LAGS, dtype=float),
              "fit_s": float(cal.fit_s), "created": cal.created,
              "chaintension_version": cal.version}
@@ -129,14 +136,18 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         raise DataError(f"{p}: made with other features (lags {[float(x) for x in lags]} s, "
                         f"this version uses {list(FEATURE_LAGS)} s): fit it again")
     points = tuple(int(x) for x in ds["sensor_point"].values)
-    if list(ds["feature"].values) != feature_names(points):
+    # a file of a version before the phase features and the truth's band: neither
+    harmonics = int(a.get("phase_harmonics", 0))
+    band = float(a.get("truth_band_Hz", -1.0))
+    if list(ds["feature"].values) != feature_names(points, harmonics):
         raise DataError(f"{p}: its features do not match its sensors {list(points)}")
     duration = float(a["duration"])
     settings = CalibrationSettings(
         spread=float(a["spread"]), duration=None if duration < 0 else duration,
         plant=str(a["plant"]), seed=int(a["seed"]),
         vary=tuple(v for v in str(a["vary"]).split(",") if v), band=str(a["band"]),
-        check=bool(int(a["check"])), base=str(a.get("base", "interpolate")))
+        check=bool(int(a["check"])), base=str(a.get("base", "interpolate")),
+        phase_harmonics=harmonics, truth_band=None if band < 0 else band)
     has_check = "check_weights" in ds
     return Calibration(
         points=points, rate=float(a["rate"]),

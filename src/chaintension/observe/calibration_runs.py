@@ -22,6 +22,7 @@ from ..errors import ConfigError
 from ..io.sensors import SensorData, SensorLayout, synthesize
 from ..model.chain import build_model
 from ..model.elements import element_table
+from ..simulation.band import TRUTH_BAND
 from ..simulation.plants import PLANTS
 from ..simulation.run import simulate
 from .design import OBSERVERS
@@ -36,7 +37,7 @@ VARIED = {"coal": ("load", "coal_per_metre"), "pretension": ("conveyor", "preten
 
 #: How the 1 sigma of a calibration is taken from its virtual runs (see
 #: :class:`CalibrationSettings`).
-BANDS = ("held-out", "fit")
+BANDS = ("fit+bias", "held-out", "fit")
 
 
 @dataclass(frozen=True)
@@ -59,10 +60,14 @@ class CalibrationSettings:
         What the virtual runs move away from the configuration, each a key of
         :data:`VARIED` (default all three: 7 runs; one: 3 runs).
     band : str
-        The 1 sigma: ``"held-out"`` (default) from the residuals of maps fitted with one
-        virtual run left out, each on the run it did not see; ``"fit"`` from the in-sample
-        residual of the map fitted on all runs (narrower: the map has seen those errors).
-        With one virtual run there is nothing to hold out and the fit's residual is used.
+        The 1 sigma: ``"fit+bias"`` (default) the in-sample residual's band with the
+        operating-point bias (each run's mean residual under the map fitted on the other
+        runs) added in quadrature; ``"held-out"`` from the whole residuals of maps fitted
+        with one virtual run left out, each on the run it did not see (wider: an
+        extrapolation of the design); ``"fit"`` from the in-sample residual of the map
+        fitted on all runs (narrower: the map has seen those errors). With one virtual run
+        there is nothing to hold out and the fit's residual is used (see
+        :mod:`.calibration`, step 4, for what each gave).
     check : bool
         Whether :meth:`Calibration.apply` widens the band by the held-out-sensor check on
         the record (:meth:`Calibration.check_ratio`; default ``True``).
@@ -71,6 +76,14 @@ class CalibrationSettings:
         default) or an observer of :data:`chaintension.observe.OBSERVERS` (e.g. ``"kalman"``
         on a lumped model: the correction of a dimension-minimized observer), designed
         with its default noise for the model and layout.
+    phase_harmonics : int
+        Harmonics of the pocket frequency in the sprocket-phase features
+        (:mod:`chaintension.observe.phase`); 0: no phase features. 3 by default.
+    truth_band : float or None, Hz
+        The virtual truths are low-pass filtered at this band, zero-phase, before the map
+        is fitted to them (:mod:`chaintension.simulation.band`): the map, and its band, are
+        fitted to what an estimate is judged against, not to the meshing impacts above
+        it. ``None``: the raw truth. 20 Hz by default.
     """
 
     spread: float = 0.25
@@ -78,9 +91,11 @@ class CalibrationSettings:
     plant: str = "prototype"
     seed: int = 1000
     vary: tuple[str, ...] = ("coal", "pretension", "speed")
-    band: str = "held-out"
+    band: str = "fit+bias"
     check: bool = True
     base: str = "interpolate"
+    phase_harmonics: int = 3
+    truth_band: float | None = TRUTH_BAND
 
     def __post_init__(self):
         if not (np.isfinite(self.spread) and 0 < self.spread < 1):
@@ -100,6 +115,15 @@ class CalibrationSettings:
         if self.base not in ("interpolate", *OBSERVERS):
             raise ConfigError(f"calibration base = {self.base!r}: expected one of "
                               f"interpolate, {', '.join(OBSERVERS)}")
+        if (isinstance(self.phase_harmonics, bool)
+                or not isinstance(self.phase_harmonics, (int, np.integer))
+                or not 0 <= self.phase_harmonics <= 10):
+            raise ConfigError(f"calibration phase_harmonics = {self.phase_harmonics!r}: "
+                              "expected an integer in 0..10")
+        if self.truth_band is not None and not (np.isfinite(self.truth_band)
+                                                and self.truth_band > 0):
+            raise ConfigError(f"calibration truth_band = {float(self.truth_band)!r}: expected "
+                              "a number of Hz > 0 (or None: the raw truth)")
         if self.band not in BANDS:
             raise ConfigError(f"calibration band = {self.band!r}: expected one of "
                               f"{', '.join(BANDS)}")

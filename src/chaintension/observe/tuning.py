@@ -150,7 +150,8 @@ def tune_force_noise(model: ChainModel, layout: SensorLayout, data: SensorData, 
     if not head.all():
         data = SensorData(time=data.time[head], points=data.points,
                           tension=data.tension[head], speed=data.speed[head],
-                          torque=data.torque[head])
+                          torque=data.torque[head],
+                          angle=None if data.angle is None else data.angle[head])
     quiet = FaultSettings(enabled=False)  # a badly tuned filter must not drop sensors
 
     def nis_at(force: float) -> float:

@@ -4,6 +4,13 @@
 paper's steady window is 1 s to 4.1 s), with the truth taken at the estimate's contact
 points (full-model numbering) and interpolated to its times.
 
+The truth is judged in its band: low-pass filtered at 20 Hz, zero-phase
+(:mod:`chaintension.simulation.band`), the band an observer at the sensor rate can carry;
+what the truth has above it (the multibody plants' meshing impacts) is reported apart, as
+its peak envelope at each contact point (``ErrorSummary.above_band_peak``), with the
+share of the raw truth's samples the estimate's 2-sigma band holds. ``band=None`` judges
+against the raw truth.
+
 Windows: :func:`run_windows` splits a record into the start-up (until the configured drive
 ramp ends) and steady running (after it), from the configuration an estimate carries, so
 that a conveyor with a long soft start is not judged inside it.
@@ -26,10 +33,11 @@ from ..errors import DataError
 from ..io.sensors import SensorData
 from ..model.chain import build_model
 from ..observe.pipeline import estimate_from_data
+from ..simulation.band import TRUTH_BAND, band_limited
 from ..simulation.run import PAPER_STEADY_WINDOW, run_windows
 
-__all__ = ["BaselineComparison", "ErrorSummary", "STEADY_WINDOW", "baseline_estimate",
-           "compare_to_baseline", "rms_error", "run_windows"]
+__all__ = ["BaselineComparison", "ErrorSummary", "STEADY_WINDOW", "TRUTH_BAND",
+           "baseline_estimate", "compare_to_baseline", "rms_error", "run_windows"]
 
 #: The paper's steady window, s.
 STEADY_WINDOW = PAPER_STEADY_WINDOW
@@ -57,6 +65,15 @@ class ErrorSummary:
     coverage_points : ndarray, (m,), optional
         The same fraction at each contact point (a band calibrated overall can still be
         too narrow at some points); ``None`` without ``tension_std``.
+    band : float or None, Hz
+        The truth's band the errors are judged in (``None``: the raw truth).
+    above_band_peak : ndarray, (m,), N, optional
+        The truth's content above ``band`` at each contact point: its largest absolute
+        value in the window (``None`` when judged against the raw truth).
+    coverage_raw : float
+        Fraction of the *raw* truth's samples within the estimate's +-2 sigma: whether the
+        band also holds what lies above ``band`` (nan without ``tension_std`` or
+        ``band``).
     """
 
     contact_point: np.ndarray
@@ -67,6 +84,9 @@ class ErrorSummary:
     mean_tension: float
     coverage_2sigma: float
     coverage_points: np.ndarray | None = None
+    band: float | None = None
+    above_band_peak: np.ndarray | None = None
+    coverage_raw: float = float("nan")
 
     @property
     def max_rms_relative(self) -> float:
@@ -93,12 +113,30 @@ class ErrorSummary:
             j = int(np.argmin(self.coverage_points))
             d["coverage_2sigma_min"] = float(self.coverage_points[j])
             d["coverage_2sigma_min_point"] = int(self.contact_point[j])
+        d["truth_band_Hz"] = self.band
+        if self.above_band_peak is not None:
+            j = int(np.argmax(self.above_band_peak))
+            d["above_band_peak_N"] = float(self.above_band_peak[j])
+            d["above_band_peak_point"] = int(self.contact_point[j])
+            d["coverage_2sigma_raw"] = self.coverage_raw
         return d
 
 
 def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
-              window: tuple[float, float] = STEADY_WINDOW) -> ErrorSummary:
+              window: tuple[float, float] = STEADY_WINDOW,
+              band: float | None = TRUTH_BAND) -> ErrorSummary:
     """RMS error of an estimate against a truth simulation over ``window`` (s).
+
+    Parameters
+    ----------
+    estimate, truth : xarray.Dataset
+        An estimate and a simulation in the result layout.
+    window : tuple of float, s
+    band : float or None, Hz
+        The truth is low-pass filtered at ``band``, zero-phase, before it is compared
+        (:func:`chaintension.simulation.band.band_limited`; over the window and a margin of
+        ``max(0.25 s, 5 / band)`` on either side, so a long record is not filtered whole);
+        ``None``: against the raw truth.
 
     Raises
     ------
@@ -114,20 +152,50 @@ def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
     sel = (t >= window[0]) & (t <= window[1])
     if not sel.any():
         raise DataError(f"no estimate sample in the window {window[0]:g}-{window[1]:g} s")
-    act = truth["tension"].sel(contact_point=pts).interp(time=t[sel]).values
+    tt = truth["time"].values
+    if band is not None and tt.size > 1:
+        margin = max(0.25, 5.0 / band)
+        part = (tt >= t[sel][0] - margin) & (tt <= t[sel][-1] + margin)
+        raw = truth["tension"].isel(time=np.flatnonzero(part)).sel(contact_point=pts).values
+        rate = 1.0 / float(np.median(np.diff(tt[part]))) if part.sum() > 1 else np.inf
+        if raw.shape[0] > 30 and band < 0.5 * rate:
+            smooth = band_limited(raw, rate, band)
+        else:
+            smooth, band = raw, None
+        act = _interp_rows(tt[part], smooth, t[sel])
+        act_raw = _interp_rows(tt[part], raw, t[sel]) if band is not None else act
+    else:
+        band = None
+        act = act_raw = truth["tension"].sel(contact_point=pts).interp(time=t[sel]).values
     if np.isnan(act).any():
         raise DataError("the truth does not cover the estimate's time window")
     est = estimate["tension"].values[sel]
     err = est - act
     rms = np.sqrt((err**2).mean(axis=0))
-    cover, cover_pts = float("nan"), None
+    cover, cover_pts, cover_raw = float("nan"), None, float("nan")
     if "tension_std" in estimate:
-        inside = np.abs(err) <= 2 * estimate["tension_std"].values[sel]
+        two = 2 * estimate["tension_std"].values[sel]
+        inside = np.abs(err) <= two
         cover, cover_pts = float(inside.mean()), inside.mean(axis=0)
+        if band is not None:
+            cover_raw = float((np.abs(est - act_raw) <= two).mean())
+    peak = np.abs(act_raw - act).max(axis=0) if band is not None else None
     return ErrorSummary(contact_point=pts, rms=rms, rms_overall=float(np.sqrt((err**2).mean())),
                         max_rms=float(rms.max()), max_error=float(np.abs(err).max()),
                         mean_tension=float(act.mean()), coverage_2sigma=cover,
-                        coverage_points=cover_pts)
+                        coverage_points=cover_pts, band=band, above_band_peak=peak,
+                        coverage_raw=cover_raw)
+
+
+def _interp_rows(t: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``values (T, m)`` sampled at ``t`` interpolated linearly to ``at`` (NaN outside)."""
+    if t.size == at.size and np.array_equal(t, at):
+        return values
+    j = np.clip(np.searchsorted(t, at) - 1, 0, t.size - 2)
+    w = ((at - t[j]) / (t[j + 1] - t[j]))[:, None]
+    out = (1 - w) * values[j] + w * values[j + 1]
+    out[(at < t[0]) | (at > t[-1])] = np.nan
+    return out
 
 
 def baseline_estimate(estimate: xr.Dataset, data: SensorData) -> xr.Dataset:
@@ -178,8 +246,10 @@ class BaselineComparison:
 
 
 def compare_to_baseline(estimate: xr.Dataset, baseline: xr.Dataset, truth: xr.Dataset, *,
-                        window: tuple[float, float] = STEADY_WINDOW) -> BaselineComparison:
-    """Judge ``estimate`` and ``baseline`` against ``truth`` on ``window`` (s).
+                        window: tuple[float, float] = STEADY_WINDOW,
+                        band: float | None = TRUTH_BAND) -> BaselineComparison:
+    """Judge ``estimate`` and ``baseline`` against ``truth`` on ``window`` (s), in the
+    truth's ``band`` (Hz; see :func:`rms_error`).
 
     Raises
     ------
@@ -191,6 +261,6 @@ def compare_to_baseline(estimate: xr.Dataset, baseline: xr.Dataset, truth: xr.Da
     if not np.array_equal(pe, pb):
         raise DataError(f"the baseline has {pb.size} contact points, the estimate {pe.size}: "
                         "estimate both at full link resolution")
-    e = rms_error(estimate, truth, window=window)
-    b = rms_error(baseline, truth, window=window)
+    e = rms_error(estimate, truth, window=window, band=band)
+    b = rms_error(baseline, truth, window=window, band=band)
     return BaselineComparison(estimate=e, baseline=b, baseline_wins=pe[b.rms < e.rms])

@@ -24,7 +24,8 @@ __all__ = ["FAULTS", "FaultRow", "fault_row", "inject"]
 
 def _copy(d: SensorData) -> SensorData:
     return SensorData(time=d.time.copy(), points=d.points.copy(), tension=d.tension.copy(),
-                      speed=d.speed.copy(), torque=d.torque.copy())
+                      speed=d.speed.copy(), torque=d.torque.copy(),
+                      angle=None if d.angle is None else d.angle.copy())
 
 
 def _after(d: SensorData, start: float) -> np.ndarray:

@@ -1,0 +1,118 @@
+"""The sprockets' pocket phase from a record (observe.phase): the angle from the columns or
+the integrated speed, gaps bridged, the phase referred to the torque ripple whatever the
+encoder's zero, the features' closed forms; and the sensor table's optional angle columns
+(io.sensors)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from chaintension.errors import DataError
+from chaintension.io.sensors import SensorData, read_sensor_table, write_sensor_table
+from chaintension.observe.phase import (
+    PhaseSpec,
+    phase_feature_names,
+    phase_features,
+    pocket_phase,
+    sprocket_angle,
+)
+
+Z = (7, 9)
+
+
+def _record(n=4000, dt=1e-3, offset=(0.0, 0.0), angle=False):
+    t = np.arange(n) * dt
+    w = np.column_stack([2.5 + 0.1 * np.sin(3 * t), 2.4 + 0.05 * np.cos(2 * t)])
+    # the exact angle of that speed from 0
+    theta = np.column_stack([2.5 * t + 0.1 * (1 - np.cos(3 * t)) / 3,
+                             2.4 * t + 0.05 * np.sin(2 * t) / 2])
+    # torque ripple tied to the pockets: peaks where z theta = 0.7 (mod 2 pi)
+    torque = np.column_stack([3000 + 500 * np.cos(Z[0] * theta[:, 0] - 0.7),
+                              2000 + 300 * np.cos(Z[1] * theta[:, 1] - 0.7)])
+    ang = theta + np.asarray(offset) if angle else None
+    return SensorData(time=t, points=np.array([0, 40]), tension=np.full((n, 2), 6e4),
+                      speed=w, torque=torque, angle=ang), theta
+
+
+def test_the_integrated_speed_is_the_angle_from_zero():
+    data, theta = _record()
+    np.testing.assert_allclose(sprocket_angle(data), theta, atol=1e-6)
+
+
+def test_angle_columns_are_used_and_gaps_bridged_by_the_speed():
+    data, theta = _record(angle=True, offset=(5.0, -2.0))
+    a = data.angle.copy()
+    a[100:300, 0] = np.nan  # a gap in the head encoder's angle
+    a[:50, 1] = np.nan      # the tail's angle only from sample 50
+    got = sprocket_angle(SensorData(data.time, data.points, data.tension, data.speed,
+                                    data.torque, angle=a))
+    np.testing.assert_allclose(got[:, 0], theta[:, 0] + 5.0, atol=1e-6)
+    np.testing.assert_allclose(got[50:, 1], theta[50:, 1] - 2.0, atol=1e-6)
+    np.testing.assert_allclose(got[:50, 1], theta[:50, 1], atol=1e-6)  # before: from 0
+
+
+def test_a_missing_speed_is_held_at_the_last_one():
+    data, theta = _record()
+    w = data.speed.copy()
+    w[1000:1010, 0] = np.nan
+    got = sprocket_angle(SensorData(data.time, data.points, data.tension, w, data.torque))
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got[-1, 0], theta[-1, 0], atol=2.6 * 11e-3)
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (1.234, -4.0), (100.0, 0.3)])
+def test_the_phase_is_referred_to_the_torque_ripple_whatever_the_encoder_zero(offset):
+    data, theta = _record(angle=True, offset=offset)
+    psi = pocket_phase(data, Z)
+    # the ripple peaks at z theta = 0.7: referred to it, psi = z theta - 0.7 (mod 2 pi)
+    for j in range(2):
+        d = np.angle(np.exp(1j * (psi[:, j] - (Z[j] * theta[:, j] - 0.7))))
+        assert np.abs(d).max() < 0.02, (j, np.abs(d).max())
+
+
+def test_phase_features_closed_form_and_names():
+    data, theta = _record()
+    spec = PhaseSpec(pockets=Z, harmonics=2, pretension=5e4, speed=2.5)
+    dev = np.full((data.time.size, 2), 1e3)
+    f = phase_features(data, spec, dev)
+    names = phase_feature_names(2)
+    assert f.shape == (data.time.size, 24) and len(names) == 24
+    psi = pocket_phase(data, Z)
+    np.testing.assert_allclose(f[:, names.index("phase_tail_sin2")], np.sin(2 * psi[:, 1]))
+    np.testing.assert_allclose(f[:, names.index("phase_head_cos1*load")],
+                               np.cos(psi[:, 0]) * 1e3 / 5e4)
+    speed_term = data.speed.mean(axis=1) / 2.5 - 1
+    np.testing.assert_allclose(f[:, names.index("phase_head_sin1*speed")],
+                               np.sin(psi[:, 0]) * speed_term)
+
+
+def test_a_wheel_at_rest_or_a_flat_torque_leaves_the_phase_unrotated():
+    data, theta = _record()
+    flat = SensorData(data.time, data.points, data.tension, data.speed,
+                      np.full_like(data.torque, 3000.0))
+    np.testing.assert_allclose(pocket_phase(flat, Z), np.asarray(Z) * theta, atol=1e-5)
+    rest = SensorData(data.time, data.points, data.tension, np.zeros_like(data.speed),
+                      data.torque)
+    np.testing.assert_array_equal(pocket_phase(rest, Z), 0.0)
+
+
+def test_sensor_table_angle_columns_round_trip_and_are_optional(tmp_path):
+    data, theta = _record(n=50, angle=True)
+    back = read_sensor_table(write_sensor_table(data, tmp_path / "a.csv"))
+    np.testing.assert_array_equal(back.angle, data.angle)
+    frame = data.to_frame().drop(columns=["angle_tail"])
+    frame.to_csv(tmp_path / "b.csv", index=False)
+    one = read_sensor_table(tmp_path / "b.csv")
+    np.testing.assert_array_equal(one.angle[:, 0], data.angle[:, 0])
+    assert np.isnan(one.angle[:, 1]).all()
+    frame.drop(columns=["angle_head"]).to_csv(tmp_path / "c.csv", index=False)
+    assert read_sensor_table(tmp_path / "c.csv").angle is None
+
+
+def test_a_misspelt_angle_column_is_named(tmp_path):
+    data, _ = _record(n=20, angle=True)
+    data.to_frame().rename(columns={"angle_tail": "angel_tail"}).to_csv(tmp_path / "x.csv",
+                                                                         index=False)
+    with pytest.raises(DataError, match="did you mean 'angle_tail'"):
+        read_sensor_table(tmp_path / "x.csv")
