@@ -41,6 +41,11 @@ the estimate's 2 sigma there, the share of the *raw* truth's samples inside the 
 2-sigma band, and the over-tension warning's margin (``monitor.over_tension_warning``
 times the breaking force, less the highest estimated tension).
 
+The calibrated estimator's sensor check (:mod:`chaintension.observe.sensor_check`): each
+calibrated row prints the sensors it flags on the healthy record (false flags) and, for a
+2 kN bias added to each tension sensor in turn from 2 s, whether that sensor was flagged,
+after how long, and any other sensor flagged.
+
 Run ``python benchmarks/prototype_variants.py [--cases paper,pockets-6] [--duration 5]
 [--estimators default,structured,calibrated] [--truth-plant multibody]
 [--calibration-plants prototype,multibody]`` (about 20 s per case on one core, plus
@@ -131,6 +136,27 @@ def _bars(c) -> str:
     return ",".join(miss) or "ok"
 
 
+def _sensor_check(cal, model, data, bias: float = 2e3, start: float = 2.0) -> str:
+    """The sensor check on the healthy record and with ``bias`` N on each sensor from
+    ``start`` s (one line)."""
+    healthy = np.flatnonzero(cal.faulty_sensors(model, data) >= 0)
+    parts = [f"healthy record flags {[int(data.points[j]) for j in healthy] or 'none'}"]
+    delays, wrong, missed = [], [], []
+    for j in range(data.points.size):
+        ten = data.tension.copy()
+        ten[data.time >= start, j] += bias
+        flag = cal.faulty_sensors(model, dataclasses.replace(data, tension=ten))
+        if flag[j] >= 0:
+            delays.append(float(data.time[flag[j]] - start))
+        else:
+            missed.append(int(data.points[j]))
+        wrong += [int(data.points[i]) for i in np.flatnonzero(flag >= 0) if i != j]
+    d = (f"delay {min(delays):.3f}-{max(delays):.3f} s" if delays else "no delay")
+    parts.append(f"{bias / 1e3:g} kN bias found on {len(delays)}/{data.points.size} sensors "
+                 f"({d}), missed at {missed or 'none'}, others flagged {wrong or 'none'}")
+    return "; ".join(parts)
+
+
 def _above_band(c, est, cfg, win) -> str:
     """What the truth has above the band at the sprockets, against the estimate's band and
     the over-tension warning's margin (one line)."""
@@ -208,6 +234,7 @@ def main() -> None:
                                  f"{cpa.max():.3f})")
                 extra = (f" | {res.attrs.get('calibration_check_ratio', float('nan')):.2f}, "
                          f"{other[0]}, {other[1]}")
+                checks = _sensor_check(cal, model, data)
             else:
                 est = estimate_from_data(model, data, noise=NOISES[label]).to_xarray()
             win = run_windows(est)["steady"]
@@ -223,6 +250,8 @@ def main() -> None:
                   f"{c.baseline_wins.size}/{e.contact_point.size} | {_bars(c)}{extra}",
                   flush=True)
             print(f"#   above {e.band:g} Hz: {above}", flush=True)
+            if label.startswith("calibrated/"):
+                print(f"#   sensor check: {checks}", flush=True)
         print(f"# {name}: truth {sim_s:.0f} s wall, window {win[0]:g}-{win[1]:g} s",
               flush=True)
 

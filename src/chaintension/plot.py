@@ -11,6 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 import xarray as xr
 
+from .simulation.band import TRUTH_BAND, band_limited
 from .simulation.run import PAPER_STEADY_WINDOW, run_windows
 
 __all__ = ["default_points", "plot_tension_map", "plot_tension_surface",
@@ -261,9 +262,19 @@ def steady_window(ds: xr.Dataset) -> tuple[float, float]:
 
 
 def _rms_on(ds: xr.Dataset, truth: xr.Dataset, window) -> np.ndarray:
+    """RMS error at each point over ``window``, against the truth in its band (low-pass
+    filtered at :data:`~chaintension.simulation.band.TRUTH_BAND`, zero-phase, as
+    :func:`chaintension.study.rms_error` judges)."""
     sel = (ds["time"] >= window[0]) & (ds["time"] <= window[1])
     est = ds["tension"].where(sel, drop=True)
-    act = _truth_on(ds, truth).where(sel, drop=True)
+    tt = truth["time"].values
+    near = (tt >= window[0] - 0.25) & (tt <= window[1] + 0.25)
+    part = truth["tension"].isel(time=np.flatnonzero(near)).sel(
+        contact_point=ds["contact_point"].values)
+    if part.sizes["time"] > 30:
+        rate = 1.0 / float(np.median(np.diff(part["time"].values)))
+        part = part.copy(data=band_limited(part.values, rate, TRUTH_BAND))
+    act = part.interp(time=est["time"].values)
     return np.sqrt(((est.values - act.values) ** 2).mean(axis=0))
 
 
@@ -296,7 +307,8 @@ def plot_rms_along_loop(ds: xr.Dataset, truth: xr.Dataset, ax=None, *,
         pos = truth["position"].sel(contact_point=pts).values
         ax.plot(pos, np.zeros(len(pos)), "k^", ms=6, label="tension sensors")
     ax.set_xlabel("position along loop (m)")
-    ax.set_ylabel(f"error {window[0]:g}-{window[1]:g} s (kN)")
+    ax.set_ylabel(f"error {window[0]:g}-{window[1]:g} s (kN)\n(truth below "
+                  f"{TRUTH_BAND:g} Hz)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
     return ax

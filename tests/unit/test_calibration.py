@@ -280,11 +280,51 @@ def test_check_widens_the_band_where_the_record_is_not_like_the_runs(short_face)
     odd = dataclasses.replace(data, tension=tension)
     ratio = cal.check_ratio(model, odd)
     assert ratio > 1.5 and ratio > 2 * like
+    # the sensor check flags that sensor (and only it) and drops it ...
+    flagged = cal.faulty_sensors(model, odd)
+    assert list(np.flatnonzero(flagged >= 0)) == [2]
+    res = cal.apply(model, odd, layout)
+    assert res.sensor_fault.tolist() == [False, False, True, False, False, False]
+    assert res.attrs["calibration_flagged"] == f"{layout.points[2]}@{res.fault_time[2]:.3f}s"
+    # ... without it (a file written before the sensor check) the band widens instead
+    cal = dataclasses.replace(cal, check_mean_rms=None)
+    assert (cal.faulty_sensors(model, odd) == -1).all()
     res = cal.apply(model, odd, layout)
     assert res.attrs["calibration_band_factor"] == pytest.approx(ratio)
     np.testing.assert_allclose(res.tension_std[0], ratio * cal.sigma)
     off = dataclasses.replace(cal, settings=dataclasses.replace(cal.settings, check=False))
     np.testing.assert_allclose(off.apply(model, odd, layout).tension_std[0], cal.sigma)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sensor", [1, 3])
+def test_sensor_check_finds_a_2kN_bias_within_half_a_second_and_nothing_healthy(short_face,
+                                                                                sensor):
+    """Sensors 1 and 3 of the short face: their held-out prediction's moving mean is good
+    to 220-250 N on the three 1.6 s runs (sensor 0, at the head sprocket, to 1.2 kN: a
+    2 kN bias there is 1.7 sigma, not seen on this small design; the paper preset's
+    figures are in benchmarks/prototype_variants.py)."""
+    cfg, model, truth, data, layout, cal = short_face
+    np.testing.assert_allclose(np.diag(cal.bias_sensitivity(model)), 1.0)
+    assert (cal.faulty_sensors(model, data) == -1).all()  # the healthy record: no flag
+    assert cal.apply(model, data, layout).attrs["calibration_flagged"] == "none"
+    tension = data.tension.copy()
+    start = 1.05
+    tension[data.time >= start, sensor] += 2e3
+    bad = dataclasses.replace(data, tension=tension)
+    flag = cal.faulty_sensors(model, bad)
+    assert list(np.flatnonzero(flag >= 0)) == [sensor]
+    assert 0.0 <= data.time[flag[sensor]] - start < 0.5
+    res = cal.apply(model, bad, layout)
+    assert res.sensor_fault[sensor] and res.fault_time[sensor] == data.time[flag[sensor]]
+    assert res.to_xarray()["sensor_fault"].values[sensor] == 1
+    # the flagged sensor's readings are not used: the estimate at its point follows the
+    # others, not the bias
+    j = int(np.flatnonzero(model.table.contact_origin == layout.points[sensor])[0])
+    late = data.time >= data.time[flag[sensor]] + 0.1
+    act = truth["tension"].sel(contact_point=layout.points[sensor]).interp(
+        time=data.time[late]).values
+    assert np.abs(np.mean(res.tension[late, j] - act)) < 700.0
 
 
 @pytest.mark.slow

@@ -89,6 +89,10 @@ class BaselineResult:
     attrs : dict
         More global attributes of :meth:`to_xarray` (e.g. what a calibration was fitted
         on); plain numbers and strings.
+    fault, fault_at : ndarray, (p,), optional
+        The channels a check flagged and when (s, -1 where not); ``None``: no check (the
+        interpolation baseline has none; the calibrated estimator's sensor check,
+        :mod:`.sensor_check`, sets them).
     """
 
     name: str
@@ -104,15 +108,22 @@ class BaselineResult:
     description: str = ("estimated link tension (steady profile plus interpolation between "
                         "sensors)")
     attrs: dict = dataclasses.field(default_factory=dict)
+    fault: np.ndarray | None = None
+    fault_at: np.ndarray | None = None
 
     @property
     def sensor_fault(self) -> np.ndarray:
-        """No fault monitor: ``(p,)`` all ``False``."""
-        return np.zeros(self.measured.shape[1], bool)
+        """The channels flagged, ``(p,)`` bool (all ``False`` without a check)."""
+        if self.fault is None:
+            return np.zeros(self.measured.shape[1], bool)
+        return np.asarray(self.fault, dtype=bool)
 
     @property
     def fault_time(self) -> np.ndarray:
-        return np.full(self.measured.shape[1], -1.0)
+        """When each channel was flagged, ``(p,)`` s (-1 where not)."""
+        if self.fault_at is None:
+            return np.full(self.measured.shape[1], -1.0)
+        return np.asarray(self.fault_at, dtype=float)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -140,7 +151,6 @@ class BaselineResult:
             "sensor_point": ("sensor", np.array([*self.layout.points, -1, -1], dtype=int)),
             "drive": ("drive", list(DRIVES)),
         }
-        p = len(names)
         data = {
             "tension": (("time", "contact_point"), self.tension,
                         {"units": "N", "long_name": self.description}),
@@ -151,9 +161,9 @@ class BaselineResult:
                                        "measured; 0 for the encoders)", "units": "N, rad/s"}),
             "measured": (("time", "sensor"), self.measured.astype(np.int8),
                          {"long_name": "1 where the sample was used"}),
-            "sensor_fault": (("sensor",), np.zeros(p, np.int8),
+            "sensor_fault": (("sensor",), self.sensor_fault.astype(np.int8),
                              {"long_name": "1 where the channel was flagged faulty"}),
-            "fault_time": (("sensor",), np.full(p, -1.0),
+            "fault_time": (("sensor",), self.fault_time,
                            {"units": "s", "long_name": "time of the fault flag, -1 if none"}),
             "speed": (("time", "drive"), self.speed, {"units": "rad/s"}),
         }

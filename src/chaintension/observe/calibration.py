@@ -118,6 +118,7 @@ from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
 from .estimator import estimate
 from .phase import PhaseSpec, phase_features
+from .sensor_check import FLAG_WINDOW, flag_sensors, moving_mean, moving_mean_rms
 
 __all__ = ["Calibration", "base_estimate", "calibrated_estimate", "calibration_features",
            "fit_calibration", "fit_map", "held_out_residuals"]
@@ -207,6 +208,10 @@ class Calibration:
     check_rms : ndarray, (q,) or None, N
         RMS over the virtual runs of each held-out sensor's residual, each run predicted
         by the maps fitted on the other runs.
+    check_mean_rms : ndarray, (q,) or None, N
+        The same for the residual's moving mean over
+        :data:`.sensor_check.FLAG_WINDOW`: the scale of the sensor check
+        (:mod:`.sensor_check`); ``None`` (no sensor check) in a file written before it.
     feature_mean : ndarray, (8 q + 5,)
         The features' mean over the virtual runs (fills missing speeds and torques).
     runs : tuple of str
@@ -237,6 +242,7 @@ class Calibration:
     config_key: str = ""
     created: str = ""
     version: str = ""
+    check_mean_rms: np.ndarray | None = None
 
     def check(self, model: ChainModel, layout: SensorLayout) -> None:
         """Raise :class:`DataError` unless fitted for this conveyor (configuration key),
@@ -279,15 +285,64 @@ class Calibration:
                | np.isnan(data.torque).any(axis=1))
         if not ok.any():
             return None
+        rec = np.sqrt(np.mean(self.sensor_residuals(model, data)[ok] ** 2, axis=0))
+        return float(np.sqrt(np.sum(rec**2) / max(np.sum(self.check_rms**2), 1e-30)))
+
+    def sensor_residuals(self, model: ChainModel, data: SensorData) -> np.ndarray:
+        """Each tension sensor's reading minus its prediction from the others (their
+        interpolation plus the held-out map ``check_weights[:, i]``), ``(T, q)`` N.
+
+        Raises
+        ------
+        DataError
+            Without check maps (one sensor, or fitted with ``check = False``).
+        """
+        if self.check_weights is None:
+            raise DataError("the calibration has no held-out-sensor maps (one sensor, or "
+                            "fitted without the check)")
         profile = _sensor_profile(model, self.points)
         pos, loop = _sensor_positions(model, self.points)
         phase = _phase_spec(model, self.settings)
-        rec = np.empty(len(self.points))
+        out = np.empty(data.tension.shape)
         for i in range(len(self.points)):
             pred, phi = _held_out_sensor(data, profile, pos, loop, i, phase)
-            e = data.tension[:, i] - pred - phi @ self.check_weights[:, i]
-            rec[i] = np.sqrt(np.mean(e[ok] ** 2))
-        return float(np.sqrt(np.sum(rec**2) / max(np.sum(self.check_rms**2), 1e-30)))
+            out[:, i] = data.tension[:, i] - pred - phi @ self.check_weights[:, i]
+        return out
+
+    def faulty_sensors(self, model: ChainModel, data: SensorData) -> np.ndarray:
+        """The sensor check of :mod:`.sensor_check` on a record: the sample index at which
+        each tension sensor is flagged, ``(q,)`` int, ``-1`` where not (all ``-1``
+        without the check's scale, ``check_mean_rms``)."""
+        q = len(self.points)
+        if self.check_mean_rms is None or self.check_weights is None:
+            return np.full(q, -1)
+        k = max(1, int(round(FLAG_WINDOW * self.rate)))
+        mean = moving_mean(self.sensor_residuals(model, data), k)
+        mean[np.isnan(data.tension)] = np.nan  # a missing reading is not judged
+        return flag_sensors(mean, np.maximum(self.check_mean_rms, 1e-9),
+                            self.bias_sensitivity(model))
+
+    def bias_sensitivity(self, model: ChainModel) -> np.ndarray:
+        """``S[i, j]``: how much a constant bias on tension sensor ``j`` moves sensor
+        ``i``'s residual of :meth:`sensor_residuals` (per newton of bias), ``(q, q)``.
+
+        ``S[j, j] = 1`` (a sensor's prediction does not use its own reading); for
+        ``i != j``, ``-(w_ij (1 + W_ii) + W_ji)``: ``w_ij`` the interpolation weight of
+        ``j`` in ``i``'s prediction, ``W`` the held-out map's weights on the sensors'
+        deviations (feature rows ``0..q-1``; the lagged differences of a constant bias
+        vanish, and its small share in the phase features' load term is left out).
+        """
+        q = len(self.points)
+        pos, loop = _sensor_positions(model, self.points)
+        out = np.eye(q)
+        for i in range(q):
+            others = np.delete(np.arange(q), i)
+            w = np.zeros(q)
+            w[others] = loop_interpolation(pos[[i]], pos[others], loop)[0].toarray()[0]
+            wi = self.check_weights[:q, i]
+            for j in others:
+                out[i, j] = -(w[j] * (1.0 + wi[i]) + wi[j])
+        return out
 
     def apply(self, model: ChainModel, data: SensorData, layout: SensorLayout
               ) -> BaselineResult:
@@ -296,6 +351,9 @@ class Calibration:
         Its 1 sigma is :attr:`sigma` times ``max(1, ratio)``, the ratio of
         :meth:`check_ratio` on this record (with ``settings.check``): the band widens when
         the record's held-out sensors are predicted worse than the virtual runs' were.
+        With ``settings.check``, the sensor check first (:meth:`faulty_sensors`): a flagged
+        sensor's readings from its flag on are taken as missing (its ``sensor_fault`` and
+        ``fault_time`` say so).
 
         Returns
         -------
@@ -305,6 +363,13 @@ class Calibration:
         """
         self.check(model, layout)
         t0 = _time.perf_counter()
+        flagged = (self.faulty_sensors(model, data) if self.settings.check
+                   else np.full(len(self.points), -1))
+        if (flagged >= 0).any():  # a flagged sensor's readings from its flag on: missing
+            ten = np.array(data.tension, dtype=float)
+            for j in np.flatnonzero(flagged >= 0):
+                ten[flagged[j]:, j] = np.nan
+            data = dataclasses.replace(data, tension=ten)
         base = base_estimate(model, data, layout, self.settings.base)
         k = (1 + len(FEATURE_LAGS)) * len(self.points)  # the speeds' column
         idx = _sensor_columns(model, self.points)
@@ -328,8 +393,15 @@ class Calibration:
                  "calibration_band_factor": float(factor)}
         if ratio is not None:
             attrs["calibration_check_ratio"] = float(ratio)
+        fault = np.zeros(base.measured.shape[1], bool)
+        fault_t = np.full(base.measured.shape[1], -1.0)
+        for j in np.flatnonzero(flagged >= 0):
+            fault[j], fault_t[j] = True, float(data.time[flagged[j]])
+        attrs["calibration_flagged"] = ", ".join(
+            f"{self.points[j]}@{fault_t[j]:.3f}s" for j in np.flatnonzero(fault)) or "none"
         return dataclasses.replace(
             base, name="calibrated", tension=tension, tension_std=std,
+            fault=fault, fault_at=fault_t,
             run_s=base.run_s + _time.perf_counter() - t0, attrs=attrs,
             description="estimated link tension (interpolation between sensors plus a "
                         f"model-error correction fitted on virtual {self.settings.plant} "
@@ -541,10 +613,12 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     w, sigma_fit = fit_map(phi, r)
     sigma = _band(settings.band, feats, targets, sigma_fit)
     held_out = len(feats) >= 2
-    check_w = check_rms = None
+    check_w = check_rms = check_mean = None
+    k_mean = max(1, int(round(FLAG_WINDOW * layout.rate)))
     if checking:
         check_w = np.empty((phi.shape[1], q))
         check_rms = np.empty(q)
+        check_mean = np.empty(q)
         for i in range(q):
             fi = [cf[i] for cf in check_feats]
             ti = [ct[i][:, None] for ct in check_targets]
@@ -552,9 +626,11 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
             res = held_out_residuals(fi, ti) if held_out else [
                 t - f @ check_w[:, i:i + 1] for f, t in zip(fi, ti, strict=True)]
             check_rms[i] = np.sqrt(np.mean(np.vstack(res) ** 2))
+            check_mean[i] = moving_mean_rms(res, k_mean)
     return Calibration(points=tuple(int(p) for p in layout.points), rate=float(layout.rate),
                        contact_point=pts, weights=w, sigma=sigma, sigma_fit=sigma_fit,
                        check_weights=check_w, check_rms=check_rms,
+                       check_mean_rms=check_mean,
                        feature_mean=phi.mean(axis=0), runs=tuple(n for n, _, _ in runs),
                        settings=settings, fit_s=_time.perf_counter() - t0,
                        config_key=calibration_key(cfg),

@@ -16,6 +16,8 @@ variable                  what
 ``sigma_fit``             ``(contact_point,)``: the in-sample band, N
 ``check_weights``         ``(feature, sensor)``: the held-out-sensor maps (absent: none)
 ``check_rms``             ``(sensor,)``: their RMS over the virtual runs, N
+``check_mean_rms``        ``(sensor,)``: the RMS of their moving mean (the sensor check's
+                          scale, :mod:`.sensor_check`), N (absent: no sensor check)
 ``feature_mean``          ``(feature,)``: the features' mean over the virtual runs
 ========================  =================================================================
 
@@ -80,6 +82,10 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
                                  {"long_name": "held-out-sensor maps"})
         data["check_rms"] = (("sensor",), cal.check_rms,
                              {"units": "N", "long_name": "held-out-sensor RMS, virtual runs"})
+    if cal.check_mean_rms is not None:
+        data["check_mean_rms"] = (("sensor",), cal.check_mean_rms,
+                                  {"units": "N", "long_name": "held-out-sensor residual's "
+                                   "moving-mean RMS, virtual runs (the sensor check's scale)"})
     coords = {"contact_point": ("contact_point", np.asarray(cal.contact_point, dtype=int)),
               "sensor_point": ("sensor", np.asarray(cal.points, dtype=int)),
               "feature": ("feature", feature_names(cal.points, s.phase_harmonics))}
@@ -156,6 +162,7 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         sigma_fit=ds["sigma_fit"].values,
         check_weights=ds["check_weights"].values if has_check else None,
         check_rms=ds["check_rms"].values if has_check else None,
+        check_mean_rms=(ds["check_mean_rms"].values if "check_mean_rms" in ds else None),
         feature_mean=ds["feature_mean"].values,
         runs=tuple(r for r in str(a["runs"]).split("\n") if r), settings=settings,
         fit_s=float(a["fit_s"]), config_key=str(a["config_key"]),

@@ -26,7 +26,6 @@ filter, with its edge padding handled; nothing here needs more.
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from ..errors import DataError
 
@@ -71,6 +70,8 @@ def band_limited(values: np.ndarray, rate: float, band: float | None = TRUTH_BAN
         return x
     if not (np.isfinite(band) and band > 0):
         raise DataError(f"band limit: band = {band!r}: expected a number of Hz > 0 (or None)")
+    from scipy.signal import butter, sosfiltfilt  # on use: scipy.signal costs ~0.3 s to import
+
     sos = butter(_ORDER, band, fs=rate, output="sos")
     pad = 3 * (2 * sos.shape[0] + 1)  # sosfiltfilt's default edge padding
     if x.shape[0] <= pad:

@@ -1,0 +1,141 @@
+"""The calibrated estimator's sensor check: each tension sensor against its prediction from
+the others, and a sensor that leaves it flagged and dropped.
+
+Why a check of its own: the Kalman observers' fault monitor (:mod:`.faults`) judges each
+reading against the observer model's prediction, whose error against a chain with
+sprockets is several kN; a 2 kN bias hides in it (on the paper conveyor, 8 sensors, the
+`prototype` and `multibody` truths: a 2 kN step on any one sensor was flagged at none of
+I0 = 1, 4, 8). The calibration predicts a sensor it is not given to a few hundred newtons
+(its held-out-sensor maps, :class:`.calibration.Calibration`, ``check_weights``), so the
+same test against that prediction sees a 2 kN bias.
+
+The test, per sensor ``i`` over a record (causal, sample by sample):
+
+- the residual ``e_i(t)``: the reading minus its prediction from the other sensors (their
+  interpolation plus the held-out map);
+- its moving mean over :data:`FLAG_WINDOW` (0.1 s), ``m_i(t)``: the sensor noise averages
+  out, a bias does not;
+- ``m_i`` against ``sigma_i``, the RMS of the same moving mean on the calibration's
+  virtual runs, each run predicted by the maps fitted on the other runs
+  (``Calibration.check_mean_rms``);
+- which sensor: a bias ``b`` on sensor ``j`` moves every residual, ``m = S[:, j] b``:
+  its own by ``b`` (``S[j, j] = 1``: a sensor's prediction does not use its own reading),
+  the others' by their predictions' sensitivity to reading ``j`` (the interpolation
+  weight and the held-out map's weight on ``j``'s deviation; the lagged differences of a
+  constant bias vanish). The test is the generalized likelihood ratio of one biased
+  sensor, with the residuals independent of scale ``sigma``: for each ``j``,
+  ``g_j = (s_j^T m)^2 / (s_j^T s_j)``, ``s_j = S[:, j] / sigma``, ``m`` scaled by
+  ``sigma`` likewise; a sensor is flagged at the first sample where the largest ``g_j``
+  exceeds ``FLAG_SIGMA^2`` (5 sigma), and it is the ``j`` of that largest ``g_j``. Once
+  ``j`` is flagged, the sensors whose residual it moves by more than a fifth of itself
+  (``|S[i, j]| > 0.2``: its neighbours) are no longer judged (blind); their readings stay
+  in use.
+
+What a flag does (:meth:`.calibration.Calibration.apply`): the sensor's readings from the
+flag on are taken as missing: the baseline interpolates over its neighbours, the features
+take the baseline's value there, and those samples get the wider band of a missing reading.
+
+Thresholds: :data:`FLAG_SIGMA` and :data:`FLAG_WINDOW` were set on the calibration's own
+virtual runs' statistics (a normal moving mean passes 5 sigma about once in 3.5 million
+windows), then judged on truths the calibration has not seen
+(``benchmarks/prototype_variants.py``: false flags on healthy records, and the delay of a
+2 kN bias).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["FLAG_SIGMA", "FLAG_WINDOW", "flag_sensors", "moving_mean", "moving_mean_rms"]
+
+#: The residual's moving mean is taken over this window, s.
+FLAG_WINDOW = 0.1
+
+#: A sensor is flagged when its residual's moving mean exceeds this many of its sigmas.
+FLAG_SIGMA = 5.0
+
+
+def moving_mean(e: np.ndarray, k: int) -> np.ndarray:
+    """The causal moving mean of ``e`` over ``k`` samples along time, NaN skipped (pure).
+
+    Parameters
+    ----------
+    e : ndarray, (T,) or (T, q)
+    k : int
+        Window in samples (``>= 1``); the first ``k - 1`` samples average what there is.
+
+    Returns
+    -------
+    ndarray, the shape of ``e``
+        NaN where the window holds no finite sample.
+    """
+    x = np.asarray(e, dtype=float)
+    ok = np.isfinite(x)
+    s = np.cumsum(np.where(ok, x, 0.0), axis=0)
+    c = np.cumsum(ok, axis=0).astype(float)
+    s[k:] = s[k:] - s[:-k]
+    c[k:] = c[k:] - c[:-k]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(c > 0, s / c, np.nan)
+
+
+def moving_mean_rms(residuals: list[np.ndarray], k: int) -> float:
+    """RMS over runs of the moving mean (``k`` samples) of each run's residual (pure).
+
+    Parameters
+    ----------
+    residuals : list of ndarray, each (T_r,)
+        One residual series per run.
+    k : int
+    """
+    means = np.concatenate([moving_mean(np.ravel(r), k) for r in residuals])
+    return float(np.sqrt(np.nanmean(means**2)))
+
+
+def flag_sensors(mean: np.ndarray, sigma: np.ndarray, sensitivity: np.ndarray | None = None,
+                 *, threshold: float = FLAG_SIGMA) -> np.ndarray:
+    """The first sample at which each sensor is flagged, by the rule of the module
+    docstring (pure).
+
+    Parameters
+    ----------
+    mean : ndarray, (T, q)
+        Each sensor's residual moving mean (N; NaN: not judged there).
+    sigma : ndarray, (q,)
+        Its reference RMS (N, > 0).
+    sensitivity : ndarray, (q, q), optional
+        ``S[i, j]``: how much a bias on sensor ``j`` moves sensor ``i``'s residual
+        (``S[j, j] = 1``); the identity (each sensor judged alone) by default.
+    threshold : float
+        In sigmas.
+
+    Returns
+    -------
+    ndarray of int, (q,)
+        The sample index of each sensor's flag, ``-1`` where not flagged.
+    """
+    z = np.asarray(mean, dtype=float) / np.asarray(sigma, dtype=float)
+    n, q = z.shape
+    sens = np.eye(q) if sensitivity is None else np.asarray(sensitivity, dtype=float)
+    s = sens / np.asarray(sigma, dtype=float)[:, None]  # a bias's signature, scaled
+    flag = np.full(q, -1)
+    judged = np.ones(q, bool)  # sensors whose residual is still judged
+    start = 0
+    while start < n and judged.any():
+        zz = np.where(np.isfinite(z[start:]) & judged, z[start:], 0.0)
+        sj = np.where(judged[:, None], s, 0.0)
+        norm = np.einsum("ij,ij->j", sj, sj)
+        cand = judged & (flag < 0) & (norm > 0)
+        if not cand.any():
+            break
+        g = np.where(cand, (zz @ sj) ** 2 / np.where(norm > 0, norm, 1.0), 0.0)
+        over = np.flatnonzero(g.max(axis=1) > threshold**2)
+        if over.size == 0:
+            break
+        t = start + int(over[0])
+        j = int(np.argmax(g[over[0]]))
+        flag[j] = t
+        judged[j] = False
+        judged &= ~((np.abs(sens[:, j]) > 0.2) & (np.arange(q) != j))
+        start = t
+    return flag

@@ -1,0 +1,73 @@
+"""The calibrated estimator's sensor check (observe.sensor_check): the moving mean's closed
+form, the one-biased-sensor test's isolation against its neighbours, and the rule's edges;
+on a calibration, a 2 kN bias found within 0.5 s and none on the healthy record are in
+tests/unit/test_calibration.py (they need its virtual runs)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from chaintension.observe.sensor_check import flag_sensors, moving_mean, moving_mean_rms
+
+
+def test_moving_mean_closed_form_and_gaps():
+    e = np.arange(10.0)
+    np.testing.assert_allclose(moving_mean(e, 3), [0, 0.5, 1, 2, 3, 4, 5, 6, 7, 8])
+    g = e.copy()
+    g[4] = np.nan
+    m = moving_mean(g, 3)
+    assert m[4] == 2.5 and m[5] == 4.0 and m[6] == 5.5  # NaN skipped, not zero
+    two = moving_mean(np.column_stack([e, 2 * e]), 3)
+    np.testing.assert_allclose(two[:, 1], 2 * two[:, 0])
+    assert np.isnan(moving_mean(np.full(4, np.nan), 2)).all()
+    np.testing.assert_allclose(moving_mean_rms([np.ones(5), -np.ones(5)], 2), 1.0)
+
+
+def _residuals(n=2000, q=6, seed=0):
+    return np.random.default_rng(seed).normal(0.0, 1.0, (n, q))
+
+
+def _ring(q, w=0.5):
+    """Each sensor predicted from its two neighbours, half each."""
+    s = np.eye(q)
+    for i in range(q):
+        s[i, (i - 1) % q] = s[i, (i + 1) % q] = -w
+    return s
+
+
+def test_no_flag_on_noise_and_the_biased_sensor_not_its_neighbours():
+    z = _residuals()
+    sigma = np.ones(6)
+    assert (flag_sensors(z, sigma, _ring(6)) == -1).all()
+    s = _ring(6)
+    biased = z + np.where(np.arange(2000)[:, None] >= 1000, 8.0 * s[:, 2], 0.0)
+    flag = flag_sensors(biased, sigma, s)
+    assert flag[2] == 1000 and (np.delete(flag, 2) == -1).all()
+    # judged alone (no sensitivity) a neighbour whose residual moved as far would be taken
+    moved = z.copy()
+    moved[1000:, 1] += 9.0
+    moved[1000:, 2] += 8.0
+    alone = flag_sensors(moved, sigma)
+    assert alone[1] == 1000
+
+
+def test_two_faults_far_apart_are_both_flagged_and_a_scaled_sigma_is_the_same_test():
+    z = _residuals(q=8)
+    s = _ring(8)
+    step = np.arange(2000)[:, None]
+    biased = (z + np.where(step >= 500, 10.0 * s[:, 1], 0.0)
+              + np.where(step >= 1500, -10.0 * s[:, 5], 0.0))
+    flag = flag_sensors(biased, np.ones(8), s)
+    assert flag[1] == 500 and flag[5] == 1500
+    assert (np.delete(flag, [1, 5]) == -1).all()
+    sigma = np.linspace(100.0, 800.0, 8)  # in newtons: the same test in each sensor's scale
+    scaled = flag_sensors(biased * sigma, sigma, s)
+    np.testing.assert_array_equal(scaled, flag)
+
+
+def test_missing_residuals_are_not_judged():
+    z = _residuals(q=3)
+    z[100:, 0] = np.nan  # a sensor silent from sample 100 ...
+    assert (flag_sensors(z, np.ones(3)) == -1).all()
+    z[150, 0] = 50.0  # ... but for one wild residual, which alone is judged
+    assert flag_sensors(z, np.ones(3))[0] == 150
