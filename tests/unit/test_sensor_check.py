@@ -71,3 +71,19 @@ def test_missing_residuals_are_not_judged():
     assert (flag_sensors(z, np.ones(3)) == -1).all()
     z[150, 0] = 50.0  # ... but for one wild residual, which alone is judged
     assert flag_sensors(z, np.ones(3))[0] == 150
+
+
+def test_judged_only_where_the_chain_runs_after_the_ramp():
+    from chaintension.config import load_preset
+    from chaintension.io.sensors import SensorData
+    from chaintension.observe.sensor_check import judged_samples
+
+    cfg = load_preset("paper")  # ramp 1 s, nominal 2.56 rad/s
+    t = np.arange(3000) * 1e-3
+    w = np.where(t < 2.0, 2.56, 1.0)  # slows below half the nominal speed at 2 s
+    data = SensorData(time=t, points=np.array([0]), tension=np.zeros((3000, 1)),
+                      speed=np.column_stack([w, w]), torque=np.zeros((3000, 2)))
+    ok = judged_samples(data, cfg, 100)
+    assert not ok[t < 1.0].any() and ok[(t >= 1.0) & (t < 2.0)].all() and not ok[t >= 2.0].any()
+    free = judged_samples(data, None, 100)
+    assert not free[:100].any() and free[100:].all()

@@ -118,7 +118,13 @@ from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
 from .estimator import estimate
 from .phase import PhaseSpec, phase_features
-from .sensor_check import FLAG_WINDOW, flag_sensors, moving_mean, moving_mean_rms
+from .sensor_check import (
+    FLAG_WINDOW,
+    flag_sensors,
+    judged_samples,
+    moving_mean,
+    moving_mean_rms,
+)
 
 __all__ = ["Calibration", "base_estimate", "calibrated_estimate", "calibration_features",
            "fit_calibration", "fit_map", "held_out_residuals"]
@@ -312,13 +318,15 @@ class Calibration:
     def faulty_sensors(self, model: ChainModel, data: SensorData) -> np.ndarray:
         """The sensor check of :mod:`.sensor_check` on a record: the sample index at which
         each tension sensor is flagged, ``(q,)`` int, ``-1`` where not (all ``-1``
-        without the check's scale, ``check_mean_rms``)."""
+        without the check's scale, ``check_mean_rms``). Judged only where the chain runs
+        (:func:`.sensor_check.judged_samples`)."""
         q = len(self.points)
         if self.check_mean_rms is None or self.check_weights is None:
             return np.full(q, -1)
         k = max(1, int(round(FLAG_WINDOW * self.rate)))
         mean = moving_mean(self.sensor_residuals(model, data), k)
         mean[np.isnan(data.tension)] = np.nan  # a missing reading is not judged
+        mean[~judged_samples(data, model.config, k)] = np.nan
         return flag_sensors(mean, np.maximum(self.check_mean_rms, 1e-9),
                             self.bias_sensitivity(model))
 

@@ -18,6 +18,13 @@ The test, per sensor ``i`` over a record (causal, sample by sample):
 - ``m_i`` against ``sigma_i``, the RMS of the same moving mean on the calibration's
   virtual runs, each run predicted by the maps fitted on the other runs
   (``Calibration.check_mean_rms``);
+- judged only where the chain runs (:func:`judged_samples`): from the configured drive
+  ramp's end after the record's first sample, at half the nominal speed or more, and
+  after one window. In the start-up the held-out prediction is poor (on the multibody
+  plant's paper conveyor a truth with 30 % less coal than configured put the tail
+  sprocket's sensor past 5 sigma in the first milliseconds of the ramp, and, dropped,
+  its loss cost the estimate 1.6 % RMS); a record that starts while the chain runs
+  loses the check for its first ramp time only;
 - which sensor: a bias ``b`` on sensor ``j`` moves every residual, ``m = S[:, j] b``:
   its own by ``b`` (``S[j, j] = 1``: a sensor's prediction does not use its own reading),
   the others' by their predictions' sensitivity to reading ``j`` (the interpolation
@@ -46,7 +53,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FLAG_SIGMA", "FLAG_WINDOW", "flag_sensors", "moving_mean", "moving_mean_rms"]
+__all__ = ["FLAG_SIGMA", "FLAG_WINDOW", "flag_sensors", "judged_samples", "moving_mean",
+           "moving_mean_rms"]
 
 #: The residual's moving mean is taken over this window, s.
 FLAG_WINDOW = 0.1
@@ -90,6 +98,28 @@ def moving_mean_rms(residuals: list[np.ndarray], k: int) -> float:
     """
     means = np.concatenate([moving_mean(np.ravel(r), k) for r in residuals])
     return float(np.sqrt(np.nanmean(means**2)))
+
+
+def judged_samples(data, cfg, window: int) -> np.ndarray:
+    """Where the sensor check judges a record, ``(T,)`` bool (see the module docstring).
+
+    Parameters
+    ----------
+    data : SensorData
+    cfg : ConveyorConfig or None
+        Its ``drive.ramp_time`` (s) and ``drive.speed`` (rad/s); ``None``: every sample
+        after the first window.
+    window : int
+        The moving mean's window, samples.
+    """
+    t = np.asarray(data.time, dtype=float)
+    ok = np.arange(t.size) >= window
+    if cfg is not None:
+        ok &= t >= t[0] + float(cfg.drive.ramp_time)
+        with np.errstate(invalid="ignore"):
+            speed = np.nanmean(np.abs(np.asarray(data.speed, dtype=float)), axis=1)
+        ok &= np.nan_to_num(speed) >= 0.5 * float(cfg.drive.speed)
+    return ok
 
 
 def flag_sensors(mean: np.ndarray, sigma: np.ndarray, sensitivity: np.ndarray | None = None,
