@@ -44,8 +44,8 @@ configuration alone, and then applied to the real record:
    load term ``mean(d) / P`` and the speed term ``omega / omega_0 - 1``: ``12 K`` more
    columns (36). What the phase adds, measured on the multibody plant's paper conveyor
    (a map fitted on the seven virtual runs, judged on truths of other coal, pretension and
-   speed; ``benchmarks/prototype_variants.py``): RMS 0.73-1.04 % without, 0.64-0.86 % with;
-   the worst contact point 1.34-1.81 % without, 1.00-1.46 % with.
+   speed; ``benchmarks/prototype_variants.py``): RMS 0.73-1.04 % without, 0.63-0.84 % with;
+   the worst contact point 1.34-1.81 % without, 1.01-1.37 % with.
    The target is the virtual truth **in its band**, low-pass filtered at
    ``settings.truth_band`` (20 Hz, zero-phase, :mod:`chaintension.simulation.band`), the
    band estimates are judged in: the meshing impacts above it are no feature's linear

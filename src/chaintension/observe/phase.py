@@ -20,7 +20,7 @@ at the same phase whenever their wheels are in the same place relative to the ch
 seated links, whatever their encoders' zeros: the torque ripple is tied to the pockets,
 not to the encoder. (Measured on the multibody plant, paper conveyor: the phase features
 fitted on virtual runs lower the calibrated estimate's worst contact point from 1.3-1.8 %
-to 1.0-1.5 % of the mean tension on truths of other load, pretension and speed; the
+to 1.0-1.4 % of the mean tension on truths of other load, pretension and speed; the
 record's own alignment is what makes a fit on other runs usable.)
 
 What it assumes: one reference phase over the record (a steady offset). An encoder whose
