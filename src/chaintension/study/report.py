@@ -20,6 +20,7 @@ import pandas as pd
 
 from ..io.ncappend import write_netcdf
 from ..io.output import check_folder, write_atomic, write_figure
+from ..simulation.band import TRUTH_BAND
 from .paper import StudyResult
 
 __all__ = ["write_report", "markdown_table", "findings"]
@@ -263,7 +264,8 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         f"constant speed, {s.duration:g} s. Sensors: q equal-interval tension sensors at the "
         "reduced model's contact points (1 % noise as configured), both sprocket encoders, "
         "drive torques as inputs. Error: RMS over "
-        f"{s.window[0]:g}-{s.window[1]:g} s at every original contact point, for "
+        f"{s.window[0]:g}-{s.window[1]:g} s at every original contact point, against the "
+        f"truth low-pass filtered at {TRUTH_BAND:g} Hz (zero-phase), for "
         f"I0 = {_i0_list(s.I0s)} (lumped estimates "
         "interpolated on the steady slope); `rms_retained_N` at the retained points only.",
         "",
