@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..config import ConveyorConfig
 from ..errors import DataError
@@ -288,6 +289,14 @@ class Monitor:
             await loop.run_in_executor(self._pool, self._close_history)
             self._pool.shutdown(wait=True)
             raise
+        # the stream's BLAS work is small products repeated at the sensor rate (the
+        # prediction's Phi @ x of every sample, the block's tensions): OpenBLAS splits
+        # them over threads that spin on each other, and on a machine whose cores other
+        # jobs share that made the estimate 3.5x slower (face-300, 2 cores, loaded: 24
+        # against 6.8 ms a 20 ms block). One thread while the stream runs; the designs of
+        # new sensor sets run in a worker process and keep theirs. Process-wide (OpenBLAS
+        # has one setting), given back when the run ends.
+        blas = threadpool_limits(limits=1, user_api="blas")
         producer = asyncio.create_task(self._produce())
         stopper = asyncio.create_task(self._stop.wait())
         try:
@@ -308,6 +317,7 @@ class Monitor:
                         self.report.stream_end - self.report.stream_start >= self.duration:
                     break
         finally:
+            blas.restore_original_limits()
             stopper.cancel()
             producer.cancel()
             await asyncio.gather(producer, return_exceptions=True)
