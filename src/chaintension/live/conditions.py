@@ -233,11 +233,20 @@ class _PocketMean:
         k = self.angle.size + np.arange(b)
         first = np.searchsorted(a_ext, a_ext[k] - self.period, side="right")
         first = np.maximum(first, k - self.cap + 1)
-        out = np.empty((b, values.shape[1]))
-        for i, (a, j) in enumerate(zip(first, k)):
-            s = v_ext[a:j + 1].sum(axis=0)
-            # a stopped sprocket (no rotation in the window): the mean over time
-            out[i] = s[:-1] / s[-1] if s[-1] > 0 else values[i]
+        # every window's sum in one call (a loop of one sum per sample was a third of the
+        # alarms' time on face-300): reduceat sums the rows first[i] .. k[i] for the even
+        # entries of the interleaved edges (the odd ones, between two windows, are thrown
+        # away), row after row as sum(axis=0) adds them, so the numbers are the same; a
+        # zero row after the last keeps the edge k[-1] + 1 inside the array
+        edges = np.empty(2 * b, dtype=np.intp)
+        edges[0::2], edges[1::2] = first, k + 1
+        padded = np.vstack([v_ext, np.zeros((1, v_ext.shape[1]))])
+        s = np.add.reduceat(padded, edges, axis=0)[0::2] if b else np.empty((0, 1))
+        rot = s[:, -1]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = s[:, :-1] / rot[:, None]
+        # a stopped sprocket (no rotation in the window): the mean over time
+        out = np.where((rot > 0)[:, None], out, values)
         self.angle, self.rows = a_ext[-self.cap:], v_ext[-self.cap:]
         return out
 
