@@ -88,6 +88,40 @@ def test_lag_is_measured_at_real_pace(small):
     assert "lag p50" in report.line()
 
 
+def _blas_threads():
+    from threadpoolctl import threadpool_info
+
+    return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+
+def test_the_stream_runs_with_one_blas_thread_and_gives_the_setting_back(small):
+    from threadpoolctl import threadpool_limits
+
+    cfg, model, data = small
+    if not _blas_threads():
+        pytest.skip("no BLAS library that threadpoolctl controls")
+    seen = []
+
+    class Probe:
+        name = "probe"
+
+        async def start(self, monitor):
+            pass
+
+        async def publish(self, snap):
+            seen.append(_blas_threads())
+
+        async def stop(self):
+            pass
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = _blas_threads()
+        run_monitor(cfg, model, data, outputs=[Probe()])
+        after = _blas_threads()
+    assert seen and all(threads == [1] * len(before) for threads in seen), seen
+    assert after == before
+
+
 def test_a_full_queue_holds_the_source_back_and_drops_nothing(small):
     cfg, model, data = small
     cfg = cfg.replace(monitor=dataclasses.replace(cfg.monitor, queue_blocks=1, block=0.004))
