@@ -1,9 +1,14 @@
 """Memory of the live service over a long accelerated replay: does the RSS stay flat?
 
-A short lumped truth record is looped (each pass shifted in time after the previous one,
-so the stream is continuous) and fed to :class:`chaintension.live.Monitor` as fast as it
-takes it, with the alarms and, with ``--history``, rolling history files; the resident
-set size is sampled every ``--every`` s of wall time. Reported: RSS after the first
+A short record of steady running (``--record`` s of lumped truth after ``--settle`` s,
+the start-up ramp and a little more) is looped, each pass shifted in time after the
+previous one so that the stream is continuous and with fresh sensor noise (the same noise
+every pass made each channel's largest reading recur once a pass, and the fault monitor's
+saturation rule flagged every sensor after 24 passes, 96 s of stream: the rest of the
+hour was a monitor without measurements), and fed to :class:`chaintension.live.Monitor`
+as fast as it takes it, with the alarms and, with ``--history``, rolling history files;
+the resident set size is sampled every ``--every`` s of wall time. The sensors flagged by
+the end are printed (none is expected). Reported: RSS after the first
 ``--warm`` minutes of stream and at the end, and the growth per hour of stream between.
 
     python benchmarks/live_memory.py --preset face-300 --hours 1      # the issue's check
@@ -45,22 +50,26 @@ def rss_mb() -> float:
 
 
 class LoopSource:
-    """``data`` played again and again, each pass after the last, until ``seconds``."""
+    """``truth`` sampled by ``layout`` again and again, each pass after the last and with
+    fresh noise, until ``seconds`` of stream (or ``wall`` s of wall time)."""
 
-    def __init__(self, data: SensorData, seconds: float, block: float,
-                 wall: float = float("inf")) -> None:
-        self.data, self.seconds, self.block = data, seconds, block
+    def __init__(self, truth, layout, seconds: float, block: float,
+                 wall: float = float("inf"), seed: int = 0) -> None:
+        self.truth, self.layout, self.seconds, self.block = truth, layout, seconds, block
         self.deadline = time.time() + wall
+        self.rng = np.random.default_rng(seed)
         self.name, self.stats = "loop", SourceStats()
-        self.points, self.rate = tuple(int(p) for p in data.points), 1.0 / data.dt
+        t = truth["time"].values
+        self.t0, self.dt = float(t[0]), float(t[1] - t[0])
+        self.span = float(t[-1] - t[0]) + self.dt
+        self.points, self.rate = tuple(int(p) for p in layout.points), 1.0 / self.dt
 
     async def blocks(self):
-        span = self.data.time[-1] - self.data.time[0] + self.data.dt
         k = 0
-        while k * span < self.seconds and time.time() < self.deadline:
-            shifted = SensorData(time=self.data.time + k * span, points=self.data.points,
-                                 tension=self.data.tension, speed=self.data.speed,
-                                 torque=self.data.torque)
+        while k * self.span < self.seconds and time.time() < self.deadline:
+            data = synthesize(self.truth, self.layout, rng=self.rng)
+            shifted = SensorData(time=data.time - self.t0 + k * self.span, points=data.points,
+                                 tension=data.tension, speed=data.speed, torque=data.torque)
             async for blk in ReplaySource(shifted, speed=1e12, block=self.block).blocks():
                 self.stats.samples += blk.data.time.size
                 yield SourceBlock(data=blk.data, wall=np.full(blk.wall.size, time.time()))
@@ -82,7 +91,11 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="face-300")
     p.add_argument("--hours", type=float, default=1.0, help="hours of stream")
-    p.add_argument("--record", type=float, default=4.0, help="s of truth to loop")
+    p.add_argument("--record", type=float, default=4.0,
+                   help="s of truth to loop (made a whole number of sprocket pockets)")
+    p.add_argument("--settle", type=float, default=None,
+                   help="s of truth left out before the record (default: the start-up "
+                        "ramp + 2 s)")
     p.add_argument("--warm", type=float, default=2.0, help="minutes of stream before the "
                                                            "baseline RSS")
     p.add_argument("--every", type=float, default=5.0, help="RSS sample period, s of wall")
@@ -96,13 +109,24 @@ def main() -> None:
     avoid_hugepage_stalls()
     cfg = load_preset(args.preset)
     model = build_model(cfg)
-    truth = simulate(model, duration=args.record, plant="lumped",
+    settle = cfg.drive.ramp_time + 2.0 if args.settle is None else args.settle
+    truth = simulate(model, duration=settle + args.record + 1.0, plant="lumped",
                      sample_rate=cfg.sensors.rate).to_xarray()
-    data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(0))
+    # a whole number of pockets of the head sprocket's rotation (the polygon action's
+    # period) at the record's own speed, so that each pass joins the next without a step:
+    # a step at one sensor is a jump the fault monitor rejects until the channel is
+    # flagged (4.0 s on face-300 flagged a sensor at the first join)
+    t = truth["time"].values
+    omega = float(np.mean(np.abs(truth["speed"].values[t >= settle])))
+    pocket = 2 * np.pi / cfg.sprocket_head.pockets / omega
+    record = max(1, round(args.record / pocket)) * pocket
+    steady = truth.sel(time=slice(settle, settle + record - 0.5 / cfg.sensors.rate)).copy(
+        deep=True)
+    del truth  # the settling part is not looped: its memory is not the service's
     samples: list[tuple[float, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        mon = Monitor(cfg, LoopSource(data, 3600 * args.hours, cfg.monitor.block,
-                                      wall=args.wall),
+        mon = Monitor(cfg, LoopSource(steady, layout_from_config(cfg), 3600 * args.hours,
+                                      cfg.monitor.block, wall=args.wall),
                       model=model, history=tmp if args.history else None)
         log = open(args.log, "w") if args.log else None  # noqa: SIM115 - closed below
         if args.tracemalloc:
@@ -138,7 +162,8 @@ def main() -> None:
     s = np.array([x for x in samples if np.isfinite(x[0])])
     warm = s[s[:, 0] >= 60 * args.warm]
     print(f"{args.preset}: {report.samples} samples = {s[-1, 0] / 3600:.3f} h of stream in "
-          f"{wall:.0f} s of wall ({s[-1, 0] / wall:.2f}x real time)")
+          f"{wall:.0f} s of wall ({s[-1, 0] / wall:.2f}x real time); sensors flagged: "
+          f"{[n for n, f in zip(mon.design.system.names, mon._estimator.flagged) if f]}")
     if len(warm) >= 6:
         slope, err = fit(warm)
         half = len(warm) // 2
