@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 import xarray as xr
 
-from .simulation.band import TRUTH_BAND, band_limited
+from .simulation.band import TRUTH_BAND, truth_in_band
 from .simulation.run import PAPER_STEADY_WINDOW, run_windows
 
 __all__ = ["default_points", "plot_tension_map", "plot_tension_surface",
@@ -267,15 +267,9 @@ def _rms_on(ds: xr.Dataset, truth: xr.Dataset, window) -> np.ndarray:
     :func:`chaintension.study.rms_error` judges)."""
     sel = (ds["time"] >= window[0]) & (ds["time"] <= window[1])
     est = ds["tension"].where(sel, drop=True)
-    tt = truth["time"].values
-    near = (tt >= window[0] - 0.25) & (tt <= window[1] + 0.25)
-    part = truth["tension"].isel(time=np.flatnonzero(near)).sel(
-        contact_point=ds["contact_point"].values)
-    if part.sizes["time"] > 30:
-        rate = 1.0 / float(np.median(np.diff(part["time"].values)))
-        part = part.copy(data=band_limited(part.values, rate, TRUTH_BAND))
-    act = part.interp(time=est["time"].values)
-    return np.sqrt(((est.values - act.values) ** 2).mean(axis=0))
+    act, _, _ = truth_in_band(truth, ds["contact_point"].values, est["time"].values,
+                              TRUTH_BAND, margin=0.25)
+    return np.sqrt(((est.values - act) ** 2).mean(axis=0))
 
 
 def plot_rms_along_loop(ds: xr.Dataset, truth: xr.Dataset, ax=None, *,

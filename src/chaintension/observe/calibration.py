@@ -112,7 +112,7 @@ from ..errors import DataError
 from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel, build_model
 from ..model.elements import element_table
-from ..simulation.band import band_limited
+from ..simulation.band import truth_in_band
 from .baseline import BASELINES, BaselineResult, interpolate_estimate, loop_interpolation
 from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
@@ -270,13 +270,17 @@ class Calibration:
             raise DataError(f"the calibration estimates {self.contact_point.size} contact "
                             f"points, the model has {pts.size} (another I0 or conveyor)")
 
-    def check_ratio(self, model: ChainModel, data: SensorData) -> float | None:
+    def check_ratio(self, model: ChainModel, data: SensorData,
+                    residuals: np.ndarray | None = None) -> float | None:
         """The held-out-sensor check on a record: how much worse than on the virtual runs
         the calibration predicts a sensor it is not given.
 
         For each tension sensor ``i`` its reading is predicted from the others (their
         interpolation plus the held-out map ``check_weights[:, i]``) and compared with
         the reading, over the samples with every channel present.
+
+        ``residuals``: :meth:`sensor_residuals` of ``data`` (or of a record equal to it
+        wherever ``data`` is complete), if already at hand.
 
         Returns
         -------
@@ -291,7 +295,9 @@ class Calibration:
                | np.isnan(data.torque).any(axis=1))
         if not ok.any():
             return None
-        rec = np.sqrt(np.mean(self.sensor_residuals(model, data)[ok] ** 2, axis=0))
+        if residuals is None:
+            residuals = self.sensor_residuals(model, data)
+        rec = np.sqrt(np.mean(residuals[ok] ** 2, axis=0))
         return float(np.sqrt(np.sum(rec**2) / max(np.sum(self.check_rms**2), 1e-30)))
 
     def sensor_residuals(self, model: ChainModel, data: SensorData) -> np.ndarray:
@@ -315,7 +321,8 @@ class Calibration:
             out[:, i] = data.tension[:, i] - pred - phi @ self.check_weights[:, i]
         return out
 
-    def faulty_sensors(self, model: ChainModel, data: SensorData) -> np.ndarray:
+    def faulty_sensors(self, model: ChainModel, data: SensorData,
+                       residuals: np.ndarray | None = None) -> np.ndarray:
         """The sensor check of :mod:`.sensor_check` on a record: the sample index at which
         each tension sensor is flagged, ``(q,)`` int, ``-1`` where not (all ``-1``
         without the check's scale, ``check_mean_rms``). Judged only where the chain runs
@@ -324,7 +331,9 @@ class Calibration:
         if self.check_mean_rms is None or self.check_weights is None:
             return np.full(q, -1)
         k = max(1, int(round(FLAG_WINDOW * self.rate)))
-        mean = moving_mean(self.sensor_residuals(model, data), k)
+        if residuals is None:
+            residuals = self.sensor_residuals(model, data)
+        mean = moving_mean(residuals, k)
         mean[np.isnan(data.tension)] = np.nan  # a missing reading is not judged
         mean[~judged_samples(data, model.config, k)] = np.nan
         return flag_sensors(mean, np.maximum(self.check_mean_rms, 1e-9),
@@ -371,7 +380,11 @@ class Calibration:
         """
         self.check(model, layout)
         t0 = _time.perf_counter()
-        flagged = (self.faulty_sensors(model, data) if self.settings.check
+        # the sensors' residuals once, for the sensor check and the band's check: they are
+        # causal, so where the record stays complete after a flag they are the same
+        residuals = (self.sensor_residuals(model, data)
+                     if self.settings.check and self.check_weights is not None else None)
+        flagged = (self.faulty_sensors(model, data, residuals) if self.settings.check
                    else np.full(len(self.points), -1))
         if (flagged >= 0).any():  # a flagged sensor's readings from its flag on: missing
             ten = np.array(data.tension, dtype=float)
@@ -387,7 +400,7 @@ class Calibration:
                                    if idx is not None else None,
                                    fill_speed_torque=self.feature_mean[k:k + 4], phase=phase)
         tension = base.tension + phi @ self.weights
-        ratio = self.check_ratio(model, data) if self.settings.check else None
+        ratio = self.check_ratio(model, data, residuals) if self.settings.check else None
         factor = 1.0 if ratio is None else max(1.0, ratio)
         missing = (np.isnan(data.tension).any(axis=1) | np.isnan(data.speed).any(axis=1)
                    | np.isnan(data.torque).any(axis=1))
@@ -529,18 +542,6 @@ def held_out_residuals(feats: list[np.ndarray], targets: list[np.ndarray]
     return out
 
 
-def _truth_in_band(truth, points: np.ndarray, times: np.ndarray,
-                   band: float | None) -> np.ndarray:
-    """A virtual truth's tension at ``points``, low-pass filtered at ``band`` Hz
-    (zero-phase; ``None``: raw) and interpolated to ``times``, ``(T, m)`` N."""
-    ten = truth["tension"].sel(contact_point=points)
-    tt = truth["time"].values
-    if band is not None and tt.size > 1:
-        ten = ten.copy(data=band_limited(ten.values, 1.0 / float(np.median(np.diff(tt))),
-                                         band))
-    return ten.interp(time=times).values
-
-
 def _band(kind: str, feats: list[np.ndarray], targets: list[np.ndarray],
           sigma_fit: np.ndarray) -> np.ndarray:
     """The 1 sigma of ``settings.band`` (module docstring, step 4), ``(n,)`` N; with one
@@ -606,7 +607,7 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     for _, truth, data in runs:
         base = base_estimate(model, data, layout, settings.base, design=design)
         feats.append(calibration_features(data, profile, phase=phase))
-        targets.append(_truth_in_band(truth, pts, data.time, settings.truth_band)
+        targets.append(truth_in_band(truth, pts, data.time, settings.truth_band)[0]
                        - base.tension)
         if checking:
             held = [_held_out_sensor(data, profile, pos, loop, i, phase) for i in range(q)]

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import DataError
 
-__all__ = ["TRUTH_BAND", "above_band", "band_limited"]
+__all__ = ["TRUTH_BAND", "above_band", "band_limited", "truth_in_band"]
 
 #: The band an estimate is judged in, Hz (see the module docstring).
 TRUTH_BAND = 20.0
@@ -97,3 +97,60 @@ def above_band(values: np.ndarray, rate: float, band: float | None = TRUTH_BAND
     """
     x = np.asarray(values, dtype=float)
     return x - band_limited(x, rate, band)
+
+
+def truth_in_band(truth, points, times: np.ndarray, band: float | None = TRUTH_BAND, *,
+                  margin: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """A truth's tension at ``points``, low-pass filtered at ``band`` and interpolated
+    (linearly) to ``times``: what estimates are judged against and fitted to.
+
+    Parameters
+    ----------
+    truth : xarray.Dataset
+        A simulation in the result layout (``tension(time, contact_point)``).
+    points : array of int
+        Contact points (the truth's numbering).
+    times : ndarray, (T,), s
+    band : float or None, Hz
+    margin : float or None, s
+        Filter only the truth from ``times[0] - margin`` to ``times[-1] + margin`` (a long
+        record is not filtered whole); ``None``: the whole record.
+
+    Returns
+    -------
+    banded, raw : ndarray, (T, m), N
+        The truth in its band and as it is, at ``times`` (NaN outside the truth).
+    band : float or None
+        The band applied: ``None`` where asked for none, or where the record is too
+        short to filter (30 samples or fewer) or sampled at less than twice ``band``.
+    """
+    tt = truth["time"].values
+    part = np.ones(tt.size, bool)
+    if margin is not None:
+        part = (tt >= times[0] - margin) & (tt <= times[-1] + margin)
+    raw = truth["tension"].isel(time=np.flatnonzero(part)).sel(contact_point=points).values
+    at = tt[part]
+    raw_at = _interp_rows(at, raw, times)
+    if band is None or at.size <= 30:
+        return raw_at, raw_at, None
+    rate = 1.0 / float(np.median(np.diff(at)))
+    if band >= 0.5 * rate:
+        return raw_at, raw_at, None
+    return _interp_rows(at, band_limited(raw, rate, band), times), raw_at, band
+
+
+def _interp_rows(t: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``values (T, m)`` sampled at ``t`` interpolated linearly to ``at`` (NaN outside)."""
+    if t.size == at.size and np.array_equal(t, at):
+        return values
+    if t.size < 2:  # one sample (or none): the truth at that instant only
+        out = np.full((at.size, values.shape[1]), np.nan)
+        if t.size:
+            out[at == t[0]] = values[0]
+        return out
+    j = np.clip(np.searchsorted(t, at) - 1, 0, t.size - 2)
+    w = ((at - t[j]) / (t[j + 1] - t[j]))[:, None]
+    out = (1 - w) * values[j] + w * values[j + 1]
+    out[(at < t[0]) | (at > t[-1])] = np.nan
+    return out

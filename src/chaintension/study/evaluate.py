@@ -33,7 +33,7 @@ from ..errors import DataError
 from ..io.sensors import SensorData
 from ..model.chain import build_model
 from ..observe.pipeline import estimate_from_data
-from ..simulation.band import TRUTH_BAND, band_limited
+from ..simulation.band import TRUTH_BAND, truth_in_band
 from ..simulation.run import PAPER_STEADY_WINDOW, run_windows
 
 __all__ = ["BaselineComparison", "ErrorSummary", "STEADY_WINDOW", "TRUTH_BAND",
@@ -152,21 +152,8 @@ def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
     sel = (t >= window[0]) & (t <= window[1])
     if not sel.any():
         raise DataError(f"no estimate sample in the window {window[0]:g}-{window[1]:g} s")
-    tt = truth["time"].values
-    if band is not None and tt.size > 1:
-        margin = max(0.25, 5.0 / band)
-        part = (tt >= t[sel][0] - margin) & (tt <= t[sel][-1] + margin)
-        raw = truth["tension"].isel(time=np.flatnonzero(part)).sel(contact_point=pts).values
-        rate = 1.0 / float(np.median(np.diff(tt[part]))) if part.sum() > 1 else np.inf
-        if raw.shape[0] > 30 and band < 0.5 * rate:
-            smooth = band_limited(raw, rate, band)
-        else:
-            smooth, band = raw, None
-        act = _interp_rows(tt[part], smooth, t[sel])
-        act_raw = _interp_rows(tt[part], raw, t[sel]) if band is not None else act
-    else:
-        band = None
-        act = act_raw = truth["tension"].sel(contact_point=pts).interp(time=t[sel]).values
+    margin = None if band is None else max(0.25, 5.0 / band)
+    act, act_raw, band = truth_in_band(truth, pts, t[sel], band, margin=margin)
     if np.isnan(act).any():
         raise DataError("the truth does not cover the estimate's time window")
     est = estimate["tension"].values[sel]
@@ -185,17 +172,6 @@ def rms_error(estimate: xr.Dataset, truth: xr.Dataset, *,
                         mean_tension=float(act.mean()), coverage_2sigma=cover,
                         coverage_points=cover_pts, band=band, above_band_peak=peak,
                         coverage_raw=cover_raw)
-
-
-def _interp_rows(t: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """``values (T, m)`` sampled at ``t`` interpolated linearly to ``at`` (NaN outside)."""
-    if t.size == at.size and np.array_equal(t, at):
-        return values
-    j = np.clip(np.searchsorted(t, at) - 1, 0, t.size - 2)
-    w = ((at - t[j]) / (t[j + 1] - t[j]))[:, None]
-    out = (1 - w) * values[j] + w * values[j + 1]
-    out[(at < t[0]) | (at > t[-1])] = np.nan
-    return out
 
 
 def baseline_estimate(estimate: xr.Dataset, data: SensorData) -> xr.Dataset:
