@@ -94,14 +94,16 @@ def test_file_equals_the_in_memory_estimate_at_full_resolution(design, truth, la
 
 
 def test_memory_is_bounded_by_the_block(full, cfg):
-    """30 s at 1 kHz of the full paper loop: 15 MB of data, 70 MB of estimate in memory
-    (tension and 1-sigma at 146 points); block by block the estimator holds a few blocks."""
+    """8 s at 1 kHz of the full paper loop: 19 MB of estimate (tension and 1-sigma at 146
+    points) if it were held whole; block by block (250 samples, 0.58 MB of it each) the
+    estimator's allocations peak at a few blocks (3.6 MB measured; 13.3 MB for 30 s with
+    blocks of 1000: the peak follows the block, not the record)."""
     model = full
     layout = equal_interval_layout(model, 8, cfg.sensors)
-    run = simulate(model, duration=30.0, plant="linear", solver="modal").to_xarray()
+    run = simulate(model, duration=8.0, plant="linear", solver="modal").to_xarray()
     data = synthesize(run, layout, rng=np.random.default_rng(0))
     design = design_observer(model, layout)
-    block = 1000
+    block = 250
     tracemalloc.start()
     try:
         peak_std = 0.0
@@ -111,7 +113,9 @@ def test_memory_is_bounded_by_the_block(full, cfg):
     finally:
         tracemalloc.stop()
     whole = data.time.size * model.n * 8 * 2
+    block_bytes = block * model.n * 8 * 2
     assert peak < whole / 4, (peak, whole)
+    assert peak < 8 * block_bytes, (peak, block_bytes)
     assert np.isfinite(peak_std)
 
 

@@ -101,7 +101,7 @@ def test_modal_integrator_matches_exact_discretisation(paper):
 def test_bench_reports_the_contract_keys_and_the_baseline_ratio():
     from chaintension.study.bench import run_bench
 
-    out = run_bench(load_preset("paper"), q=8, duration=2.2, baseline_sizes=(146,))
+    out = run_bench(load_preset("paper"), q=8, duration=1.8, baseline_sizes=(146,))
     for key in ("n_elements", "design_s", "realtime_factor", "rms_relative", "peak_rss_mib"):
         assert np.isfinite(out[key]), key
     base = out["baseline"][0]

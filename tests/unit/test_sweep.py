@@ -207,7 +207,9 @@ def cluster():
                 p.terminate()
         for p in procs:
             try:
-                p.wait(timeout=20)
+                # a worker whose scheduler went first retries it for ~20 s before it
+                # exits: a few seconds is enough for a clean stop, then it is killed
+                p.wait(timeout=3)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()

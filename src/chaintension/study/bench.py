@@ -53,6 +53,8 @@ def lengthened(cfg: ConveyorConfig, n: int, *, scale_loads: bool = False) -> Con
     ``Ns / cfg.links_per_strand`` as the resistance does, so the steady state of a longer
     loop stays free of slack (the loop is then a plausible conveyor, not only a size).
     """
+    if n == cfg.n_elements:
+        return cfg  # its own size (not ``Ns * pitch``, which rounds the centre distance)
     ns = (n - 2) // 2
     cd = ns * cfg.chain.pitch
     allow = set(cfg.allow_implausible)
@@ -155,7 +157,9 @@ def run_bench(cfg: ConveyorConfig, *, q: int = 16, duration: float | None = None
     for n in baseline_sizes:
         c = lengthened(cfg, n)
         say(f"dense baseline at n = {c.n_elements} ...")
-        m, tr, lay, d, aw = _truth_and_data(c, q, duration)
+        # a baseline of the configuration's own size runs on the same truth and data
+        m, tr, lay, d, aw = ((model, truth, layout, data, away) if c == cfg
+                             else _truth_and_data(c, q, duration))
         dense = _in_process(_observer_run(m, d, lay, tr, None, window, aw), budget_s)
         if dense["over_budget"]:
             say(f"dense baseline at n = {m.n} took {dense['wall_s']:.0f} s > {budget_s:g} s: "
