@@ -182,6 +182,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "opcua_user_certificate": _Key(_Text(), ""),
         "opcua_user_private_key": _Key(_Text(), ""),
         "opcua_user_trusted": _Key(_Text(), ""),
+        "opcua_crl": _Key(_Text(), ""),
         "opcua_nodes": _Key(_NodeMap(), ()),
         # MQTT credentials and TLS (the mqtt:// source and publisher)
         "mqtt_user": _Key(_Text(), ""),
@@ -409,12 +410,17 @@ class MonitorSpec:
         secret). The servers accept the users of ``users_file`` and then refuse anonymous
         sessions.
     opcua_user_certificate, opcua_user_private_key : str
-        Log the ``opcua:`` source and ``ack`` in by certificate (an X509 user identity,
-        PEM or DER files; it may be the application certificate) instead of a password.
+        Log the ``opcua:`` source in by certificate (an X509 user identity, PEM or DER
+        files; it may be the application certificate) instead of a password (``ack``
+        logs in by user name and password: acknowledging is an operator's act).
     opcua_user_trusted : str
         A directory of certificates (PEM or DER) whose holders, or whose CAs' holders, the
         servers let log in by certificate (empty: no login by certificate); with it
         anonymous sessions are refused.
+    opcua_crl : str
+        A directory of certificate revocation lists (PEM or DER) of the issuers in
+        ``opcua_trusted`` and ``opcua_user_trusted``; the certificates they list are
+        refused, for the secure channel and for a login (empty: no revocation list).
     opcua_nodes : tuple of (str, str)
         The PLC's node ids by tag (``time``, ``tension_<point>``, ``speed_head``,
         ``speed_tail``, ``torque_head``, ``torque_tail``, ``end_of_run``), e.g.
@@ -471,6 +477,7 @@ class MonitorSpec:
     opcua_user_certificate: str = ""
     opcua_user_private_key: str = ""
     opcua_user_trusted: str = ""
+    opcua_crl: str = ""
     opcua_nodes: tuple[tuple[str, str], ...] = ()
     mqtt_user: str = ""
     mqtt_password_file: str = ""
@@ -787,6 +794,12 @@ def _check_security(mon: MonitorSpec) -> None:
     if bool(mon.opcua_user_certificate) != bool(mon.opcua_user_private_key):
         raise ConfigError("monitor.opcua_user_certificate and monitor.opcua_user_private_key: "
                           "expected both or neither")
+    if mon.opcua_crl and mon.opcua_security == "none":
+        raise ConfigError("monitor.opcua_crl needs monitor.opcua_security = 'Basic256Sha256' "
+                          "(without a policy no certificate is checked)")
+    if mon.opcua_crl and not (mon.opcua_trusted or mon.opcua_user_trusted):
+        raise ConfigError("monitor.opcua_crl needs monitor.opcua_trusted or "
+                          "monitor.opcua_user_trusted (the issuers whose lists it holds)")
     for key in ("opcua_user_certificate", "opcua_user_trusted"):
         if getattr(mon, key) and mon.opcua_security == "none":
             raise ConfigError(f"monitor.{key} needs monitor.opcua_security = "

@@ -36,34 +36,69 @@ def _write(path: Path, cert, key) -> tuple[Path, Path]:
 
 
 class Pki:
-    """A CA under ``root`` that signs leaf certificates (valid for a day)."""
+    """A CA under ``root`` that signs leaf certificates (valid for a day); with
+    ``parent``, an intermediate CA that ``parent`` signs."""
 
-    def __init__(self, root: Path, name: str = "chaintension test CA") -> None:
+    def __init__(self, root: Path, name: str = "chaintension test CA", *,
+                 parent: Pki | None = None) -> None:
         self.root = Path(root)
         self.key = _key()
         subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
+        issuer, signer = ((parent.cert.subject, parent.key) if parent is not None
+                          else (subject, self.key))
         now = datetime.datetime.now(datetime.UTC)
-        self.cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject)
-                     .public_key(self.key.public_key()).serial_number(x509.random_serial_number())
-                     .not_valid_before(now - datetime.timedelta(minutes=5))
-                     .not_valid_after(now + datetime.timedelta(days=1))
-                     .add_extension(x509.BasicConstraints(ca=True, path_length=None), critical=True)
-                     .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=False,
-                                                  key_encipherment=False, data_encipherment=False,
-                                                  key_agreement=False, key_cert_sign=True,
-                                                  crl_sign=True, encipher_only=False,
-                                                  decipher_only=False), critical=True)
-                     .add_extension(x509.SubjectKeyIdentifier.from_public_key(
-                         self.key.public_key()), critical=False)
-                     .sign(self.key, hashes.SHA256()))
+        builder = (x509.CertificateBuilder().subject_name(subject).issuer_name(issuer)
+                   .public_key(self.key.public_key()).serial_number(x509.random_serial_number())
+                   .not_valid_before(now - datetime.timedelta(minutes=5))
+                   .not_valid_after(now + datetime.timedelta(days=1))
+                   .add_extension(x509.BasicConstraints(ca=True, path_length=None), critical=True)
+                   .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=False,
+                                                key_encipherment=False, data_encipherment=False,
+                                                key_agreement=False, key_cert_sign=True,
+                                                crl_sign=True, encipher_only=False,
+                                                decipher_only=False), critical=True)
+                   .add_extension(x509.SubjectKeyIdentifier.from_public_key(
+                       self.key.public_key()), critical=False))
+        if parent is not None:
+            builder = builder.add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(
+                parent.key.public_key()), critical=False)
+        self.cert = builder.sign(signer, hashes.SHA256())
         self.ca_dir = self.root / "ca"
         self.ca_file, _ = _write(self.ca_dir / "ca", self.cert, self.key)
         (self.ca_dir / "ca-key.pem").unlink()  # the trust directory holds certificates only
 
+    def intermediate(self, name: str) -> Pki:
+        """An intermediate CA signed by this one, under ``root / name``."""
+        return Pki(self.root / name, name, parent=self)
+
+    def crl(self, path: Path, revoked: list[Path], *, stale: bool = False,
+            der: bool = False) -> Path:
+        """A revocation list signed by this CA naming the certificates of the files
+        ``revoked``, written to ``path`` (PEM, or DER); ``stale``: its next update was
+        due an hour ago."""
+        now = datetime.datetime.now(datetime.UTC)
+        last = now - datetime.timedelta(hours=2 if stale else 0, minutes=5)
+        builder = (x509.CertificateRevocationListBuilder().issuer_name(self.cert.subject)
+                   .last_update(last).next_update(last + datetime.timedelta(hours=1 if stale
+                                                                              else 24)))
+        for f in revoked:
+            cert = x509.load_pem_x509_certificate(Path(f).read_bytes())
+            builder = builder.add_revoked_certificate(
+                x509.RevokedCertificateBuilder().serial_number(cert.serial_number)
+                .revocation_date(last).build())
+        crl = builder.sign(self.key, hashes.SHA256())
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(crl.public_bytes(serialization.Encoding.DER if der
+                                          else serialization.Encoding.PEM))
+        return path
+
     def leaf(self, name: str, *, uri: str | None = None, server: bool = True,
-             client: bool = True, expired: bool = False) -> tuple[Path, Path]:
+             client: bool = True, expired: bool = False,
+             serial: int | None = None) -> tuple[Path, Path]:
         """A certificate for ``localhost`` / 127.0.0.1 (and the URI ``uri``); its files.
-        ``expired``: its day of validity ended an hour ago."""
+        ``expired``: its day of validity ended an hour ago; ``serial``: its serial number
+        (default: random)."""
         key = _key()
         now = datetime.datetime.now(datetime.UTC)
         if expired:
@@ -76,7 +111,7 @@ class Pki:
         cert = (x509.CertificateBuilder()
                 .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)]))
                 .issuer_name(self.cert.subject).public_key(key.public_key())
-                .serial_number(x509.random_serial_number())
+                .serial_number(serial or x509.random_serial_number())
                 .not_valid_before(now - datetime.timedelta(minutes=5))
                 .not_valid_after(now + datetime.timedelta(days=1))
                 .add_extension(x509.SubjectAlternativeName(alt), critical=False)

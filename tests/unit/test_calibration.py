@@ -107,6 +107,24 @@ def test_calibration_key_is_the_physics_and_the_sensors_noise():
     assert calibration_key(_with(cfg, "sensors", tension_noise=0.02)) != key
 
 
+def test_a_new_monitor_setting_keeps_the_calibration_key(monkeypatch):
+    """The key hashes the physics, not the [monitor] section even at its defaults: a new
+    monitor setting (``opcua_crl`` was one) must not make every calibration file foreign."""
+    import chaintension.observe.calibration_runs as cr
+
+    cfg = load_preset("paper")
+    key = calibration_key(cfg)
+    real = cr.config_to_dict
+
+    def with_a_new_key(c):
+        doc = real(c)
+        doc["monitor"]["a_setting_added_later"] = ""
+        return doc
+
+    monkeypatch.setattr(cr, "config_to_dict", with_a_new_key)
+    assert calibration_key(cfg) == key
+
+
 def test_features_closed_form():
     t = np.arange(100) * 1e-3
     y = np.column_stack([1000.0 + 5e4 * t, 2000.0 + 0 * t])  # a 50 N/ms ramp and a constant

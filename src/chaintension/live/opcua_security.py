@@ -19,8 +19,18 @@ by one, in its time range, and proves it holds the key (the token's signature ov
 server's certificate and nonce, which asyncua checks); anonymous sessions are then refused.
 asyncua checks only that signature, not whom the certificate belongs to, nor when it
 expires: :class:`_Access` does (with ``cryptography``'s X.509 path validation and
-asyncua's CA policy). The source and ``ack`` log in so with ``opcua_user_certificate`` and
-``opcua_user_private_key`` (which may be the application's own pair).
+asyncua's CA policy); intermediate CA certificates appended to the token's certificate
+(OPC UA Part 6, 6.2.3) build the path to a trusted one. The ``opcua:`` source logs in so
+with ``opcua_user_certificate`` and ``opcua_user_private_key`` (which may be the
+application's own pair). ``ack`` logs in by user name and password only: acknowledging is
+an operator's act, checked against the users file (the ``Acknowledge`` method takes the
+same user and password), not a machine's.
+
+Revocation: with ``opcua_crl`` (a directory of CRLs, :mod:`.revocation`) a peer's
+application certificate (on the servers and on the clients) and a login certificate, or
+any certificate of its path, that a trusted issuer's CRL lists are refused
+(``BadCertificateRevoked``). For the secure channel an intermediate CA must be in
+``opcua_trusted`` itself: asyncua builds no path for it.
 
 The cryptography is asyncua's (on the ``cryptography`` package); this module only wires
 the configuration to it. No password is kept in an object's ``repr``, written to a log or
@@ -39,13 +49,16 @@ from asyncua.common.utils import ServiceError
 from asyncua.crypto.permission_rules import User, UserRole
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 from asyncua.crypto.truststore import TrustStore
+from asyncua.crypto.uacrypto import CertProperties
 from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
 from asyncua.server.user_managers import UserManager
 from cryptography import x509
+from cryptography.hazmat.primitives import serialization
 from cryptography.x509 import verification
 
 from ..errors import DataError
 from .auth import Users
+from .revocation import Revocations
 
 __all__ = ["CertificateLogins", "OpcUaSecurity", "REFUSALS", "new_server", "secure_client",
            "refusal"]
@@ -66,6 +79,7 @@ REFUSALS = {
     "BadCertificateUriInvalid": "the certificate's application URI does not match",
     "BadCertificateTimeInvalid": "the certificate has expired or is not yet valid",
     "BadCertificateUseNotAllowed": "the certificate may not be used for this",
+    "BadCertificateRevoked": "the certificate is revoked",
     "BadSecurityChecksFailed": "the security checks failed",
 }
 
@@ -127,6 +141,8 @@ class OpcUaSecurity:
     user_trusted : str
         Servers: directory of the certificates (or their CAs) that may log in by
         certificate (empty: no login by certificate).
+    crl : str
+        Directory of certificate revocation lists of the trusted issuers (empty: none).
     """
 
     policy: str = "none"
@@ -138,6 +154,7 @@ class OpcUaSecurity:
     user_certificate: str = ""
     user_private_key: str = ""
     user_trusted: str = ""
+    crl: str = ""
 
     @classmethod
     def from_config(cls, cfg) -> OpcUaSecurity:
@@ -148,7 +165,7 @@ class OpcUaSecurity:
                    user=m.opcua_user, password_file=m.opcua_password_file,
                    user_certificate=m.opcua_user_certificate,
                    user_private_key=m.opcua_user_private_key,
-                   user_trusted=m.opcua_user_trusted)
+                   user_trusted=m.opcua_user_trusted, crl=m.opcua_crl)
 
     @property
     def secure(self) -> bool:
@@ -208,6 +225,18 @@ def _load_certificate(path: str, key: str = "monitor.opcua_certificate") -> x509
         raise DataError(f"{key} {path!r}: not a PEM or DER certificate") from None
 
 
+def _pem_chain(path: str) -> list[bytes]:
+    """The certificates of a PEM file, as DER, in their order (``[]`` for a DER file)."""
+    data = Path(path).read_bytes()
+    if b"-----BEGIN" not in data:
+        return []
+    try:
+        return [c.public_bytes(serialization.Encoding.DER)
+                for c in x509.load_pem_x509_certificates(data)]
+    except ValueError:
+        return []
+
+
 def _check_key(path: str, key: str = "monitor.opcua_private_key") -> None:
     try:
         data = Path(path).read_bytes()
@@ -218,52 +247,80 @@ def _check_key(path: str, key: str = "monitor.opcua_private_key") -> None:
         raise DataError(f"{key} {path!r}: the file is empty")
 
 
-def _trusted_certificates(directory: str) -> list[x509.Certificate]:
-    """The certificates of the directory ``opcua_user_trusted`` (files that are none are
-    skipped: a directory may hold a README; an empty result is an error)."""
+def _trusted_certificates(directory: str, key: str = "monitor.opcua_user_trusted"
+                          ) -> list[x509.Certificate]:
+    """The certificates of a trust directory (files that are none are skipped: a
+    directory may hold a README; an empty result is an error)."""
     where = Path(directory)
     if not where.is_dir():
-        raise DataError(f"monitor.opcua_user_trusted {directory!r}: expected a directory of "
-                        "trusted certificates")
+        raise DataError(f"{key} {directory!r}: expected a directory of trusted certificates")
     certs = []
     for f in sorted(where.iterdir()):
         if f.is_file():
             try:
-                certs.append(_load_certificate(str(f), "monitor.opcua_user_trusted"))
+                certs.append(_load_certificate(str(f), key))
             except DataError:
                 continue
     if not certs:
-        raise DataError(f"monitor.opcua_user_trusted {directory!r}: holds no PEM or DER "
-                        "certificate")
+        raise DataError(f"{key} {directory!r}: holds no PEM or DER certificate")
     return certs
 
 
-def _first_der(data: bytes) -> bytes:
-    """The first DER element of ``data`` (a token's certificate may have its chain
-    appended: OPC UA Part 6, 6.2.3)."""
-    if len(data) < 2 or data[0] != 0x30:
-        return data
-    n = data[1]
-    if n < 0x80:
-        return data[:2 + n]
-    k = n & 0x7F
-    return data[:2 + k + int.from_bytes(data[2:2 + k], "big")]
+def _revocations(security: OpcUaSecurity) -> Revocations | None:
+    """The CRLs of ``security.crl``, checked against both trust directories."""
+    if not security.crl:
+        return None
+    if not security.secure:
+        raise DataError("monitor.opcua_crl needs a security policy (without one no "
+                        "certificate is checked)")
+    issuers = [c for d, key in ((security.trusted, "monitor.opcua_trusted"),
+                                (security.user_trusted, "monitor.opcua_user_trusted")) if d
+               for c in _trusted_certificates(d, key)]
+    if not issuers:
+        raise DataError("monitor.opcua_crl needs monitor.opcua_trusted or "
+                        "monitor.opcua_user_trusted (the issuers whose lists it holds)")
+    return Revocations.from_directory(security.crl, issuers)
+
+
+def _split_der(data: bytes) -> list[bytes]:
+    """The DER elements of ``data``, one after another (a token's certificate may have
+    its chain appended: OPC UA Part 6, 6.2.3); bytes that are no DER element end it."""
+    out, at = [], 0
+    while at + 2 <= len(data) and data[at] == 0x30:
+        n = data[at + 1]
+        if n < 0x80:
+            head, size = 2, n
+        else:
+            k = n & 0x7F
+            head, size = 2 + k, int.from_bytes(data[at + 2:at + 2 + k], "big")
+        out.append(data[at:at + head + size])
+        at += head + size
+    return out or [data]
 
 
 class CertificateLogins:
-    """Who may log in by certificate: one of ``trusted`` or signed by one of them, in its
-    time range (:meth:`check`, the OPC UA status code of a refusal or ``None``)."""
+    """Who may log in by certificate: one of ``trusted`` or signed by one of them (through
+    the intermediates sent with it), in its time range, and none of its path revoked
+    (:meth:`check`, the OPC UA status code of a refusal or ``None``).
 
-    def __init__(self, trusted: list[x509.Certificate]) -> None:
+    Parameters
+    ----------
+    trusted : list of cryptography.x509.Certificate
+    revocations : Revocations, optional
+    """
+
+    def __init__(self, trusted: list[x509.Certificate],
+                 revocations: Revocations | None = None) -> None:
         self._store = verification.Store(trusted)
+        self._revocations = revocations
         # asyncua's policy: a CA needs basicConstraints ca=true, a leaf is not picky
         self._builder = TrustStore([], []).policy_builder
 
     def check(self, der: bytes) -> tuple[str | None, str]:
         """``(refusal status code or None, the certificate's subject)`` for a DER
-        certificate (only the first of a chain is the user's)."""
+        certificate, the user's first, then any intermediate CA certificates."""
         try:
-            cert = x509.load_der_x509_certificate(_first_der(der))
+            cert, *chain = [x509.load_der_x509_certificate(d) for d in _split_der(der)]
         except ValueError:
             return "BadCertificateInvalid", "?"
         who = cert.subject.rfc4514_string()
@@ -271,13 +328,33 @@ class CertificateLogins:
         if not cert.not_valid_before_utc <= now <= cert.not_valid_after_utc:
             return "BadCertificateTimeInvalid", who
         try:
-            self._builder.store(self._store).time(now).build_client_verifier().verify(cert, [])
+            path = (self._builder.store(self._store).time(now).build_client_verifier()
+                    .verify(cert, chain).chain)
         except (verification.VerificationError, ValueError):
             return "BadCertificateUntrusted", who
+        if self._revocations is not None and any(self._revocations.revoked(c) for c in path):
+            return "BadCertificateRevoked", who
         return None, who
 
 
-async def _validator(trusted: str, peer: CertificateValidatorOptions) -> CertificateValidator:
+class _Validator(CertificateValidator):
+    """asyncua's check of a peer's application certificate (time range, trust), then
+    :class:`Revocations`'."""
+
+    def __init__(self, options, store, revocations: Revocations | None) -> None:
+        super().__init__(options, store)
+        self._revocations = revocations
+
+    async def validate(self, cert, app_description) -> None:
+        await super().validate(cert, app_description)
+        if self._revocations is not None and self._revocations.revoked(cert):
+            _log.warning("OPC UA secure channel refused: certificate %s is revoked",
+                         cert.subject.rfc4514_string())
+            raise ServiceError(ua.StatusCodes.BadCertificateRevoked)
+
+
+async def _validator(trusted: str, peer: CertificateValidatorOptions,
+                     revocations: Revocations | None = None) -> CertificateValidator:
     where = Path(trusted)
     if not where.is_dir():
         raise DataError(f"monitor.opcua_trusted {trusted!r}: expected a directory of "
@@ -286,7 +363,7 @@ async def _validator(trusted: str, peer: CertificateValidatorOptions) -> Certifi
     await store.load()
     opts = (CertificateValidatorOptions.TIME_RANGE | CertificateValidatorOptions.TRUSTED
             | peer)
-    return CertificateValidator(opts, store)
+    return _Validator(opts, store, revocations)
 
 
 class _Access(UserManager):
@@ -405,7 +482,9 @@ async def new_server(url: str, name: str, security: OpcUaSecurity | None = None,
     if security.user_trusted and not security.secure:
         raise DataError("monitor.opcua_user_trusted needs a security policy (a login by "
                         "certificate signs the server's certificate)")
-    certificates = (CertificateLogins(_trusted_certificates(security.user_trusted))
+    revocations = _revocations(security)
+    certificates = (CertificateLogins(_trusted_certificates(security.user_trusted),
+                                      revocations)
                     if security.user_trusted else None)
     access = _Access(users, secure=security.secure, certificates=certificates)
     server = Server(user_manager=access)
@@ -423,8 +502,8 @@ async def new_server(url: str, name: str, security: OpcUaSecurity | None = None,
         await server.load_private_key(security.private_key)
         server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt])
         if security.trusted:
-            server.set_certificate_validator(
-                await _validator(security.trusted, CertificateValidatorOptions.PEER_CLIENT))
+            server.set_certificate_validator(await _validator(
+                security.trusted, CertificateValidatorOptions.PEER_CLIENT, revocations))
     else:
         server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
     tokens = ([ua.UserNameIdentityToken] if login else []) + \
@@ -453,6 +532,11 @@ async def secure_client(client: Client, security: OpcUaSecurity | None) -> None:
         try:
             await client.load_client_certificate(security.user_certificate)
             await client.load_private_key(security.user_private_key)
+            # a PEM file may hold the user's certificate and then its intermediate CAs:
+            # they are sent after it, for the server to build the path to its trust
+            chain = _pem_chain(security.user_certificate)[1:]
+            if chain:
+                await client.load_client_chain([CertProperties(c, "der") for c in chain])
         except (ValueError, TypeError):
             raise DataError(f"monitor.opcua_user_private_key {security.user_private_key!r}: "
                             "not a PEM or DER private key (without a password)") from None
@@ -464,7 +548,8 @@ async def secure_client(client: Client, security: OpcUaSecurity | None) -> None:
             client.application_uri = uri
         if security.trusted:
             client.certificate_validator = await _validator(
-                security.trusted, CertificateValidatorOptions.PEER_SERVER)
+                security.trusted, CertificateValidatorOptions.PEER_SERVER,
+                _revocations(security))
         await client.set_security(SecurityPolicyBasic256Sha256,
                                   certificate=security.certificate,
                                   private_key=security.private_key,

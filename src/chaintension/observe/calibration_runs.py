@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import time as _time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import ConveyorConfig, MonitorSpec, SensorSpec, config_to_toml
+from ..config import ConveyorConfig, MonitorSpec, SensorSpec, config_to_dict
 from ..errors import ConfigError
 from ..io.sensors import SensorData, SensorLayout, synthesize
 from ..model.chain import build_model
@@ -141,7 +142,12 @@ def calibration_key(cfg: ConveyorConfig) -> str:
         cfg, name="", monitor=MonitorSpec(), scenarios=(),
         sensors=dataclasses.replace(cfg.sensors, tension_points=SensorSpec.tension_points,
                                     allowed=()))
-    return hashlib.sha256(config_to_toml(neutral).encode()).hexdigest()
+    doc = config_to_dict(neutral)
+    # left out, not only set to defaults: a new [monitor] key (with its default) would
+    # otherwise change every key, and every calibration file would be refused
+    for section in ("name", "monitor", "scenario"):
+        doc.pop(section, None)
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
 def calibration_configs(cfg: ConveyorConfig, spread: float = 0.25,
