@@ -146,6 +146,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "history_retention": _Key(_Real(gt=0, plausible=(60.0, 3650 * 86400.0), unit="s"),
                                   7 * 86400.0),
         "history_flush": _Key(_Real(gt=0, plausible=(1e-3, 3600.0), unit="s"), 1.0),
+        "history_rate": _Key(_Real(ge=0, plausible=(0.0, 1e5), unit="Hz"), 0.0),
         "publish_rate": _Key(_Real(gt=0, plausible=(0.01, 1e4), unit="Hz"), 10.0),
         "host": _Key(_Text(nonempty=True), "127.0.0.1"),
         "users_file": _Key(_Text(), ""),
@@ -342,6 +343,11 @@ class MonitorSpec:
         A new history file every ``history_roll`` s of stream or at ``history_max_mb``
         MB; closed files older than ``history_retention`` s are deleted; data are flushed
         to disk at least every ``history_flush`` s.
+    history_rate : float, Hz
+        Rows per second of the history: each row the mean of ``rate / history_rate``
+        samples (a whole number); 0 (the default): every sample. On face-300 at 1 kHz a
+        full-resolution history is 81 GB an hour; 100 Hz keeps the estimate's 20 Hz band
+        at a tenth of it.
     publish_rate : float, Hz
         Rate of the published snapshots (MQTT, OPC UA).
     host : str
@@ -443,6 +449,7 @@ class MonitorSpec:
     history_max_mb: float = 1000.0
     history_retention: float = 7 * 86400.0
     history_flush: float = 1.0
+    history_rate: float = 0.0
     publish_rate: float = 10.0
     host: str = "127.0.0.1"
     users_file: str = ""
@@ -774,6 +781,12 @@ def _check_cross_fields(cfg: ConveyorConfig) -> None:
     if mon.over_tension_alarm >= 1:
         raise ConfigError(f"monitor.over_tension_alarm = {mon.over_tension_alarm!r}: expected "
                           "a share of the breaking force < 1")
+    if mon.history_rate > 0:
+        n = cfg.sensors.rate / mon.history_rate
+        if n < 1 or abs(n - round(n)) > 1e-9 * n:
+            raise ConfigError(f"monitor.history_rate = {mon.history_rate!r}: expected the "
+                              f"sensor rate ({cfg.sensors.rate:g} Hz) divided by a whole "
+                              "number, or 0 for every sample")
     for key in ("alarm_window", "heap_window", "pretension_window"):
         if getattr(mon, key) < 1 / cfg.sensors.rate:
             raise ConfigError(f"monitor.{key} = {getattr(mon, key)!r}: expected at least one "

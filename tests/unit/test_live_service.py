@@ -172,6 +172,75 @@ def test_history_rolls_by_size(small, tmp_path):
     assert res.time.size == data.time.size
 
 
+def _group_means(x: np.ndarray, n: int) -> np.ndarray:
+    """Closed form: the mean of each run of ``n`` rows, the last run shorter."""
+    return np.stack([x[a:a + n].mean(axis=0) for a in range(0, x.shape[0], n)])
+
+
+def test_a_decimated_history_is_the_mean_of_each_group_and_loses_no_sample(small, tmp_path):
+    """Every 10 samples one row, fed in blocks of 37 (groups span blocks) and rolled by
+    size: the rows over all files are the means of consecutive groups of 10 of the whole
+    estimate, the last one (7 samples) written when the history closes."""
+    cfg, model, data = small
+    mon, _ = run_monitor(cfg, model, data)
+    from chaintension.observe.estimator import Estimator, run_rows
+
+    est = Estimator(mon.design)
+    parts = [run_rows(est, data, a, min(a + 37, data.time.size))
+             for a in range(0, data.time.size, 37)]
+    whole = xr.concat([p.to_xarray() for p in parts], dim="time", data_vars="minimal",
+                      coords="minimal", compat="override")
+    row = 8 * (2 * model.n + 2 * 4 + 2 + 1 + 2 + 1) + 4
+    hist = RollingHistory(tmp_path, max_bytes=30 * row, every=10)
+    resid = whole["residual"].values.copy()
+    resid[5:12, 1] = np.nan  # a reading missing for 7 samples, across a group's edge
+    for p, (a, b) in zip(parts, [(k, k + p.time.size) for k, p in
+                                 zip(range(0, data.time.size, 37), parts)]):
+        p.residual[:] = resid[a:b]
+        p.measured[:] = np.isfinite(resid[a:b])
+        hist.append(p)
+    hist.close()
+    files = history_files(tmp_path)
+    assert len(files) >= 3
+    got = xr.concat([xr.open_dataset(f) for f in files], dim="time", data_vars="minimal",
+                    coords="minimal", compat="override")
+    n = data.time.size
+    assert n % 10 == 1 and got.sizes["time"] == n // 10 + 1  # 1001 samples: 101 rows
+    assert np.all(np.diff(got["time"].values) > 0)
+    for name in ("time", "tension", "tension_std", "speed", "pretension"):
+        np.testing.assert_allclose(got[name].values, _group_means(whole[name].values, 10),
+                                   rtol=1e-12, err_msg=name)
+    # the residual's mean over the samples that have one; measured only if in every one
+    np.testing.assert_allclose(got["residual"].values[1, 1], np.nanmean(resid[10:20, 1]))
+    np.testing.assert_allclose(got["residual"].values[0, 0], resid[:10, 0].mean())
+    assert got["measured"].values[:2, 1].tolist() == [0, 0]
+    assert got["measured"].values[2:, 1].all()
+    assert all(xr.open_dataset(f).attrs["history_samples_per_row"] == 10 for f in files)
+
+
+@pytest.mark.parametrize("every", [0, -2, 2.5])
+def test_bad_history_grouping_is_refused(tmp_path, every):
+    with pytest.raises(DataError, match="every = .*whole number"):
+        RollingHistory(tmp_path, every=every)
+
+
+def test_history_rate_divides_the_sensor_rate():
+    from chaintension.config import config_from_dict, config_to_dict
+    from chaintension.errors import ConfigError
+    from chaintension.live.history import history_every
+
+    assert history_every(load_preset("paper")) == 1
+    assert history_every(load_preset("face-300")) == 10
+    doc = config_to_dict(load_preset("paper"))
+    for bad in (300.0, 2000.0, -1.0):
+        doc["monitor"]["history_rate"] = bad
+        with pytest.raises(ConfigError, match="monitor.history_rate") as info:
+            config_from_dict(doc)
+        assert "\n" not in str(info.value)
+    doc["monitor"]["history_rate"] = 250.0
+    assert history_every(config_from_dict(doc)) == 4
+
+
 def test_recover_refuses_what_is_not_a_partial_history(small, tmp_path):
     with pytest.raises(DataError, match="expected an existing"):
         recover(tmp_path / "nothing.nc")

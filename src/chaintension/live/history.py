@@ -11,10 +11,22 @@ While a file is written it is ``<name>.nc.partial``, flushed to disk at least ev
 the stream, SIGTERM). After a crash the ``.partial`` file holds everything up to the last
 flush and :func:`recover` makes it a normal file. Closed files older than ``retention`` s
 are deleted when a new file starts.
+
+Resolution: with ``every = N > 1`` (``[monitor] history_rate``) each group of ``N``
+consecutive samples is stored as one row, the group's mean (its time the group's mean
+time; a reading counts as measured only where it was in every sample of the group; the
+residual's mean over the samples that have one). The service's alarms still run on every
+sample; the history is for review, and the estimate's band (20 Hz, see
+:mod:`chaintension.simulation.band`) survives a 100 Hz history, which is a tenth of a
+1 kHz one: on face-300 22.6 MB of compressed file a second of stream at 1 kHz (81 GB an
+hour), where a full resolution history on a disk that holds the retention is seldom what
+a mine wants. A group still open when the file closes (roll, end, SIGTERM) is written as
+a shorter group: nothing is lost.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time as _time
 from datetime import UTC, datetime
@@ -27,7 +39,7 @@ from ..errors import DataError
 from ..io.ncappend import TimeAppender
 from ..observe.estimator import EstimateResult
 
-__all__ = ["RollingHistory", "recover", "history_files"]
+__all__ = ["RollingHistory", "history_every", "recover", "history_files"]
 
 PATTERN = "estimate-*.nc"
 
@@ -40,6 +52,12 @@ def _values(res: EstimateResult) -> dict:
             "resistance_factor": res.resistance}
 
 
+def history_every(cfg) -> int:
+    """Samples per history row of a configuration (``[monitor] history_rate``; pure)."""
+    rate = cfg.monitor.history_rate
+    return 1 if rate <= 0 else max(1, round(cfg.sensors.rate / rate))
+
+
 class RollingHistory:
     """Estimate blocks into rolling netCDF files.
 
@@ -50,13 +68,18 @@ class RollingHistory:
     max_bytes : float
     retention : float, s
     flush : float, s of wall time
+    every : int
+        Samples per stored row (their mean; 1: every sample).
     clock : callable
         Wall clock (``time.time``), for tests.
     """
 
     def __init__(self, directory: str | Path, *, roll: float = 3600.0,
                  max_bytes: float = 1e9, retention: float = 7 * 86400.0, flush: float = 1.0,
-                 clock=_time.time) -> None:
+                 every: int = 1, clock=_time.time) -> None:
+        if int(every) != every or every < 1:
+            raise DataError(f"history: every = {every!r}: expected a whole number of samples "
+                            ">= 1")
         self.directory = Path(directory)
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
@@ -73,6 +96,8 @@ class RollingHistory:
         self._row_bytes = 0
         self.closed: list[Path] = []
         self._final: dict = {}
+        self.every = int(every)
+        self._pending: EstimateResult | None = None  # the samples of an open group
 
     @property
     def current(self) -> Path | None:
@@ -80,19 +105,37 @@ class RollingHistory:
         return None if self._out is None else self._out.partial
 
     def append(self, res: EstimateResult) -> None:
-        """Write an estimate block; roll, flush and prune as the settings say."""
+        """Write an estimate block (its groups' means with ``every > 1``); roll, flush and
+        prune as the settings say."""
         if res.time.size == 0:
             return
+        if self.every > 1:
+            res = self._group(res)
+            if res is None:
+                return
+        self._write(res)
+
+    def _group(self, res: EstimateResult) -> EstimateResult | None:
+        """The means of the whole groups of the open samples and ``res``; the rest wait."""
+        if self._pending is not None:
+            res = _concat(self._pending, res)
+        whole = res.time.size // self.every * self.every
+        self._pending = _rows(res, slice(whole, None)) if whole < res.time.size else None
+        return _means(_rows(res, slice(0, whole)), self.every) if whole else None
+
+    def _write(self, res: EstimateResult) -> None:
         if self._out is not None and (
                 res.time[-1] - self._t_first >= self.roll
                 or self._out.samples * self._row_bytes >= self.max_bytes):
-            self.close()
+            self._close_file()  # an open group's samples are later than ``res``: they wait
         now = self._clock()
         if self._out is None:
             self._seq += 1
             stamp = datetime.fromtimestamp(now, UTC).strftime("%Y%m%dT%H%M%SZ")
             self._out = TimeAppender(self.directory / f"estimate-{stamp}-{self._seq:04d}.nc")
-            self._out.append(res.to_xarray())
+            ds = res.to_xarray()
+            ds.attrs["history_samples_per_row"] = self.every
+            self._out.append(ds)
             self._t_first = float(res.time[0])
             self._row_bytes = sum(np.asarray(v[:1]).nbytes for v in _values(res).values())
             self._last_flush = -np.inf
@@ -106,7 +149,14 @@ class RollingHistory:
             self._last_flush = now
 
     def close(self) -> Path | None:
-        """Close the current file (renamed from ``.partial``); returns its path."""
+        """Close the current file (renamed from ``.partial``), with a group still open
+        written as a shorter one; returns its path."""
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            self._write(_means(pending, pending.time.size))
+        return self._close_file()
+
+    def _close_file(self) -> Path | None:
         if self._out is None:
             return None
         path = self._out.close(final=self._final, attrs={"history_closed": 1})
@@ -121,6 +171,36 @@ class RollingHistory:
                     p.unlink()
             except OSError:  # another process pruned it first
                 pass
+
+
+_SERIES = ("time", "tension", "tension_std", "residual", "measured", "speed", "pretension",
+           "resistance")
+
+
+def _rows(res: EstimateResult, rows: slice) -> EstimateResult:
+    return dataclasses.replace(res, **{k: getattr(res, k)[rows] for k in _SERIES})
+
+
+def _concat(a: EstimateResult, b: EstimateResult) -> EstimateResult:
+    return dataclasses.replace(b, **{k: np.concatenate([getattr(a, k), getattr(b, k)])
+                                     for k in _SERIES})
+
+
+def _means(res: EstimateResult, n: int) -> EstimateResult:
+    """Each group of ``n`` rows of ``res`` (a whole number of them) as its mean row."""
+    def mean(x):
+        return x.reshape(-1, n, *x.shape[1:]).mean(axis=1)
+
+    groups = res.time.size // n
+    resid = res.residual.reshape(groups, n, -1)
+    count = np.isfinite(resid).sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        resid = np.where(count > 0, np.nansum(resid, axis=1) / np.maximum(count, 1), np.nan)
+    return dataclasses.replace(
+        res, time=mean(res.time), tension=mean(res.tension),
+        tension_std=mean(res.tension_std), residual=resid,
+        measured=res.measured.reshape(groups, n, -1).all(axis=1), speed=mean(res.speed),
+        pretension=mean(res.pretension), resistance=mean(res.resistance))
 
 
 def history_files(directory: str | Path) -> list[Path]:

@@ -50,7 +50,7 @@ from ..observe.pipeline import design_for_data
 from .auth import Users
 from .book import AlarmBook
 from .conditions import Conditions, alarm_specs
-from .history import RollingHistory
+from .history import RollingHistory, history_every
 from .sources import Source, SourceBlock
 
 __all__ = ["LatencyStats", "Monitor", "MonitorReport", "Output", "Snapshot"]
@@ -232,7 +232,8 @@ class Monitor:
         m = cfg.monitor
         self.history = None if history is None else RollingHistory(
             history, roll=m.history_roll, max_bytes=m.history_max_mb * 1e6,
-            retention=m.history_retention, flush=m.history_flush)
+            retention=m.history_retention, flush=m.history_flush,
+            every=history_every(cfg))
         self.outputs = list(outputs)
         self.alarms = AlarmBook(alarm_specs(cfg), users or Users({}))
         self.duration = duration
@@ -362,6 +363,16 @@ class Monitor:
         self._say(f"observer {design.name} ({design.system.kind}, "
                   f"{design.system.n_states} states) on sensors "
                   f"{', '.join(design.system.names)} at {rate:g} Hz")
+        if self.history is not None:
+            k = self.history.every
+            # what a row holds before compression: tension and 1 sigma at every contact
+            # point, the residuals, speeds, pretension and resistances
+            row = 8 * (2 * design.system.tension_rows.shape[0] + 2 * design.system.n_outputs + 6) \
+                + design.system.n_outputs
+            self._say(f"history into {self.history.directory}/: {rate / k:g} rows a second"
+                      + (f" (each the mean of {k} samples)" if k > 1 else " (every sample)")
+                      + f", up to {row * rate / k * 3600 / 1e9:.3g} GB an hour before "
+                      "compression")
 
     def _process(self, blk: SourceBlock) -> Snapshot | None:
         """One block through the estimator, the alarms and the history (worker thread)."""
