@@ -26,7 +26,12 @@ new design takes over from the first sample after it is done. One design is made
 time, and only for the newest set: when sensors are lost one after another while a design
 is being made, the sets in between are never designed (under load a design takes tens of
 seconds, and a queue of superseded sets would hold the newest one back by all of them);
-when the design in progress is done, the newest set still wanted is started. A process,
+when the design in progress is done, the newest set still wanted is started. The design
+in progress is not cancelled when a newer set supersedes it: a pool process cannot be
+interrupted, only killed and spawned again (a second or two of start and imports, during
+which nothing is designed), its result is kept for when that set comes back (a sensor
+that drops out and recovers), and a cancel on every change would let two sensors that
+flicker by turns starve every design. A process,
 not a thread: SciPy's QZ solver holds the interpreter lock for most of its seconds (in a
 thread the design stalls the stream nearly as long as it takes:
 ``benchmarks/live_redesign_stall.py`` compares the three). Without it
