@@ -28,10 +28,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import resource
 import tempfile
 import time
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 
@@ -100,6 +102,9 @@ def main() -> None:
                                                            "baseline RSS")
     p.add_argument("--every", type=float, default=5.0, help="RSS sample period, s of wall")
     p.add_argument("--history", action="store_true", help="write rolling history files")
+    p.add_argument("--history-rate", type=float, default=None, metavar="HZ",
+                   help="[monitor] history_rate for this run (default: the preset's; 0: "
+                        "every sample)")
     p.add_argument("--wall", type=float, default=float("inf"),
                    help="stop after this many s of wall time (at the end of a pass)")
     p.add_argument("--log", default="", help="write (stream s, RSS MB) to this CSV as it goes")
@@ -108,6 +113,9 @@ def main() -> None:
     args = p.parse_args()
     avoid_hugepage_stalls()
     cfg = load_preset(args.preset)
+    if args.history_rate is not None:
+        cfg = cfg.replace(monitor=dataclasses.replace(cfg.monitor,
+                                                      history_rate=args.history_rate))
     model = build_model(cfg)
     settle = cfg.drive.ramp_time + 2.0 if args.settle is None else args.settle
     truth = simulate(model, duration=settle + args.record + 1.0, plant="lumped",
@@ -158,12 +166,18 @@ def main() -> None:
                     print("   ", line)
         if log is not None:
             log.close()
+        written = sum(f.stat().st_size for f in Path(tmp).iterdir()) if args.history else 0
     samples.append((report.stream_end - report.stream_start, rss_mb()))
     s = np.array([x for x in samples if np.isfinite(x[0])])
     warm = s[s[:, 0] >= 60 * args.warm]
     print(f"{args.preset}: {report.samples} samples = {s[-1, 0] / 3600:.3f} h of stream in "
           f"{wall:.0f} s of wall ({s[-1, 0] / wall:.2f}x real time); sensors flagged: "
           f"{[n for n, f in zip(mon.design.system.names, mon._estimator.flagged) if f]}")
+    if args.history:
+        span = s[-1, 0]
+        print(f"history at {cfg.monitor.history_rate:g} Hz (0: every sample): "
+              f"{written / 1e6:.0f} MB for {span:.0f} s of stream, {written / span / 1e6:.2f} "
+              f"MB a second of stream, {written / span * 3600 / 1e9:.2f} GB an hour")
     if len(warm) >= 6:
         slope, err = fit(warm)
         half = len(warm) // 2
