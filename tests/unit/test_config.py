@@ -17,13 +17,8 @@ from typing import Any
 import pytest
 import tomli_w
 
-from chaintension.config import (
+from chaintension._constraints import (
     _REQUIRED,
-    MIN_LINKS_PER_STRAND,
-    PRESETS,
-    SCHEMA,
-    ConveyorConfig,
-    SprocketSpec,
     _Allowed,
     _Bool,
     _Int,
@@ -33,6 +28,13 @@ from chaintension.config import (
     _Profile,
     _Real,
     _Text,
+)
+from chaintension.config import (
+    MIN_LINKS_PER_STRAND,
+    PRESETS,
+    SCHEMA,
+    ConveyorConfig,
+    SprocketSpec,
     config_from_dict,
     config_from_toml,
     config_to_dict,
