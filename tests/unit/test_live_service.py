@@ -250,10 +250,13 @@ def test_recover_refuses_what_is_not_a_partial_history(small, tmp_path):
         recover(bad)
 
 
+# played at 0.2x (10 s of wall for the 2 s record): the signal comes after the first
+# flush, a second or two in, and at 0.5x a loaded machine (load 7) let the child finish
+# the record before it
 SIGTERM_CHILD = """
 import os, sys
 sys.argv = ["chaintension", "monitor", sys.argv[1], "--source", "replay:" + sys.argv[2],
-            "--history", sys.argv[3], "--speed", "0.5", "--status-every", "0"]
+            "--history", sys.argv[3], "--speed", "0.2", "--status-every", "0"]
 from chaintension.cli import main
 sys.exit(main(sys.argv[1:]))
 """
