@@ -6,8 +6,8 @@ estimator in blocks of ``[monitor] block``, the alarms, the history files when
 ``--history``); the lag of every sample, from when it was due to when its block's
 snapshot was made, is recorded by the monitor (:class:`chaintension.live.LatencyStats`).
 The baseline, measured in the same run on the same data, is the batch estimator's cost
-per sample (:func:`chaintension.observe.estimate`, streaming path); the table gives the
-live throughput headroom against it.
+per sample (:func:`chaintension.observe.estimate`, streaming path, one BLAS thread as the
+service runs it); the table gives the live throughput headroom against it.
 
     python benchmarks/live_latency.py                       # paper and face-300, 20 s each
     python benchmarks/live_latency.py --presets paper --seconds 10 --history /tmp/h
@@ -21,6 +21,7 @@ import tempfile
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from chaintension.config import load_preset
 from chaintension.io.sensors import layout_from_config, synthesize
@@ -44,13 +45,16 @@ def case(preset: str, seconds: float, speed: float, history: str | None) -> dict
     t0 = time.perf_counter()
     report = asyncio.run(mon.run())
     live_s = time.perf_counter() - t0
-    # baseline: the same estimator over the same rows, no pacing, no alarms, no history
+    # baseline: the same estimator over the same rows, no pacing, no alarms, no history,
+    # with one BLAS thread as the service holds it (two threads spin on each other on two
+    # busy cores: 1.1 ms a sample on face-300 against the service's 0.5)
     est = Estimator(mon.design)
-    t0 = time.perf_counter()
     block = max(1, int(round(cfg.monitor.block * cfg.sensors.rate)))
-    for a in range(0, data.time.size, block):
-        run_rows(est, data, a, min(a + block, data.time.size))
-    batch_s = time.perf_counter() - t0
+    with threadpool_limits(limits=1, user_api="blas"):
+        t0 = time.perf_counter()
+        for a in range(0, data.time.size, block):
+            run_rows(est, data, a, min(a + block, data.time.size))
+        batch_s = time.perf_counter() - t0
     per_sample_batch = batch_s / data.time.size
     return {"preset": preset, "points": model.n, "states": mon.design.system.n_states,
             "observer": f"{mon.design.name}/{mon.design.system.kind}",
