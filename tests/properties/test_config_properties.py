@@ -19,9 +19,7 @@ import tomli_w
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from chaintension.cli import main
-from chaintension.config import (
-    SCHEMA,
+from chaintension._constraints import (
     _Allowed,
     _Bool,
     _Int,
@@ -31,9 +29,9 @@ from chaintension.config import (
     _Profile,
     _Real,
     _Text,
-    config_from_toml,
-    preset_text,
 )
+from chaintension.cli import main
+from chaintension.config import SCHEMA, config_from_toml, preset_text
 from chaintension.errors import ConfigError
 from chaintension.model import build_model
 
