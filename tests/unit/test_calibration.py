@@ -37,6 +37,12 @@ from chaintension.observe.calibration import (
     fit_map,
     held_out_residuals,
 )
+from chaintension.observe.calibration_band import (
+    design_steps,
+    fit_step_map,
+    operating_point_band,
+    operating_summary,
+)
 from chaintension.observe.calibration_file import feature_names
 from chaintension.observe.calibration_runs import calibration_key, virtual_runs
 from chaintension.observe.pipeline import record_layout
@@ -183,7 +189,8 @@ def test_calibration_configs_one_at_a_time():
     ({"vary": ("pretension", "length")},
      "calibration vary = 'length': expected one of coal, pretension, speed"),
     ({"plant": "exudyn"}, "calibration plant = 'exudyn': expected one of .*prototype"),
-    ({"band": "loo"}, "calibration band = 'loo': expected one of fit\\+bias, held-out, fit"),
+    ({"band": "loo"}, "calibration band = 'loo': expected one of fit\\+bias, held-out, fit, "
+                      "operating-point"),
     ({"base": "calibrated"}, "calibration base = 'calibrated': expected one of interpolate, "
                              "kalman"),
     ({"phase_harmonics": -1}, "calibration phase_harmonics = -1: expected an integer in 0..10"),
@@ -283,6 +290,68 @@ def test_held_out_band_is_wider_than_the_fit_and_covers(short_face):
     assert np.all(cal.check_rms > 0)
 
 
+def test_operating_point_band_closed_form():
+    # runs: configured, coal x0.75, coal x1.25, speed x0.75 (spread 0.25; no speed x1.25)
+    steps = design_steps(["configured", "coal x0.75", "coal x1.25", "speed x0.75"],
+                         ("coal", "speed"), 0.25)
+    np.testing.assert_allclose(steps, [[0, 0], [-1, 0], [1, 0], [0, -1]])
+    run_sigma = np.array([[10.0, 10.0], [30.0, 10.0], [10.0, 4.0], [20.0, 10.0]])
+    # at the configuration: the configured run's band
+    np.testing.assert_allclose(operating_point_band(run_sigma, steps, [0.0, 0.0]),
+                               [10.0, 10.0])
+    # half way to less coal and all the way to less speed: 10 + 0.5 * 20 + 1 * 10
+    np.testing.assert_allclose(operating_point_band(run_sigma, steps, [-0.5, -1.0]),
+                               [30.0, 10.0])
+    # past the design (1.5 x the coal step) it extrapolates; a narrower run's band (4 at
+    # the second point) does not narrow it
+    np.testing.assert_allclose(operating_point_band(run_sigma, steps, [-1.5, 0.0]),
+                               [40.0, 10.0])
+    np.testing.assert_allclose(operating_point_band(run_sigma, steps, [1.2, 0.0]),
+                               [10.0, 10.0])
+    # more speed: no run on that side, nothing added
+    np.testing.assert_allclose(operating_point_band(run_sigma, steps, [0.0, 0.7]),
+                               [10.0, 10.0])
+    # the step map recovers a linear relation of the summaries
+    rng = np.random.default_rng(3)
+    summ = np.column_stack([np.ones(7), rng.normal(0, 1e3, 7), rng.normal(2, 0.1, 7),
+                            rng.normal(0, 1e4, 7)])
+    b_true = np.array([[0.1, -2.0], [1e-3, 0.0], [0.5, 3.0], [0.0, 1e-4]])
+    np.testing.assert_allclose(summ @ fit_step_map(summ, summ @ b_true), summ @ b_true,
+                               atol=1e-9)
+    phi = np.zeros((5, 8 * 2 + 5))
+    phi[:, :2] = [100.0, 300.0]
+    phi[:, 16:18] = [2.0, 4.0]
+    phi[:, 18:20] = [1e3, 2e3]
+    np.testing.assert_allclose(operating_summary(phi, 2), [1.0, 200.0, 3.0, 3e3])
+    with pytest.raises(DataError, match="calibration run 'length x2': expected 'configured'"):
+        design_steps(["configured", "length x2"], ("coal",), 0.25)
+    with pytest.raises(DataError, match="needs the configured run"):
+        operating_point_band(run_sigma[1:], steps[1:], [0.0, 0.0])
+
+
+@pytest.mark.slow
+def test_operating_point_band_reads_the_record_s_step(short_face):
+    cfg, model, truth, data, layout, cal = short_face
+    # the truth is at 0.85 x the pretension: -0.6 of the 0.25 design step
+    assert cal.run_step.tolist() == [[0.0], [-1.0], [1.0]]
+    op = dataclasses.replace(cal, settings=dataclasses.replace(cal.settings,
+                                                               band="operating-point"))
+    res = op.apply(model, data, layout)
+    step = float(res.attrs["calibration_operating_step"].split()[1])
+    assert step == pytest.approx(-0.6, abs=0.15)
+    factor = res.attrs["calibration_band_factor"]
+    np.testing.assert_allclose(
+        res.tension_std[0], factor * operating_point_band(cal.run_sigma, cal.run_step, [step]),
+        rtol=1e-2)
+    np.testing.assert_array_equal(res.tension, cal.apply(model, data, layout).tension)
+    # fitted with the band: its sigma is the configured run's own band
+    fitted = fit_calibration(model, layout, settings=op.settings,
+                             runs=_RUNS["short_face"][1])
+    np.testing.assert_allclose(fitted.sigma, cal.run_sigma[0])
+    with pytest.raises(DataError, match="needs the configured run"):
+        fit_calibration(model, layout, settings=op.settings, runs=_RUNS["short_face"][1][1:])
+
+
 @pytest.mark.slow
 def test_check_widens_the_band_where_the_record_is_not_like_the_runs(short_face):
     cfg, model, truth, data, layout, cal = short_face
@@ -374,10 +443,16 @@ def _calibrations():
             duration=draw(st.one_of(st.none(), st.floats(0.2, 100.0))),
             plant=draw(st.sampled_from(["prototype", "multibody"])),
             seed=draw(st.integers(0, 2**31 - 1)), vary=vary,
-            band=draw(st.sampled_from(["fit+bias", "held-out", "fit"])), check=check,
+            band=draw(st.sampled_from(["fit+bias", "held-out", "fit", "operating-point"])),
+            check=check,
             base=draw(st.sampled_from(["interpolate", "kalman"])),
             phase_harmonics=harmonics, truth_band=draw(st.sampled_from([None, 20.0, 12.5])))
+        k, m = draw(st.integers(1, 7)), max(1, len(vary))
+        per_run = draw(st.booleans())
         return Calibration(
+            run_sigma=np.abs(arr(k, n)) if per_run else None,
+            run_step=arr(k, m) if per_run else None,
+            step_map=arr(4, m) if per_run else None,
             points=tuple(points), rate=draw(st.floats(1.0, 1e5)),
             contact_point=np.array(sorted(draw(st.sets(st.integers(0, 1000), min_size=n,
                                                        max_size=n)))),
@@ -402,7 +477,7 @@ def test_calibration_file_round_trip(tmp_path_factory, cal):
                  "version"):
         assert getattr(back, name) == getattr(cal, name), name
     for name in ("contact_point", "weights", "sigma", "sigma_fit", "feature_mean",
-                 "check_weights", "check_rms"):
+                 "check_weights", "check_rms", "run_sigma", "run_step", "step_map"):
         a, b = getattr(back, name), getattr(cal, name)
         assert (a is None) == (b is None), name
         if a is not None:

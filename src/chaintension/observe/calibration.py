@@ -71,6 +71,26 @@ configuration alone, and then applied to the real record:
      truth with 30 % less coal; ``"fit+bias"`` 95.3-98.0 %, 90.5 % at the worst point
      (``benchmarks/prototype_variants.py``; the band's choice is a measured one).
    - ``"fit"``: the in-sample residual alone.
+   - ``"operating-point"``: each virtual run's own in-sample band, read at the record's
+     operating point (:mod:`.calibration_band`): the record's step along coal, pretension
+     and speed is estimated from its mean readings, speed and torque (a least-squares map
+     fitted on the runs; within 0.01 of a design step on the multibody paper conveyor's
+     truths), and the configured run's band is widened toward the band of the design run on
+     the record's side by that step. Issue 12's bar (2-sigma coverage within 90-99 % at
+     every contact point), multibody truths on multibody calibrations, min-max over
+     points (``fit+bias`` before): tuned on paper 0.948-0.974 (0.956-0.995),
+     coal-30%-off 0.913-0.962 (0.889-0.971), pretension-20%-off 0.949-0.983
+     (0.944-0.997), speed-15%-off 0.941-0.973 (0.925-0.996); not tuned on
+     pockets-9-coal+30%-off 0.955-0.986 (0.848-0.981), centre-15.2m-pretension-15%-off
+     0.947-0.986 (0.950-0.989), pockets-6 0.943-0.977 (0.950-1.000), and all-off
+     0.929-0.993 (0.911-0.991: still over at point 75), seen before the widening-only
+     form was chosen. On the prototype plant 4 of 6 cases meet it (``fit+bias``: 5):
+     pretension-20%-off 0.999 at point 1 (1.000), all-off 0.896 at point 72 (0.902).
+     A point's coverage moves by about 0.2-0.3 % (up to 0.6 %) with the record's noise
+     seed or between the steady window's halves, so the all-off misses are at the
+     chance level. The map, and so the RMS and the worst point, are the same as with the
+     other bands (``benchmarks/coverage_cache.py``, then ``benchmarks/coverage_bands.py
+     --rules fit+bias,operating-point --noise``).
 5. A held-out-sensor check on the record itself widens the band when the record is not
    like the virtual runs: for each tension sensor a map is fitted, on the same runs, from
    the features with that sensor's reading replaced by its neighbours' interpolation to
@@ -114,6 +134,12 @@ from ..model.chain import ChainModel, build_model
 from ..model.elements import element_table
 from ..simulation.band import truth_in_band
 from .baseline import BASELINES, BaselineResult, interpolate_estimate, loop_interpolation
+from .calibration_band import (
+    design_steps,
+    fit_step_map,
+    operating_point_band,
+    operating_summary,
+)
 from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
 from .estimator import estimate
@@ -218,6 +244,15 @@ class Calibration:
         The same for the residual's moving mean over
         :data:`.sensor_check.FLAG_WINDOW`: the scale of the sensor check
         (:mod:`.sensor_check`); ``None`` (no sensor check) in a file written before it.
+    run_sigma : ndarray, (k, n) or None, N
+        Each virtual run's own in-sample band (half the 95.45 % quantile of its residual
+        under the map), for ``band = "operating-point"`` (:mod:`.calibration_band`);
+        ``None`` in a file written before it.
+    run_step : ndarray, (k, m) or None
+        Each run's step along ``settings.vary`` in design units
+        (:func:`.calibration_band.design_steps`).
+    step_map : ndarray, (4, m) or None
+        From a record's :func:`.calibration_band.operating_summary` to its step.
     feature_mean : ndarray, (8 q + 5,)
         The features' mean over the virtual runs (fills missing speeds and torques).
     runs : tuple of str
@@ -249,6 +284,9 @@ class Calibration:
     created: str = ""
     version: str = ""
     check_mean_rms: np.ndarray | None = None
+    run_sigma: np.ndarray | None = None
+    run_step: np.ndarray | None = None
+    step_map: np.ndarray | None = None
 
     def check(self, model: ChainModel, layout: SensorLayout) -> None:
         """Raise :class:`DataError` unless fitted for this conveyor (configuration key),
@@ -361,11 +399,26 @@ class Calibration:
                 out[i, j] = -(w[j] * (1.0 + wi[i]) + wi[j])
         return out
 
+    def operating_step(self, model: ChainModel, data: SensorData, phi: np.ndarray,
+                       complete: np.ndarray | None = None) -> np.ndarray:
+        """The record's step from the configuration along ``settings.vary`` in design
+        units, ``(m,)``: :attr:`step_map` applied to the
+        :func:`.calibration_band.operating_summary` of its features ``phi`` ``(T, f)``
+        over the complete samples after the configured drive ramp (all complete samples
+        if none is after it; all samples if none is complete)."""
+        keep = np.ones(phi.shape[0], bool) if complete is None else complete.copy()
+        if not keep.any():
+            keep[:] = True
+        steady = keep & (data.time >= float(model.config.drive.ramp_time))
+        rows = steady if steady.any() else keep
+        return operating_summary(phi[rows], len(self.points)) @ self.step_map
+
     def apply(self, model: ChainModel, data: SensorData, layout: SensorLayout
               ) -> BaselineResult:
         """The corrected estimate over a record: baseline plus ``phi(t) @ W``.
 
-        Its 1 sigma is :attr:`sigma` times ``max(1, ratio)``, the ratio of
+        Its 1 sigma is :attr:`sigma` (with ``band = "operating-point"``: the runs' bands
+        read at the record's :meth:`operating_step`) times ``max(1, ratio)``, the ratio of
         :meth:`check_ratio` on this record (with ``settings.check``): the band widens when
         the record's held-out sensors are predicted worse than the virtual runs' were.
         With ``settings.check``, the sensor check first (:meth:`faulty_sensors`): a flagged
@@ -376,7 +429,8 @@ class Calibration:
         -------
         BaselineResult
             Named ``"calibrated"``; its ``attrs`` say the calibration's plant, band, runs,
-            the check's ratio and the factor the band was widened by.
+            the check's ratio, the factor the band was widened by and (``band =
+            "operating-point"``) the record's operating step.
         """
         self.check(model, layout)
         t0 = _time.perf_counter()
@@ -404,7 +458,11 @@ class Calibration:
         factor = 1.0 if ratio is None else max(1.0, ratio)
         missing = (np.isnan(data.tension).any(axis=1) | np.isnan(data.speed).any(axis=1)
                    | np.isnan(data.torque).any(axis=1))
-        std = np.broadcast_to(factor * self.sigma, tension.shape).copy()
+        sigma, step = self.sigma, None
+        if self.settings.band == "operating-point" and self.step_map is not None:
+            step = self.operating_step(model, data, phi, ~missing)
+            sigma = operating_point_band(self.run_sigma, self.run_step, step)
+        std = np.broadcast_to(factor * sigma, tension.shape).copy()
         if missing.any():
             std[missing] = np.maximum(std[missing], base.tension_std[missing])
         attrs = {"calibration_plant": self.settings.plant,
@@ -414,6 +472,9 @@ class Calibration:
                  "calibration_band_factor": float(factor)}
         if ratio is not None:
             attrs["calibration_check_ratio"] = float(ratio)
+        if step is not None:
+            attrs["calibration_operating_step"] = ", ".join(
+                f"{v} {u:+.3f}" for v, u in zip(self.settings.vary, step, strict=True))
         fault = np.zeros(base.measured.shape[1], bool)
         fault_t = np.full(base.measured.shape[1], -1.0)
         for j in np.flatnonzero(flagged >= 0):
@@ -555,6 +616,29 @@ def _band(kind: str, feats: list[np.ndarray], targets: list[np.ndarray],
     return np.hypot(sigma_fit, bias)
 
 
+def _operating_parts(runs, feats, targets, w, settings, ramp, q):
+    """The runs' own in-sample bands ``(k, n)``, their steps ``(k, m)`` and the map from a
+    record's operating summary to its step ``(4, m)`` (:mod:`.calibration_band`); all
+    ``None`` for runs not named as :func:`.calibration_runs.calibration_configs` names
+    them, unless ``settings.band`` is ``"operating-point"``, which then raises."""
+    try:
+        steps = design_steps([n for n, _, _ in runs], settings.vary, settings.spread)
+        if not (~steps.any(axis=1)).any():
+            raise DataError("the operating-point band needs the configured run among the "
+                            "calibration runs")
+    except DataError:
+        if settings.band == "operating-point":
+            raise
+        return None, None, None
+    summaries = []
+    for f, (_, _, data) in zip(feats, runs, strict=True):
+        steady = data.time >= ramp
+        summaries.append(operating_summary(f[steady] if steady.any() else f, q))
+    run_sigma = np.array([_half_quantile([t - f @ w]) for f, t in
+                          zip(feats, targets, strict=True)])
+    return run_sigma, steps, fit_step_map(np.array(summaries), steps)
+
+
 def _half_quantile(residuals: list[np.ndarray]) -> np.ndarray:
     """Half the 95.45 % quantile of the absolute residuals pooled over runs, per column."""
     return 0.5 * np.quantile(np.abs(np.vstack(residuals)), _TWO_SIGMA, axis=0)
@@ -620,7 +704,11 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
         raise DataError(f"the calibration runs have {phi.shape[0]} samples for "
                         f"{phi.shape[1]} features: make them longer")
     w, sigma_fit = fit_map(phi, r)
-    sigma = _band(settings.band, feats, targets, sigma_fit)
+    run_sigma, run_step, step_map = _operating_parts(runs, feats, targets, w, settings,
+                                                     float(cfg.drive.ramp_time), q)
+    sigma = (operating_point_band(run_sigma, run_step, np.zeros(run_step.shape[1]))
+             if settings.band == "operating-point"
+             else _band(settings.band, feats, targets, sigma_fit))
     held_out = len(feats) >= 2
     check_w = check_rms = check_mean = None
     k_mean = max(1, int(round(FLAG_WINDOW * layout.rate)))
@@ -639,7 +727,8 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     return Calibration(points=tuple(int(p) for p in layout.points), rate=float(layout.rate),
                        contact_point=pts, weights=w, sigma=sigma, sigma_fit=sigma_fit,
                        check_weights=check_w, check_rms=check_rms,
-                       check_mean_rms=check_mean,
+                       check_mean_rms=check_mean, run_sigma=run_sigma, run_step=run_step,
+                       step_map=step_map,
                        feature_mean=phi.mean(axis=0), runs=tuple(n for n, _, _ in runs),
                        settings=settings, fit_s=_time.perf_counter() - t0,
                        config_key=calibration_key(cfg),

@@ -19,6 +19,11 @@ variable                  what
 ``check_mean_rms``        ``(sensor,)``: the RMS of their moving mean (the sensor check's
                           scale, :mod:`.sensor_check`), N (absent: no sensor check)
 ``feature_mean``          ``(feature,)``: the features' mean over the virtual runs
+``run_sigma``             ``(run, contact_point)``: each virtual run's in-sample band, N
+                          (the ``operating-point`` band, :mod:`.calibration_band`; absent
+                          in a file written before it)
+``run_step``              ``(run, varied)``: each run's step in design units
+``step_map``              ``(summary, varied)``: a record's operating summary to its step
 ========================  =================================================================
 
 with coordinates ``contact_point`` (full-model numbering), ``sensor_point`` (the layout's
@@ -86,6 +91,13 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
         data["check_mean_rms"] = (("sensor",), cal.check_mean_rms,
                                   {"units": "N", "long_name": "held-out-sensor residual's "
                                    "moving-mean RMS, virtual runs (the sensor check's scale)"})
+    if cal.run_sigma is not None:
+        data["run_sigma"] = (("run", "contact_point"), cal.run_sigma,
+                             {"units": "N", "long_name": "each virtual run's in-sample band"})
+        data["run_step"] = (("run", "varied"), cal.run_step,
+                            {"long_name": "each run's step, design units"})
+        data["step_map"] = (("summary", "varied"), cal.step_map,
+                            {"long_name": "operating summary -> step"})
     coords = {"contact_point": ("contact_point", np.asarray(cal.contact_point, dtype=int)),
               "sensor_point": ("sensor", np.asarray(cal.points, dtype=int)),
               "feature": ("feature", feature_names(cal.points, s.phase_harmonics))}
@@ -164,6 +176,9 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         check_rms=ds["check_rms"].values if has_check else None,
         check_mean_rms=(ds["check_mean_rms"].values if "check_mean_rms" in ds else None),
         feature_mean=ds["feature_mean"].values,
+        run_sigma=ds["run_sigma"].values if "run_sigma" in ds else None,
+        run_step=ds["run_step"].values if "run_sigma" in ds else None,
+        step_map=ds["step_map"].values if "run_sigma" in ds else None,
         runs=tuple(r for r in str(a["runs"]).split("\n") if r), settings=settings,
         fit_s=float(a["fit_s"]), config_key=str(a["config_key"]),
         created=str(a["created"]), version=str(a["chaintension_version"]))

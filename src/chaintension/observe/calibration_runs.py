@@ -38,7 +38,7 @@ VARIED = {"coal": ("load", "coal_per_metre"), "pretension": ("conveyor", "preten
 
 #: How the 1 sigma of a calibration is taken from its virtual runs (see
 #: :class:`CalibrationSettings`).
-BANDS = ("fit+bias", "held-out", "fit")
+BANDS = ("fit+bias", "held-out", "fit", "operating-point")
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,9 @@ class CalibrationSettings:
         runs) added in quadrature; ``"held-out"`` from the whole residuals of maps fitted
         with one virtual run left out, each on the run it did not see (wider: an
         extrapolation of the design); ``"fit"`` from the in-sample residual of the map
-        fitted on all runs (narrower: the map has seen those errors). With one virtual run
+        fitted on all runs (narrower: the map has seen those errors); ``"operating-point"``
+        each run's own in-sample band read at the record's operating point, estimated from
+        its mean readings, speed and torque (:mod:`.calibration_band`). With one virtual run
         there is nothing to hold out and the fit's residual is used (see
         :mod:`.calibration`, step 4, for what each gave).
     check : bool
