@@ -67,6 +67,20 @@ class Calib:
         self.u = u
         self.b, *_ = np.linalg.lstsq(self.summary, u, rcond=None)
 
+    def widening_band(self, phi, ramp=1.0, rate=1000.0):
+        """The ``operating-point`` band with only its widening increments (a quantity whose
+        run has the narrower band adds nothing): no cancellation between quantities."""
+        self.library_band(phi, ramp, rate)
+        run_sigma = np.array([_q(r) for r in self.fit_res])
+        steps = design_steps(self.names, ("coal", "pretension", "speed"), self.spread)
+        s0 = run_sigma[0]
+        out = s0.copy()
+        for j, u in enumerate(self.lib_step):
+            side = np.flatnonzero(steps[:, j] > 0) if u > 0 else np.flatnonzero(steps[:, j] < 0)
+            if side.size and u != 0:
+                out += abs(u) * np.maximum(run_sigma[side[0]] - s0, 0)
+        return out
+
     def library_band(self, phi, ramp=1.0, rate=1000.0):
         """The library's ``operating-point`` band (:mod:`.calibration_band`) of a record's
         steady features ``phi``: the runs' summaries over their samples after ``ramp``."""
@@ -153,6 +167,19 @@ def _rules():
 RULES = _rules()
 
 
+def _sigma(rule, c, phi):
+    """The 1 sigma of a rule for a record of steady features ``phi``, (n,) N."""
+    if rule.startswith("dir"):
+        return c.directional(phi, float(rule[3:] or 1))
+    if rule == "widening":
+        return c.widening_band(phi)
+    if rule == "operating-point":
+        return c.library_band(phi)
+    if rule.startswith("interp"):
+        return c.interpolated(phi, float(rule[6:] or 0))
+    return RULES[rule](c)
+
+
 def _coverage(err, sigma):
     inside = np.abs(err) <= 2 * sigma
     return inside.mean(), inside.mean(axis=0)
@@ -166,6 +193,8 @@ def main() -> None:
     ap.add_argument("--calibration-plant", default="multibody")
     ap.add_argument("--cache", default="out/covcache")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--spread", type=float, default=0.25,
+                    help="the design's spread of the cached calibrations")
     ap.add_argument("--no-check", action="store_true", help="no held-out-sensor widening")
     ap.add_argument("--noise", action="store_true")
     args = ap.parse_args()
@@ -174,8 +203,9 @@ def main() -> None:
     print("rule | case | RMS % | worst % | check ratio | cover overall (min pt - max pt) "
           "| within 90-99 %")
     for name in args.cases.split(","):
+        tag = "" if args.spread == 0.25 else f"-s{args.spread:g}"
         z = np.load(os.path.join(args.cache, f"case-{name}-{args.truth_plant}-"
-                                 f"{args.calibration_plant}.npz"))
+                                 f"{args.calibration_plant}{tag}.npz"))
         key = str(z["calibration"])
         if key not in cals:
             cals[key] = Calib(os.path.join(args.cache, f"cal-{key}.npz"))
@@ -189,14 +219,7 @@ def main() -> None:
         ratio = float(z[f"ratio{s}"])
         factor = 1.0 if args.no_check else max(1.0, ratio)
         for rule in rules:
-            if rule.startswith("dir"):
-                sig = factor * c.directional(z[f"phi{s}"], float(rule[3:] or 1))
-            elif rule == "operating-point":
-                sig = factor * c.library_band(z[f"phi{s}"])
-            elif rule.startswith("interp"):
-                sig = factor * c.interpolated(z[f"phi{s}"], float(rule[6:] or 0))
-            else:
-                sig = factor * RULES[rule](c)
+            sig = factor * _sigma(rule, c, z[f"phi{s}"])
             if rule == rules[0]:
                 print(f"#   operating point (coal, pretension, speed) in design units: "
                       f"{np.round(c.operating_point(z[f'phi{s}']), 2)}; runs' fitted: "
@@ -213,7 +236,7 @@ def main() -> None:
                 for t in seeds:
                     e = z[f"r{t}"] - z[f"phi{t}"] @ c.w
                     f = 1.0 if args.no_check else max(1.0, float(z[f"ratio{t}"]))
-                    per.append(_coverage(e, f * RULES[rule](c))[1])
+                    per.append(_coverage(e, f * _sigma(rule, c, z[f"phi{t}"]))[1])
                 per = np.array(per)
                 m = err.shape[0] // 2
                 h1 = _coverage(err[:m], sig)[1]

@@ -48,8 +48,8 @@ after how long, and any other sensor flagged.
 
 Run ``python benchmarks/prototype_variants.py [--cases paper,pockets-6] [--duration 5]
 [--estimators default,structured,calibrated] [--truth-plant multibody]
-[--calibration-plants prototype,multibody]`` (about 20 s per case on one core, plus
-about 30 s per calibration).
+[--calibration-plants prototype,multibody] [--band operating-point]`` (about 20 s per
+case on one core, plus about 30 s per calibration).
 """
 
 from __future__ import annotations
@@ -187,6 +187,8 @@ def main() -> None:
     ap.add_argument("--truth-plant", default="prototype", choices=("prototype", "multibody"))
     ap.add_argument("--calibration-plants", default="prototype",
                     help="comma-separated plants to fit calibrations on")
+    ap.add_argument("--band", default="fit+bias",
+                    help="the calibration's band (CalibrationSettings.band)")
     args = ap.parse_args()
     which = args.estimators.split(",")
     if "calibrated" in which:
@@ -218,16 +220,18 @@ def main() -> None:
                 layout = record_layout(model, data)
                 if key not in calibrations:
                     calibrations[key] = fit_calibration(
-                        model, layout, settings=CalibrationSettings(plant=plant))
+                        model, layout,
+                        settings=CalibrationSettings(plant=plant, band=args.band))
                     print(f"# {plant} calibration for {name}'s configuration: "
                           f"{calibrations[key].fit_s:.0f} s wall", flush=True)
                 cal = calibrations[key]
                 res = cal.apply(model, data, layout)
                 est = res.to_xarray()
                 other = []
-                for sigma in (cal.sigma, cal.sigma_fit):
+                for sigma, band in ((cal.sigma, cal.settings.band), (cal.sigma_fit, "fit")):
                     alt = dataclasses.replace(cal, sigma=sigma, settings=dataclasses.replace(
-                        cal.settings, check=False)).apply(model, data, layout).to_xarray()
+                        cal.settings, check=False, band=band)).apply(model, data,
+                                                                      layout).to_xarray()
                     a = compare_to_baseline(alt, base, truth, window=run_windows(alt)["steady"])
                     cpa = a.estimate.coverage_points
                     other.append(f"{a.estimate.coverage_2sigma:.3f} ({cpa.min():.3f}-"
