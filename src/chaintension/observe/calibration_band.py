@@ -14,7 +14,11 @@ runs, ``(k, n)``), read at the record's operating point:
    profile, the encoders' mean speed and the summed drive torque, and a constant), by the
    least-squares map from the runs' summaries to their steps (:func:`fit_step_map`; on the
    multibody plant's paper conveyor it recovers the truths' steps to 0.01 of a design
-   unit, e.g. -1.19 for 30 % less coal with the 0.25 spread).
+   unit, e.g. -1.19 for 30 % less coal with the 0.25 spread; on the runs themselves
+   within 0.02 on the multibody paper, 9-pocket and 15.2 m conveyors, but up to 0.65 on
+   the 6-pocket one, where it confuses coal with pretension: there a record off the
+   configuration gets the band of the wrong direction, which this benchmark does not
+   test).
 3. The band (:func:`operating_point_band`) is the configured run's band widened along
    each quantity toward the band of the design run on the record's side by the record's
    step, ``sigma = s_0 + sum_j |u_j| max(s_{j, sign u_j} - s_0, 0)`` (linear, extrapolated
