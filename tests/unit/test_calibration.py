@@ -641,3 +641,25 @@ def test_correction_on_top_of_a_reduced_observer(short_face):
     a = compare_to_baseline(alone, base, truth, window=(1.0, 1.6))
     assert c.estimate.rms_overall < 0.5 * a.estimate.rms_overall, (c, a)
     assert c.estimate.rms_overall < 0.85 * c.baseline.rms_overall, c
+
+
+def test_a_diverged_virtual_run_is_refused_in_one_line():
+    """A virtual run that blew up (the multibody plant at 1.35 x pretension reached 1e68 N)
+    is refused, naming the run; a healthy one passes."""
+    import xarray as xr
+
+    from chaintension.errors import SimulationError
+    from chaintension.observe.calibration_runs import DIVERGED, check_run
+
+    cfg = load_preset("paper")
+    ok = np.full((4, 3), 0.2 * cfg.chain.breaking_force)
+    check_run("configured", xr.Dataset({"tension": (("time", "p"), ok)}), cfg, "multibody")
+    for bad, match in [(ok * 0 + 1e68, r"tension 1e\+68 N, over 10 x the breaking force"),
+                       (np.where(np.eye(4, 3) > 0, np.nan, ok), "3 tensions not a number"),
+                       (ok * 0 + 1.01 * DIVERGED * cfg.chain.breaking_force, "over 10 x")]:
+        with pytest.raises(SimulationError, match=match) as info:
+            check_run("pretension x1.35", xr.Dataset({"tension": (("time", "p"), bad)}), cfg,
+                      "multibody")
+        assert "'pretension x1.35' on the multibody plant diverged" in str(info.value)
+        assert "\n" not in str(info.value)
+

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import ConveyorConfig, MonitorSpec, SensorSpec, config_to_dict
-from ..errors import ConfigError
+from ..errors import ConfigError, SimulationError
 from ..io.sensors import SensorData, SensorLayout, synthesize
 from ..model.chain import build_model
 from ..model.elements import element_table
@@ -184,6 +184,33 @@ def calibration_configs(cfg: ConveyorConfig, spread: float = 0.25,
     return out
 
 
+#: A virtual run whose tension leaves this many times the breaking force has diverged
+#: (a chain carries a few tenths of it; the run that prompted the check, the multibody
+#: plant at 1.35 x pretension, reached 1e68 N and was fitted on without a word).
+DIVERGED = 10.0
+
+
+def check_run(name: str, truth, cfg: ConveyorConfig, plant: str) -> None:
+    """Refuse a virtual run whose tension is not finite or beyond :data:`DIVERGED` times
+    the breaking force (pure check of a simulated truth).
+
+    Raises
+    ------
+    SimulationError
+        One line naming the run, the plant and the largest tension.
+    """
+    tension = np.asarray(truth["tension"].values)
+    limit = DIVERGED * float(cfg.chain.breaking_force)
+    finite = np.isfinite(tension)
+    peak = float(np.max(np.abs(tension[finite]))) if finite.any() else float("nan")
+    if not finite.all() or peak > limit:
+        what = (f"{np.count_nonzero(~finite)} tensions not a number" if not finite.all()
+                else f"tension {peak:.3g} N, over {DIVERGED:g} x the breaking force")
+        raise SimulationError(f"calibration run {name!r} on the {plant} plant diverged "
+                              f"({what}): a smaller calibration spread keeps the virtual "
+                              "conveyors nearer the configured one")
+
+
 def virtual_runs(cfg: ConveyorConfig, layout: SensorLayout,
                  settings: CalibrationSettings | None = None, say=None
                  ) -> list[tuple[str, object, SensorData]]:
@@ -215,6 +242,7 @@ def virtual_runs(cfg: ConveyorConfig, layout: SensorLayout,
         t1 = _time.perf_counter()
         truth = simulate(build_model(c), duration=duration, plant=settings.plant,
                          solver="rk4", sample_rate=layout.rate).to_xarray()
+        check_run(name, truth, c, settings.plant)
         data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed + k))
         out.append((name, truth, data))
         if say is not None:
