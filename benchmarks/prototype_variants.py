@@ -187,8 +187,9 @@ def main() -> None:
     ap.add_argument("--truth-plant", default="prototype", choices=("prototype", "multibody"))
     ap.add_argument("--calibration-plants", default="prototype",
                     help="comma-separated plants to fit calibrations on")
-    ap.add_argument("--band", default="fit+bias",
-                    help="the calibration's band (CalibrationSettings.band)")
+    ap.add_argument("--band", default=CalibrationSettings.band,
+                    help="the calibration's band (CalibrationSettings.band; default "
+                         f"{CalibrationSettings.band})")
     args = ap.parse_args()
     which = args.estimators.split(",")
     if "calibrated" in which:

@@ -189,8 +189,8 @@ def test_calibration_configs_one_at_a_time():
     ({"vary": ("pretension", "length")},
      "calibration vary = 'length': expected one of coal, pretension, speed"),
     ({"plant": "exudyn"}, "calibration plant = 'exudyn': expected one of .*prototype"),
-    ({"band": "loo"}, "calibration band = 'loo': expected one of fit\\+bias, held-out, fit, "
-                      "operating-point"),
+    ({"band": "loo"}, "calibration band = 'loo': expected one of operating-point, "
+                      "fit\\+bias, held-out, fit"),
     ({"base": "calibrated"}, "calibration base = 'calibrated': expected one of interpolate, "
                              "kalman"),
     ({"phase_harmonics": -1}, "calibration phase_harmonics = -1: expected an integer in 0..10"),
@@ -241,6 +241,17 @@ def short_face():
 _RUNS = {}  # the short face's virtual runs, for fits of other models on them
 
 
+@pytest.fixture(scope="module")
+def short_face_bias(short_face):
+    """The short face's calibration with the record-independent ``fit+bias`` band (the
+    check's and the gaps' rules are judged against a band that is one array)."""
+    cfg, model, truth, data, layout, _ = short_face
+    settings_, runs = _RUNS["short_face"]
+    cal = fit_calibration(model, layout, runs=runs,
+                          settings=dataclasses.replace(settings_, band="fit+bias"))
+    return cfg, model, truth, data, layout, cal
+
+
 @pytest.mark.slow
 def test_calibrated_beats_the_baseline_on_a_truth_off_the_configuration(short_face):
     cfg, model, truth, data, layout, cal = short_face
@@ -257,8 +268,8 @@ def test_calibrated_beats_the_baseline_on_a_truth_off_the_configuration(short_fa
 
 
 @pytest.mark.slow
-def test_calibrated_missing_samples_fall_back_to_the_wider_band(short_face):
-    cfg, model, truth, data, layout, cal = short_face
+def test_calibrated_missing_samples_fall_back_to_the_wider_band(short_face_bias):
+    cfg, model, truth, data, layout, cal = short_face_bias
     tension = data.tension.copy()
     tension[500:520, 1] = np.nan
     gappy = dataclasses.replace(data, tension=tension)
@@ -284,8 +295,12 @@ def test_calibration_refuses_another_layout(short_face):
 @pytest.mark.slow
 def test_held_out_band_is_wider_than_the_fit_and_covers(short_face):
     cfg, model, truth, data, layout, cal = short_face
-    assert cal.settings.band == "fit+bias"
-    assert np.all(cal.sigma >= cal.sigma_fit * 0.999)
+    assert cal.settings.band == "operating-point"  # the default
+    settings_, runs = _RUNS["short_face"]
+    bias = fit_calibration(model, layout, runs=runs,
+                           settings=dataclasses.replace(settings_, band="fit+bias"))
+    assert np.all(bias.sigma >= bias.sigma_fit * 0.999)
+    np.testing.assert_array_equal(bias.weights, cal.weights)  # only the band differs
     assert cal.check_weights.shape == (cal.weights.shape[0], 4)
     assert np.all(cal.check_rms > 0)
 
@@ -353,8 +368,8 @@ def test_operating_point_band_reads_the_record_s_step(short_face):
 
 
 @pytest.mark.slow
-def test_check_widens_the_band_where_the_record_is_not_like_the_runs(short_face):
-    cfg, model, truth, data, layout, cal = short_face
+def test_check_widens_the_band_where_the_record_is_not_like_the_runs(short_face_bias):
+    cfg, model, truth, data, layout, cal = short_face_bias
     like = cal.check_ratio(model, data)
     assert like < 1.5  # a record of the same physics: about as predictable as the runs
     res = cal.apply(model, data, layout)

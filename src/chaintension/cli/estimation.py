@@ -430,10 +430,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="what the virtual runs move away from the configuration, "
                         "comma-separated (each adds two runs)")
     p.add_argument("--band", choices=list(BANDS), default=BANDS[0],
-                   help="the 1 sigma: the in-sample fit's with the held-out runs' mean "
-                        "error (fit+bias), the held-out runs' whole residual, the fit's, or "
-                        "each run's own band read at the record's operating point "
-                        "(operating-point)")
+                   help="the 1 sigma: each run's own band read at the record's operating "
+                        "point (operating-point, the default), the in-sample fit's with the "
+                        "held-out runs' mean error (fit+bias), the held-out runs' whole "
+                        "residual, or the fit's")
     p.add_argument("--no-check", action="store_true",
                    help="do not widen the band by the held-out-sensor check on each record")
     p.add_argument("--phase-harmonics", type=nonnegative_int, default=3,

@@ -56,7 +56,9 @@ configuration alone, and then applied to the real record:
    that 2 sigma holds the share of the errors a normal error would (the residual is not
    normal near the sprockets). Which residual (``settings.band``):
 
-   - ``"fit+bias"`` (default): the in-sample residual's band, combined (root sum of
+   - ``"fit+bias"`` (the default until the operating-point band below, which meets the
+     per-point bar on 7 of 8 multibody truths against its 1): the in-sample residual's
+     band, combined (root sum of
      squares) at each point with the **operating-point bias**: the RMS over the runs of
      each run's *mean* residual under the map fitted on the other runs (leave one run
      out). The fit's residual is the error at an operating point the map has seen; the
@@ -71,7 +73,7 @@ configuration alone, and then applied to the real record:
      truth with 30 % less coal; ``"fit+bias"`` 95.3-98.0 %, 90.5 % at the worst point
      (``benchmarks/prototype_variants.py``; the band's choice is a measured one).
    - ``"fit"``: the in-sample residual alone.
-   - ``"operating-point"``: each virtual run's own in-sample band, read at the record's
+   - ``"operating-point"`` (default): each virtual run's own in-sample band, read at the record's
      operating point (:mod:`.calibration_band`): the record's step along coal, pretension
      and speed is estimated from its mean readings, speed and torque (a least-squares map
      fitted on the runs; within 0.01 of a design step on the multibody paper conveyor's

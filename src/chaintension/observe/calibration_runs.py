@@ -38,7 +38,7 @@ VARIED = {"coal": ("load", "coal_per_metre"), "pretension": ("conveyor", "preten
 
 #: How the 1 sigma of a calibration is taken from its virtual runs (see
 #: :class:`CalibrationSettings`).
-BANDS = ("fit+bias", "held-out", "fit", "operating-point")
+BANDS = ("operating-point", "fit+bias", "held-out", "fit")
 
 
 @dataclass(frozen=True)
@@ -61,14 +61,14 @@ class CalibrationSettings:
         What the virtual runs move away from the configuration, each a key of
         :data:`VARIED` (default all three: 7 runs; one: 3 runs).
     band : str
-        The 1 sigma: ``"fit+bias"`` (default) the in-sample residual's band with the
+        The 1 sigma: ``"operating-point"`` (default) each run's own in-sample band read
+        at the record's operating point, estimated from its mean readings, speed and
+        torque (:mod:`.calibration_band`); ``"fit+bias"`` the in-sample residual's band with the
         operating-point bias (each run's mean residual under the map fitted on the other
         runs) added in quadrature; ``"held-out"`` from the whole residuals of maps fitted
         with one virtual run left out, each on the run it did not see (wider: an
         extrapolation of the design); ``"fit"`` from the in-sample residual of the map
-        fitted on all runs (narrower: the map has seen those errors); ``"operating-point"``
-        each run's own in-sample band read at the record's operating point, estimated from
-        its mean readings, speed and torque (:mod:`.calibration_band`). With one virtual run
+        fitted on all runs (narrower: the map has seen those errors). With one virtual run
         there is nothing to hold out and the fit's residual is used (see
         :mod:`.calibration`, step 4, for what each gave).
     check : bool
@@ -94,7 +94,7 @@ class CalibrationSettings:
     plant: str = "prototype"
     seed: int = 1000
     vary: tuple[str, ...] = ("coal", "pretension", "speed")
-    band: str = "fit+bias"
+    band: str = "operating-point"
     check: bool = True
     base: str = "interpolate"
     phase_harmonics: int = 3
