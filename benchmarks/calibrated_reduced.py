@@ -9,7 +9,12 @@ each ``I0`` the observer model ``build_model(cfg, I0=I0)`` gets three estimators
 - ``cal/interpolate``: the interpolation baseline at the lumped model's contact points
   plus the correction fitted on the virtual runs (``CalibrationSettings(base="interpolate")``);
 - ``cal/kalman``: the Kalman observer's estimate plus the correction fitted on top of it
-  (``base="kalman"``).
+  (``base="kalman"``);
+- with ``--bases ...,modal``: the paper's other dimension-minimized observer, the full
+  model's modal Kalman observer keeping ``N' - 1`` flexible modes (``N'`` the lumped
+  model's elements, as ``chaintension reproduce``'s ``modal`` rows), alone
+  (``kalman-modal``) and with the correction on top (``cal/modal``: ``base="kalman",
+  base_modes=N' - 1``), judged at every contact point of the full model.
 
 The truths are ``prototype`` runs of the paper conveyor carrying 30 % less coal and at
 20 % less pretension than configured (5 s, sensors with the configured 1 % noise, seed 1;
@@ -102,10 +107,15 @@ def main() -> None:
     for i0 in (int(x) for x in args.I0.split(",")):
         try:
             model = build_model(cfg, I0=i0)
+            full = build_model(cfg)
+            modes = model.n - 1
             t1 = time.perf_counter()
             cals = {b: fit_calibration(model, layout, runs=runs,
                                        settings=dataclasses.replace(settings, base=b))
-                    for b in args.bases.split(",")}
+                    for b in args.bases.split(",") if b != "modal"}
+            modal = (fit_calibration(full, layout, runs=runs, settings=dataclasses.replace(
+                settings, base="kalman", base_modes=modes))
+                if "modal" in args.bases.split(",") else None)
             fit_s = time.perf_counter() - t1
         except ChaintensionError as exc:
             print(f"{i0} | - | - | refused: {exc}", flush=True)
@@ -116,15 +126,23 @@ def main() -> None:
             ests = {"kalman": estimate_from_data(model, data).to_xarray()}
             for b, cal in cals.items():
                 ests[f"cal/{b}"] = cal.apply(model, data, lay).to_xarray()
-            for label, est in ests.items():
+            rows = [(label, est, base) for label, est in ests.items()]
+            if modal is not None:
+                lay_full = record_layout(full, data)
+                base_full = estimate_from_data(full, data, method="interpolate").to_xarray()
+                rows += [("kalman-modal", estimate_from_data(full, data, modes=modes)
+                          .to_xarray(), base_full),
+                         ("cal/modal", modal.apply(full, data, lay_full).to_xarray(),
+                          base_full)]
+            for label, est, base in rows:
                 c = compare_to_baseline(est, base, truth, window=run_windows(est)["steady"])
                 e, cp = c.estimate, c.estimate.coverage_points
                 print(f"{i0} | {tname} | {label} | {100 * e.rms_relative:.2f} | "
                       f"{100 * e.max_rms_relative:.2f} | {e.coverage_2sigma:.3f} "
                       f"({cp.min():.3f}-{cp.max():.3f}) | {100 * c.baseline.rms_relative:.2f} | "
                       f"{c.skill:.3f} | {_bars(c)}", flush=True)
-        print(f"# I0 = {i0}: {model.table.n} contact points, the two fits {fit_s:.0f} s wall",
-              flush=True)
+        print(f"# I0 = {i0}: {model.table.n} contact points ({modes} modes for the modal "
+              f"rows, judged at {full.table.n}), the fits {fit_s:.0f} s wall", flush=True)
 
 
 if __name__ == "__main__":

@@ -199,6 +199,11 @@ def test_calibration_configs_one_at_a_time():
     ({"phase_harmonics": True}, "phase_harmonics = True"),
     ({"truth_band": 0.0}, "calibration truth_band = 0.0: expected a number of Hz > 0"),
     ({"truth_band": float("nan")}, "truth_band = nan"),
+    ({"base": "kalman", "base_modes": 0}, "calibration base_modes = 0: expected a whole "
+                                          "number of modes >= 1"),
+    ({"base": "kalman", "base_modes": 2.5}, "base_modes = 2.5"),
+    ({"base": "kalman", "base_modes": True}, "base_modes = True"),
+    ({"base_modes": 4}, "base_modes needs an observer base"),
 ])
 def test_settings_validated(kw, match):
     with pytest.raises(ConfigError, match=match):
@@ -265,6 +270,27 @@ def test_calibrated_beats_the_baseline_on_a_truth_off_the_configuration(short_fa
     assert c.baseline_wins.size == 0, c.baseline_wins
     assert c.estimate.rms_relative < 0.015
     assert 0.85 <= c.estimate.coverage_points.min() and c.estimate.coverage_2sigma <= 0.995
+
+
+@pytest.mark.slow
+def test_a_modal_observer_as_the_base(short_face):
+    """The correction on top of the modal Kalman observer (the paper's other
+    dimension-minimized observer, ``base_modes``) of the short face: designed with that
+    many modes at the fit and again at each record, and better than both the observer
+    alone and the interpolation baseline."""
+    cfg, model, truth, data, layout, _ = short_face
+    settings_, runs = _RUNS["short_face"]
+    modal = fit_calibration(model, layout, runs=runs, settings=dataclasses.replace(
+        settings_, base="kalman", base_modes=6))
+    est = modal.apply(model, data, layout).to_xarray()
+    assert est.attrs["calibration_base"] == "kalman (6 modes)"
+    base = estimate_from_data(model, data, method="interpolate").to_xarray()
+    alone = estimate_from_data(model, data, modes=6).to_xarray()
+    assert alone.attrs["n_states"] == 2 * 6 + 4
+    c = compare_to_baseline(est, base, truth, window=(1.0, 1.6))
+    a = compare_to_baseline(alone, base, truth, window=(1.0, 1.6))
+    assert c.estimate.rms_overall < 0.5 * a.estimate.rms_overall, (c, a)
+    assert c.estimate.rms_overall < c.baseline.rms_overall
 
 
 @pytest.mark.slow
@@ -460,7 +486,9 @@ def _calibrations():
             seed=draw(st.integers(0, 2**31 - 1)), vary=vary,
             band=draw(st.sampled_from(["fit+bias", "held-out", "fit", "operating-point"])),
             check=check,
-            base=draw(st.sampled_from(["interpolate", "kalman"])),
+            base=(base := draw(st.sampled_from(["interpolate", "kalman"]))),
+            base_modes=None if base == "interpolate" else draw(
+                st.one_of(st.none(), st.integers(1, 500))),
             phase_harmonics=harmonics, truth_band=draw(st.sampled_from([None, 20.0, 12.5])))
         k, m = draw(st.integers(1, 7)), max(1, len(vary))
         per_run = draw(st.booleans())

@@ -447,7 +447,8 @@ class Calibration:
             for j in np.flatnonzero(flagged >= 0):
                 ten[flagged[j]:, j] = np.nan
             data = dataclasses.replace(data, tension=ten)
-        base = base_estimate(model, data, layout, self.settings.base)
+        base = base_estimate(model, data, layout, self.settings.base,
+                             modes=self.settings.base_modes)
         k = (1 + len(FEATURE_LAGS)) * len(self.points)  # the speeds' column
         idx = _sensor_columns(model, self.points)
         profile = _sensor_profile(model, self.points)
@@ -468,7 +469,9 @@ class Calibration:
         if missing.any():
             std[missing] = np.maximum(std[missing], base.tension_std[missing])
         attrs = {"calibration_plant": self.settings.plant,
-                 "calibration_base": self.settings.base,
+                 "calibration_base": self.settings.base
+                 + ("" if self.settings.base_modes is None
+                    else f" ({self.settings.base_modes} modes)"),
                  "calibration_band": self.settings.band,
                  "calibration_runs": ", ".join(self.runs),
                  "calibration_band_factor": float(factor)}
@@ -493,17 +496,17 @@ class Calibration:
 
 
 def base_estimate(model: ChainModel, data: SensorData, layout: SensorLayout, base: str,
-                  design=None) -> BaselineResult:
+                  design=None, modes: int | None = None) -> BaselineResult:
     """The estimate a correction is fitted on top of (``CalibrationSettings.base``).
 
     ``"interpolate"``: the baseline; an observer: its estimate (designed here for ``model``
-    and ``layout`` unless ``design`` is given) in the baseline's result, whose residual and
-    measured flags are the baseline's.
+    and ``layout``, modal with ``modes`` flexible modes if given, unless ``design`` is
+    given) in the baseline's result, whose residual and measured flags are the baseline's.
     """
     interp = interpolate_estimate(model, data, layout)
     if base == "interpolate":
         return interp
-    design = design or design_observer(model, layout, method=base)
+    design = design or design_observer(model, layout, method=base, modes=modes)
     res = estimate(design, data)
     return dataclasses.replace(interp, tension=res.tension, tension_std=res.tension_std,
                                run_s=interp.run_s + res.run_s)
@@ -687,7 +690,8 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     q = len(layout.points)
     checking = settings.check and q >= 2
     design = (None if settings.base == "interpolate"
-              else design_observer(model, layout, method=settings.base))
+              else design_observer(model, layout, method=settings.base,
+                                   modes=settings.base_modes))
     phase = _phase_spec(model, settings)
     feats, targets, check_feats, check_targets = [], [], [], []
     for _, truth, data in runs:

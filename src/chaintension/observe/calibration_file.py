@@ -30,11 +30,12 @@ with coordinates ``contact_point`` (full-model numbering), ``sensor_point`` (the
 contact points) and ``feature`` (names, e.g. ``d_18``, ``d_18-lag20ms``, ``speed_head``,
 ``1``, ``phase_head_cos1``, ``phase_tail_sin2*load``); and the global attributes ``title``
 (``chaintension calibration``), ``config_key``, ``config`` (the TOML it was fitted for),
-``rate``, ``plant``, ``base``, ``spread``, ``duration`` (-1: the configured ramp plus
-4 s), ``seed``, ``vary``, ``band``, ``check``, ``runs``, ``phase_harmonics``,
-``truth_band_Hz`` (-1: the raw truth), ``feature_lags_s``, ``fit_s``, ``created`` and
-``chaintension_version``. A file without ``phase_harmonics`` (written before the phase
-features) is read as made without them and against the raw truth, as it was.
+``rate``, ``plant``, ``base``, ``base_modes`` (-1: nodal), ``spread``, ``duration`` (-1:
+the configured ramp plus 4 s), ``seed``, ``vary``, ``band``, ``check``, ``runs``,
+``phase_harmonics``, ``truth_band_Hz`` (-1: the raw truth), ``feature_lags_s``,
+``fit_s``, ``created`` and ``chaintension_version``. A file without ``phase_harmonics``
+(written before the phase features) is read as made without them and against the raw
+truth, as it was; one without ``base_modes`` as nodal.
 """
 
 from __future__ import annotations
@@ -104,6 +105,7 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
     attrs = {"title": CALIBRATION_TITLE, "config_key": cal.config_key, "config": config_toml,
              "rate": float(cal.rate), "plant": s.plant, "spread": float(s.spread),
              "duration": -1.0 if s.duration is None else float(s.duration), "base": s.base,
+             "base_modes": -1 if s.base_modes is None else int(s.base_modes),
              "seed": int(s.seed), "vary": ",".join(s.vary), "band": s.band,
              "check": int(s.check), "runs": "\n".join(cal.runs),
              "phase_harmonics": int(s.phase_harmonics),
@@ -165,6 +167,7 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         plant=str(a["plant"]), seed=int(a["seed"]),
         vary=tuple(v for v in str(a["vary"]).split(",") if v), band=str(a["band"]),
         check=bool(int(a["check"])), base=str(a.get("base", "interpolate")),
+        base_modes=None if int(a.get("base_modes", -1)) < 0 else int(a["base_modes"]),
         phase_harmonics=harmonics, truth_band=None if band < 0 else band)
     has_check = "check_weights" in ds
     return Calibration(

@@ -79,6 +79,10 @@ class CalibrationSettings:
         default) or an observer of :data:`chaintension.observe.OBSERVERS` (e.g. ``"kalman"``
         on a lumped model: the correction of a dimension-minimized observer), designed
         with its default noise for the model and layout.
+    base_modes : int or None
+        With an observer base: keep this many flexible modes (the modal observer of
+        :mod:`chaintension.observe.modal`, the paper's other dimension-minimized observer)
+        instead of the nodal one. ``None`` (default): nodal.
     phase_harmonics : int
         Harmonics of the pocket frequency in the sprocket-phase features
         (:mod:`chaintension.observe.phase`); 0: no phase features. 3 by default.
@@ -97,6 +101,7 @@ class CalibrationSettings:
     band: str = "operating-point"
     check: bool = True
     base: str = "interpolate"
+    base_modes: int | None = None
     phase_harmonics: int = 3
     truth_band: float | None = TRUTH_BAND
 
@@ -118,6 +123,15 @@ class CalibrationSettings:
         if self.base not in ("interpolate", *OBSERVERS):
             raise ConfigError(f"calibration base = {self.base!r}: expected one of "
                               f"interpolate, {', '.join(OBSERVERS)}")
+        if self.base_modes is not None:
+            if (isinstance(self.base_modes, bool)
+                    or not isinstance(self.base_modes, (int, np.integer))
+                    or self.base_modes < 1):
+                raise ConfigError(f"calibration base_modes = {self.base_modes!r}: expected a "
+                                  "whole number of modes >= 1 (or None: the nodal observer)")
+            if self.base == "interpolate":
+                raise ConfigError("calibration base_modes needs an observer base (the "
+                                  "interpolation has no modes)")
         if (isinstance(self.phase_harmonics, bool)
                 or not isinstance(self.phase_harmonics, (int, np.integer))
                 or not 0 <= self.phase_harmonics <= 10):
