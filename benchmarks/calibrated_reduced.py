@@ -134,8 +134,8 @@ def main() -> None:
                           .to_xarray(), base_full),
                          ("cal/modal", modal.apply(full, data, lay_full).to_xarray(),
                           base_full)]
-            for label, est, base in rows:
-                c = compare_to_baseline(est, base, truth, window=run_windows(est)["steady"])
+            for label, est, ref in rows:
+                c = compare_to_baseline(est, ref, truth, window=run_windows(est)["steady"])
                 e, cp = c.estimate, c.estimate.coverage_points
                 print(f"{i0} | {tname} | {label} | {100 * e.rms_relative:.2f} | "
                       f"{100 * e.max_rms_relative:.2f} | {e.coverage_2sigma:.3f} "

@@ -19,6 +19,24 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import rsa
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+#: The ``[monitor]`` keys a Basic256Sha256 configuration needs to validate (file names
+#: only: the validation does not read them).
+SECURE_MONITOR = {"opcua_security": "Basic256Sha256", "opcua_certificate": "c.pem",
+                  "opcua_private_key": "k.pem"}
+
+
+def short_conveyor(ramp_time: float = 0.2):
+    """The paper preset shortened to 20 links per strand, 4 tension sensors at 500 Hz."""
+    import dataclasses
+
+    from chaintension.config import load_preset
+
+    base = load_preset("paper")
+    return base.replace(
+        conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
+        sensors=dataclasses.replace(base.sensors, tension_points=4, rate=500.0),
+        drive=dataclasses.replace(base.drive, ramp_time=ramp_time))
+
 
 def _key():
     return rsa.generate_private_key(public_exponent=65537, key_size=2048)

@@ -121,14 +121,17 @@ def test_a_new_monitor_setting_keeps_the_calibration_key(monkeypatch):
     cfg = load_preset("paper")
     key = calibration_key(cfg)
     real = cr.config_to_dict
+    calls = []
 
     def with_a_new_key(c):
         doc = real(c)
         doc["monitor"]["a_setting_added_later"] = ""
+        calls.append(1)
         return doc
 
     monkeypatch.setattr(cr, "config_to_dict", with_a_new_key)
     assert calibration_key(cfg) == key
+    assert calls  # the key was made from the document with the new key in it
 
 
 def test_features_closed_form():

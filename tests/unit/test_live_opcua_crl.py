@@ -18,7 +18,7 @@ import pytest
 asyncua = pytest.importorskip("asyncua")
 from cryptography import x509  # noqa: E402
 from cryptography.hazmat.primitives import serialization  # noqa: E402
-from livekit import Pki, free_port  # noqa: E402
+from livekit import SECURE_MONITOR, Pki, free_port, short_conveyor  # noqa: E402
 
 from chaintension.config import config_from_dict, config_to_dict, load_preset  # noqa: E402
 from chaintension.errors import ConfigError, DataError  # noqa: E402
@@ -155,12 +155,7 @@ async def _attempt(url: str, security: OpcUaSecurity) -> str:
 
 @pytest.fixture(scope="module")
 def data():
-    base = load_preset("paper")
-    cfg = base.replace(
-        conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
-        sensors=dataclasses.replace(base.sensors, tension_points=4, rate=500.0),
-        drive=dataclasses.replace(base.drive, ramp_time=0.2))
-    return plc_data(cfg, duration=0.2)
+    return plc_data(short_conveyor(ramp_time=0.2), duration=0.2)
 
 
 def test_revoked_certificates_are_refused_by_a_live_server_and_client(pki, data):
@@ -217,8 +212,7 @@ def test_a_server_refuses_to_start_on_a_crl_no_trusted_issuer_signed(pki, tmp_pa
         asyncio.run(new_server(f"opc.tcp://127.0.0.1:{free_port()}", "t", plain))
 
 
-SECURE = {"opcua_security": "Basic256Sha256", "opcua_certificate": "c.pem",
-          "opcua_private_key": "k.pem"}
+SECURE = SECURE_MONITOR
 
 
 @pytest.mark.parametrize("edit, match", [

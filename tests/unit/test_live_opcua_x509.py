@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 asyncua = pytest.importorskip("asyncua")
-from livekit import Pki, free_port  # noqa: E402
+from livekit import SECURE_MONITOR, Pki, free_port, short_conveyor  # noqa: E402
 
 from chaintension.config import config_from_dict, config_to_dict, load_preset  # noqa: E402
 from chaintension.errors import ConfigError, DataError  # noqa: E402
@@ -66,12 +66,7 @@ def users():
 
 @pytest.fixture(scope="module")
 def data():
-    base = load_preset("paper")
-    cfg = base.replace(
-        conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
-        sensors=dataclasses.replace(base.sensors, tension_points=4, rate=500.0),
-        drive=dataclasses.replace(base.drive, ramp_time=0.2))
-    return plc_data(cfg, duration=0.2)
+    return plc_data(short_conveyor(ramp_time=0.2), duration=0.2)
 
 
 def app(pki, who: str, *, trusted: bool = True) -> OpcUaSecurity:
@@ -272,8 +267,7 @@ def test_certificate_check_without_a_server(pki):
     assert check(der("operator") + der("client"))[0] is None  # a chain after it
 
 
-SECURE = {"opcua_security": "Basic256Sha256", "opcua_certificate": "c.pem",
-          "opcua_private_key": "k.pem"}
+SECURE = SECURE_MONITOR
 
 
 @pytest.mark.parametrize("edit, match", [

@@ -218,6 +218,19 @@ def test_a_decimated_history_is_the_mean_of_each_group_and_loses_no_sample(small
     assert all(xr.open_dataset(f).attrs["history_samples_per_row"] == 10 for f in files)
 
 
+def test_row_bytes_is_what_the_history_measures(small, tmp_path):
+    """The size the monitor announces at start per row is the row the file gets."""
+    from chaintension.live.history import row_bytes
+    from chaintension.observe.estimator import Estimator, run_rows
+
+    cfg, model, data = small
+    mon, _ = run_monitor(cfg, model, data)
+    hist = RollingHistory(tmp_path)
+    hist.append(run_rows(Estimator(mon.design), data, 0, 10))
+    assert hist._row_bytes == row_bytes(model.n, mon.design.system.n_outputs)
+    hist.close()
+
+
 @pytest.mark.parametrize("every", [0, -2, 2.5])
 def test_bad_history_grouping_is_refused(tmp_path, every):
     with pytest.raises(DataError, match="every = .*whole number"):

@@ -39,7 +39,7 @@ from ..errors import DataError
 from ..io.ncappend import TimeAppender
 from ..observe.estimator import EstimateResult
 
-__all__ = ["RollingHistory", "history_every", "recover", "history_files"]
+__all__ = ["RollingHistory", "history_every", "recover", "history_files", "row_bytes"]
 
 PATTERN = "estimate-*.nc"
 
@@ -50,6 +50,14 @@ def _values(res: EstimateResult) -> dict:
             "residual": res.residual, "measured": res.measured.astype(np.int8),
             "speed": res.speed, "pretension": res.pretension,
             "resistance_factor": res.resistance}
+
+
+def row_bytes(n_points: int, n_outputs: int) -> int:
+    """Bytes of one history row before compression (pure): time, tension and 1 sigma at
+    ``n_points`` contact points, the residual (float) and the measured flag (int8) of
+    ``n_outputs`` sensors, two speeds, the pretension and two resistances, as
+    :func:`_values` stores them."""
+    return 8 * (1 + 2 * n_points + n_outputs + 2 + 1 + 2) + n_outputs
 
 
 def history_every(cfg) -> int:

@@ -266,16 +266,20 @@ def _trusted_certificates(directory: str, key: str = "monitor.opcua_user_trusted
     return certs
 
 
-def _revocations(security: OpcUaSecurity) -> Revocations | None:
-    """The CRLs of ``security.crl``, checked against both trust directories."""
+def _revocations(security: OpcUaSecurity,
+                 user_trusted: list[x509.Certificate] | None = None) -> Revocations | None:
+    """The CRLs of ``security.crl``, checked against both trust directories
+    (``user_trusted``: the certificates of ``security.user_trusted``, if already read)."""
     if not security.crl:
         return None
     if not security.secure:
         raise DataError("monitor.opcua_crl needs a security policy (without one no "
                         "certificate is checked)")
-    issuers = [c for d, key in ((security.trusted, "monitor.opcua_trusted"),
-                                (security.user_trusted, "monitor.opcua_user_trusted")) if d
-               for c in _trusted_certificates(d, key)]
+    issuers = (_trusted_certificates(security.trusted, "monitor.opcua_trusted")
+               if security.trusted else [])
+    if user_trusted is None and security.user_trusted:
+        user_trusted = _trusted_certificates(security.user_trusted)
+    issuers += user_trusted or []
     if not issuers:
         raise DataError("monitor.opcua_crl needs monitor.opcua_trusted or "
                         "monitor.opcua_user_trusted (the issuers whose lists it holds)")
@@ -482,10 +486,9 @@ async def new_server(url: str, name: str, security: OpcUaSecurity | None = None,
     if security.user_trusted and not security.secure:
         raise DataError("monitor.opcua_user_trusted needs a security policy (a login by "
                         "certificate signs the server's certificate)")
-    revocations = _revocations(security)
-    certificates = (CertificateLogins(_trusted_certificates(security.user_trusted),
-                                      revocations)
-                    if security.user_trusted else None)
+    logins = _trusted_certificates(security.user_trusted) if security.user_trusted else None
+    revocations = _revocations(security, logins)
+    certificates = CertificateLogins(logins, revocations) if logins is not None else None
     access = _Access(users, secure=security.secure, certificates=certificates)
     server = Server(user_manager=access)
     await server.init()

@@ -50,7 +50,7 @@ from ..observe.pipeline import design_for_data
 from .auth import Users
 from .book import AlarmBook
 from .conditions import Conditions, alarm_specs
-from .history import RollingHistory, history_every
+from .history import RollingHistory, history_every, row_bytes
 from .sources import Source, SourceBlock
 
 __all__ = ["LatencyStats", "Monitor", "MonitorReport", "Output", "Snapshot"]
@@ -365,10 +365,7 @@ class Monitor:
                   f"{', '.join(design.system.names)} at {rate:g} Hz")
         if self.history is not None:
             k = self.history.every
-            # what a row holds before compression: tension and 1 sigma at every contact
-            # point, the residuals, speeds, pretension and resistances
-            row = 8 * (2 * design.system.tension_rows.shape[0] + 2 * design.system.n_outputs + 6) \
-                + design.system.n_outputs
+            row = row_bytes(design.system.tension_rows.shape[0], design.system.n_outputs)
             self._say(f"history into {self.history.directory}/: {rate / k:g} rows a second"
                       + (f" (each the mean of {k} samples)" if k > 1 else " (every sample)")
                       + f", up to {row * rate / k * 3600 / 1e9:.3g} GB an hour before "
