@@ -16,6 +16,10 @@ each ``I0`` the observer model ``build_model(cfg, I0=I0)`` gets three estimators
   (``kalman-modal``) and with the correction on top (``cal/modal``: ``base="kalman",
   base_modes=N' - 1``), judged at every contact point of the full model.
 
+The observer bases' corrections read the observer's posterior state too (its 64 leading
+components, ``CalibrationSettings.base_state``; ``--base-state 0``: the readings' features
+only, as before the state features).
+
 The truths are ``prototype`` runs of the paper conveyor carrying 30 % less coal and at
 20 % less pretension than configured (5 s, sensors with the configured 1 % noise, seed 1;
 neither is a virtual run's conveyor). Each row: RMS over the lumped model's contact points
@@ -29,7 +33,7 @@ instead of the point-mass ``prototype``. Errors are judged against the truth low
 filtered at 20 Hz (:mod:`chaintension.simulation.band`).
 
 Run ``python benchmarks/calibrated_reduced.py [--I0 1,2,3,4,6,8,9] [--duration 5]
-[--bases interpolate,kalman] [--plant multibody]`` (the 7
+[--bases interpolate,kalman,modal] [--plant multibody] [--cache runs.pkl]`` (the 7
 virtual runs and the 2 truths cost one calibration, about 2-8 minutes on 2 cores depending
 on load; then about 10-30 s per I0).
 """
@@ -38,6 +42,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import pickle
 import time
 
 import numpy as np
@@ -76,21 +82,16 @@ def _bars(c) -> str:
     return ",".join(miss) or "ok"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--I0", default="1,2,3,4,6,8,9")
-    ap.add_argument("--duration", type=float, default=5.0)
-    ap.add_argument("--q", type=int, default=8)
-    ap.add_argument("--bases", default="interpolate,kalman",
-                    help="comma-separated bases of the correction (cal/<base> rows)")
-    ap.add_argument("--plant", default="prototype", choices=("prototype", "multibody"),
-                    help="the plant of the truths and of the virtual runs")
-    args = ap.parse_args()
-    avoid_hugepage_stalls()
-    cfg = load_preset("paper")
-    layout = layout_from_config(cfg, q=args.q)
-    settings = CalibrationSettings(plant=args.plant)
-    print(f"# plant {args.plant}; {time.strftime('%Y-%m-%d %H:%M')}", flush=True)
+def _runs_and_truths(cfg, layout, settings, args):
+    """The virtual runs and the two truths (from ``args.cache`` when it holds them for
+    the same plant, duration and layout)."""
+    key = (args.plant, args.duration, tuple(int(p) for p in layout.points))
+    if args.cache and os.path.exists(args.cache):
+        with open(args.cache, "rb") as f:
+            saved = pickle.load(f)
+        if saved["key"] == key:
+            print(f"# virtual runs and truths from {args.cache}", flush=True)
+            return saved["runs"], saved["truths"]
     t0 = time.perf_counter()
     runs = virtual_runs(cfg, layout, settings, say=lambda m: print(f"# {m}", flush=True))
     print(f"# virtual runs: {time.perf_counter() - t0:.0f} s wall", flush=True)
@@ -102,6 +103,35 @@ def main() -> None:
         truth = simulate(build_model(tcfg), duration=args.duration, plant=args.plant,
                          solver="rk4", sample_rate=cfg.sensors.rate).to_xarray()
         truths[name] = (truth, synthesize(truth, layout, rng=np.random.default_rng(1)))
+    if args.cache:
+        with open(args.cache, "wb") as f:
+            pickle.dump({"key": key, "runs": runs, "truths": truths}, f)
+    return runs, truths
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--I0", default="1,2,3,4,6,8,9")
+    ap.add_argument("--duration", type=float, default=5.0)
+    ap.add_argument("--q", type=int, default=8)
+    ap.add_argument("--bases", default="interpolate,kalman",
+                    help="comma-separated bases of the correction (cal/<base> rows)")
+    ap.add_argument("--plant", default="prototype", choices=("prototype", "multibody"),
+                    help="the plant of the truths and of the virtual runs")
+    ap.add_argument("--base-state", type=int, default=CalibrationSettings.base_state,
+                    help="with an observer base: state components among the features "
+                         "(CalibrationSettings.base_state)")
+    ap.add_argument("--cache", default=None,
+                    help="a pickle file keeping the virtual runs and the truths (made if "
+                         "missing; reused if its settings match)")
+    args = ap.parse_args()
+    avoid_hugepage_stalls()
+    cfg = load_preset("paper")
+    layout = layout_from_config(cfg, q=args.q)
+    settings = CalibrationSettings(plant=args.plant, base_state=args.base_state)
+    print(f"# plant {args.plant}; base_state {args.base_state}; "
+          f"{time.strftime('%Y-%m-%d %H:%M')}", flush=True)
+    runs, truths = _runs_and_truths(cfg, layout, settings, args)
     print("I0 | truth | estimator | RMS % | worst % | cover 2s (min-max over points) | "
           "baseline RMS % | skill | bars (rms<=2%, never worse than the baseline, 90-99 %)")
     for i0 in (int(x) for x in args.I0.split(",")):

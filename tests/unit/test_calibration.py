@@ -43,6 +43,7 @@ from chaintension.observe.calibration_band import (
     operating_point_band,
     operating_summary,
 )
+from chaintension.observe.calibration_base import StateBasis
 from chaintension.observe.calibration_file import feature_names
 from chaintension.observe.calibration_runs import calibration_key, virtual_runs
 from chaintension.observe.pipeline import record_layout
@@ -207,6 +208,11 @@ def test_calibration_configs_one_at_a_time():
     ({"base": "kalman", "base_modes": 2.5}, "base_modes = 2.5"),
     ({"base": "kalman", "base_modes": True}, "base_modes = True"),
     ({"base_modes": 4}, "base_modes needs an observer base"),
+    ({"base_state": -1}, "calibration base_state = -1: expected a whole number of state "
+                         "components in 0..4096"),
+    ({"base_state": 5000}, "base_state = 5000"),
+    ({"base_state": 2.0}, "base_state = 2.0"),
+    ({"base_state": True}, "base_state = True"),
 ])
 def test_settings_validated(kw, match):
     with pytest.raises(ConfigError, match=match):
@@ -286,7 +292,7 @@ def test_a_modal_observer_as_the_base(short_face):
     modal = fit_calibration(model, layout, runs=runs, settings=dataclasses.replace(
         settings_, base="kalman", base_modes=6))
     est = modal.apply(model, data, layout).to_xarray()
-    assert est.attrs["calibration_base"] == "kalman (6 modes)"
+    assert est.attrs["calibration_base"] == "kalman (6 modes), 16 state components"
     base = estimate_from_data(model, data, method="interpolate").to_xarray()
     alone = estimate_from_data(model, data, modes=6).to_xarray()
     assert alone.attrs["n_states"] == 2 * 6 + 4
@@ -492,18 +498,25 @@ def _calibrations():
             base=(base := draw(st.sampled_from(["interpolate", "kalman"]))),
             base_modes=None if base == "interpolate" else draw(
                 st.one_of(st.none(), st.integers(1, 500))),
+            base_state=draw(st.integers(0, 64)),
             phase_harmonics=harmonics, truth_band=draw(st.sampled_from([None, 20.0, 12.5])))
+        basis, f_check = None, f  # the held-out maps read no state
+        if base != "interpolate" and draw(st.booleans()):
+            big_n = draw(st.integers(1, 6))
+            comps = draw(st.integers(1, big_n))
+            basis = StateBasis(mean=arr(big_n), basis=arr(big_n, comps))
+            f += comps
         k, m = draw(st.integers(1, 7)), max(1, len(vary))
         per_run = draw(st.booleans())
         return Calibration(
             run_sigma=np.abs(arr(k, n)) if per_run else None,
             run_step=arr(k, m) if per_run else None,
-            step_map=arr(4, m) if per_run else None,
+            step_map=arr(4, m) if per_run else None, state_basis=basis,
             points=tuple(points), rate=draw(st.floats(1.0, 1e5)),
             contact_point=np.array(sorted(draw(st.sets(st.integers(0, 1000), min_size=n,
                                                        max_size=n)))),
             weights=arr(f, n), sigma=np.abs(arr(n)), sigma_fit=np.abs(arr(n)),
-            check_weights=arr(f, q) if check else None,
+            check_weights=arr(f_check, q) if check else None,
             check_rms=np.abs(arr(q)) if check else None, feature_mean=arr(f),
             runs=tuple(draw(st.lists(st.text("abcx .0123456789", min_size=1, max_size=12)
                                      .map(str.strip).filter(bool), max_size=7))),
@@ -528,6 +541,10 @@ def test_calibration_file_round_trip(tmp_path_factory, cal):
         assert (a is None) == (b is None), name
         if a is not None:
             np.testing.assert_array_equal(a, b)
+    assert (back.state_basis is None) == (cal.state_basis is None)
+    if cal.state_basis is not None:
+        np.testing.assert_array_equal(back.state_basis.mean, cal.state_basis.mean)
+        np.testing.assert_array_equal(back.state_basis.basis, cal.state_basis.basis)
 
 
 def test_feature_names():
@@ -539,6 +556,9 @@ def test_feature_names():
     assert with_phase[:len(names)] == names and len(with_phase) == len(names) + 24
     assert with_phase[len(names):len(names) + 2] == ["phase_head_cos1", "phase_head_sin1"]
     assert with_phase[-1] == "phase_tail_sin2*speed"
+    with_state = feature_names([3, 9], 2, 3)
+    assert with_state[:len(with_phase)] == with_phase
+    assert with_state[len(with_phase):] == ["state_pc1", "state_pc2", "state_pc3"]
 
 
 def _turning(n=3000, offset=0.0):
@@ -616,10 +636,32 @@ def test_cli_calibrate_writes_a_calibration(tmp_path, capsys):
     assert xr.load_dataset(out).attrs["config"] == config_to_toml(cfg)
 
 
+def test_cli_calibrate_on_a_modal_observer_with_its_state(tmp_path, capsys):
+    """``--base kalman --modes 3 --base-state 5``: the file keeps the modal base and five
+    state components (the state's leading directions, orthonormal)."""
+    cfg = load_preset("paper")
+    cfg = _with(cfg, "conveyor", centre_distance=40 * cfg.chain.pitch)
+    out = tmp_path / "cal.nc"
+    rc = main(["calibrate", str(_short_config(tmp_path, cfg)), "--q", "4", "--plant", "linear",
+               "--duration", "0.3", "--vary", "speed", "--base", "kalman", "--modes", "3",
+               "--base-state", "5", "--out", str(out), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    cal = read_calibration(out)
+    assert cal.settings.base == "kalman" and cal.settings.base_modes == 3
+    assert cal.settings.base_state == 5 and cal.state_basis.size == 5
+    assert cal.state_basis.mean.size == 2 * 3 + 4
+    np.testing.assert_allclose(cal.state_basis.basis.T @ cal.state_basis.basis, np.eye(5),
+                               atol=1e-9)
+    assert list(xr.load_dataset(out)["feature"].values[-5:]) == [f"state_pc{i}" for i in
+                                                                 range(1, 6)]
+
+
 @pytest.mark.parametrize(("argv", "match"), [
     (["--spread", "1.5"], "calibration spread = 1.5"),
     (["--vary", "coal,length"], "calibration vary = 'length'"),
     (["--data", "s.csv", "--rate", "500"], "--rate comes from the record with --data"),
+    (["--modes", "4"], "calibration base_modes needs an observer base"),
+    (["--base", "kalman", "--base-state", "5000"], "calibration base_state = 5000"),
 ])
 def test_cli_calibrate_errors(tmp_path, capsys, argv, match):
     (tmp_path / "s.csv").write_text("time\n0\n")
@@ -670,23 +712,33 @@ def test_cli_estimate_reuses_a_calibration_and_refuses_another_conveyors(
 def test_correction_on_top_of_a_reduced_observer(short_face):
     """The correction fitted on top of the Kalman observer of a lumped model (I0 = 2), on
     the same virtual runs: better than that observer alone (< 0.5 x) and than the
-    baseline (0.74 x measured; the correction on top of the baseline itself does better, see
-    benchmarks/calibrated_reduced.py)."""
+    baseline. With the observer's state among the features (the default ``base_state``)
+    it is 0.18 x the baseline (measured), against 0.72 x from the readings alone
+    (``base_state = 0``): the map undoes the filter's own error once it reads the state
+    (:mod:`chaintension.observe.calibration_base`)."""
     cfg, model, truth, data, layout, cal = short_face
     settings_, runs = _RUNS["short_face"]
     lumped = build_model(cfg, I0=2)
     cal2 = fit_calibration(lumped, layout, runs=runs,
                            settings=dataclasses.replace(settings_, base="kalman"))
+    plain = fit_calibration(lumped, layout, runs=runs, settings=dataclasses.replace(
+        settings_, base="kalman", base_state=0))
     assert cal2.runs == cal.runs
     res = cal2.apply(lumped, data, layout)
-    assert res.attrs["calibration_base"] == "kalman"
+    n_states = 2 * lumped.n + 2
+    assert res.attrs["calibration_base"] == f"kalman, {min(64, n_states)} state components"
+    assert plain.apply(lumped, data, layout).attrs["calibration_base"] == "kalman"
     est = res.to_xarray()
     alone = estimate_from_data(lumped, data).to_xarray()
     base = estimate_from_data(lumped, data, method="interpolate").to_xarray()
     c = compare_to_baseline(est, base, truth, window=(1.0, 1.6))
     a = compare_to_baseline(alone, base, truth, window=(1.0, 1.6))
+    p = compare_to_baseline(plain.apply(lumped, data, layout).to_xarray(), base, truth,
+                            window=(1.0, 1.6))
     assert c.estimate.rms_overall < 0.5 * a.estimate.rms_overall, (c, a)
-    assert c.estimate.rms_overall < 0.85 * c.baseline.rms_overall, c
+    assert p.estimate.rms_overall < 0.85 * p.baseline.rms_overall, p
+    assert c.estimate.rms_overall < 0.35 * c.baseline.rms_overall, c
+    assert c.estimate.rms_overall < 0.5 * p.estimate.rms_overall, (c, p)
 
 
 def test_a_diverged_virtual_run_is_refused_in_one_line():

@@ -233,6 +233,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     settings = CalibrationSettings(plant=args.plant, spread=args.spread,
                                    duration=args.duration, band=args.band,
                                    check=not args.no_check, base=args.base,
+                                   base_modes=args.modes, base_state=args.base_state,
                                    phase_harmonics=args.phase_harmonics,
                                    truth_band=args.truth_band or None,
                                    vary=tuple(v.strip() for v in args.vary.split(",")
@@ -426,6 +427,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--base", choices=["interpolate", *OBSERVERS], default="interpolate",
                    help="the estimate the correction is fitted on top of: the baseline, or "
                         "an observer of the --I0 model")
+    p.add_argument("--modes", type=positive_int, default=None,
+                   help="with an observer --base: its modal form keeping this many flexible "
+                        "modes (the paper's other dimension-minimized observer)")
+    p.add_argument("--base-state", type=nonnegative_int, default=64,
+                   help="with an observer --base: this many leading components of its state "
+                        "among the correction's features (0: none; default 64)")
     p.add_argument("--vary", default="coal,pretension,speed",
                    help="what the virtual runs move away from the configuration, "
                         "comma-separated (each adds two runs)")

@@ -51,6 +51,10 @@ configuration alone, and then applied to the real record:
    band estimates are judged in: the meshing impacts above it are no feature's linear
    function and, fitted to, pull the map off what it can carry (on the multibody plant the
    fit to the raw truth, judged in the band, was 1.8-2.6 % RMS against 0.7-1.0 %).
+   With an observer as the base instead of the interpolation (``settings.base``, the
+   dimension-minimized observers), the leading components of its posterior state follow
+   (``settings.base_state``, 64 by default): the map then undoes the filter's own error,
+   which the readings alone cannot (:mod:`.calibration_base` says why and what it gave).
 4. The estimate is ``T_hat = T_baseline + W^T phi(t)``. Its 1 sigma at each contact point
    is half the 95.45 % quantile of the absolute residual there over the virtual runs, so
    that 2 sigma holds the share of the errors a normal error would (the residual is not
@@ -135,16 +139,16 @@ from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel, build_model
 from ..model.elements import element_table
 from ..simulation.band import truth_in_band
-from .baseline import BASELINES, BaselineResult, interpolate_estimate, loop_interpolation
+from .baseline import BASELINES, BaselineResult, loop_interpolation
 from .calibration_band import (
     design_steps,
     fit_step_map,
     operating_point_band,
     operating_summary,
 )
+from .calibration_base import StateBasis, base_and_state, base_estimate, fit_state_basis
 from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
-from .estimator import estimate
 from .phase import PhaseSpec, phase_features
 from .sensor_check import (
     FLAG_WINDOW,
@@ -226,8 +230,10 @@ class Calibration:
     rate : float, Hz
     contact_point : ndarray of int, (n,)
         The contact points it estimates (the model's, full-model numbering).
-    weights : ndarray, (8 q + 5, n)
-        ``W``: the correction is ``phi(t) @ W``, N.
+    weights : ndarray, (f, n)
+        ``W``: the correction is ``phi(t) @ W``, N; ``f = 8 q + 5 + 12 K`` features of the
+        readings (:func:`calibration_features`) plus ``state_basis.size`` of the base
+        observer's state.
     sigma : ndarray, (n,), N
         The 1 sigma at each contact point before the record's check: half the 95.45 %
         quantile of the absolute residual there over the virtual runs (held out or in
@@ -255,6 +261,10 @@ class Calibration:
         (:func:`.calibration_band.design_steps`).
     step_map : ndarray, (4, m) or None
         From a record's :func:`.calibration_band.operating_summary` to its step.
+    state_basis : StateBasis or None
+        With ``settings.base_state`` and an observer base: the projection of the base
+        observer's posterior state whose components are the last features
+        (:mod:`.calibration_base`); ``None`` otherwise.
     feature_mean : ndarray, (8 q + 5,)
         The features' mean over the virtual runs (fills missing speeds and torques).
     runs : tuple of str
@@ -289,6 +299,7 @@ class Calibration:
     run_sigma: np.ndarray | None = None
     run_step: np.ndarray | None = None
     step_map: np.ndarray | None = None
+    state_basis: StateBasis | None = None
 
     def check(self, model: ChainModel, layout: SensorLayout) -> None:
         """Raise :class:`DataError` unless fitted for this conveyor (configuration key),
@@ -447,8 +458,9 @@ class Calibration:
             for j in np.flatnonzero(flagged >= 0):
                 ten[flagged[j]:, j] = np.nan
             data = dataclasses.replace(data, tension=ten)
-        base = base_estimate(model, data, layout, self.settings.base,
-                             modes=self.settings.base_modes)
+        base, state = base_and_state(model, data, layout, self.settings.base,
+                                     modes=self.settings.base_modes,
+                                     keep_state=self.state_basis is not None)
         k = (1 + len(FEATURE_LAGS)) * len(self.points)  # the speeds' column
         idx = _sensor_columns(model, self.points)
         profile = _sensor_profile(model, self.points)
@@ -456,6 +468,8 @@ class Calibration:
         phi = calibration_features(data, profile, filled=base.tension[:, idx]
                                    if idx is not None else None,
                                    fill_speed_torque=self.feature_mean[k:k + 4], phase=phase)
+        if self.state_basis is not None:
+            phi = np.hstack([phi, self.state_basis.features(state)])
         tension = base.tension + phi @ self.weights
         ratio = self.check_ratio(model, data, residuals) if self.settings.check else None
         factor = 1.0 if ratio is None else max(1.0, ratio)
@@ -471,7 +485,9 @@ class Calibration:
         attrs = {"calibration_plant": self.settings.plant,
                  "calibration_base": self.settings.base
                  + ("" if self.settings.base_modes is None
-                    else f" ({self.settings.base_modes} modes)"),
+                    else f" ({self.settings.base_modes} modes)")
+                 + ("" if self.state_basis is None
+                    else f", {self.state_basis.size} state components"),
                  "calibration_band": self.settings.band,
                  "calibration_runs": ", ".join(self.runs),
                  "calibration_band_factor": float(factor)}
@@ -493,23 +509,6 @@ class Calibration:
             description="estimated link tension (interpolation between sensors plus a "
                         f"model-error correction fitted on virtual {self.settings.plant} "
                         "runs)")
-
-
-def base_estimate(model: ChainModel, data: SensorData, layout: SensorLayout, base: str,
-                  design=None, modes: int | None = None) -> BaselineResult:
-    """The estimate a correction is fitted on top of (``CalibrationSettings.base``).
-
-    ``"interpolate"``: the baseline; an observer: its estimate (designed here for ``model``
-    and ``layout``, modal with ``modes`` flexible modes if given, unless ``design`` is
-    given) in the baseline's result, whose residual and measured flags are the baseline's.
-    """
-    interp = interpolate_estimate(model, data, layout)
-    if base == "interpolate":
-        return interp
-    design = design or design_observer(model, layout, method=base, modes=modes)
-    res = estimate(design, data)
-    return dataclasses.replace(interp, tension=res.tension, tension_std=res.tension_std,
-                               run_s=interp.run_s + res.run_s)
 
 
 def _sensor_positions(model: ChainModel, points) -> tuple[np.ndarray, float]:
@@ -693,9 +692,12 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
               else design_observer(model, layout, method=settings.base,
                                    modes=settings.base_modes))
     phase = _phase_spec(model, settings)
-    feats, targets, check_feats, check_targets = [], [], [], []
+    with_state = design is not None and settings.base_state > 0
+    feats, targets, check_feats, check_targets, states = [], [], [], [], []
     for _, truth, data in runs:
-        base = base_estimate(model, data, layout, settings.base, design=design)
+        base, state = base_and_state(model, data, layout, settings.base, design=design,
+                                     keep_state=with_state)
+        states.append(state)
         feats.append(calibration_features(data, profile, phase=phase))
         targets.append(truth_in_band(truth, pts, data.time, settings.truth_band)[0]
                        - base.tension)
@@ -704,6 +706,11 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
             check_feats.append([phi for _, phi in held])
             check_targets.append([data.tension[:, i] - pred for i, (pred, _) in
                                   enumerate(held)])
+    state_basis = fit_state_basis(states, settings.base_state) if with_state else None
+    if state_basis is not None:
+        feats = [np.hstack([f, state_basis.features(x)]) for f, x in
+                 zip(feats, states, strict=True)]
+    del states
     phi = np.vstack(feats)
     r = np.vstack(targets)
     if phi.shape[0] <= phi.shape[1]:
@@ -719,7 +726,7 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     check_w = check_rms = check_mean = None
     k_mean = max(1, int(round(FLAG_WINDOW * layout.rate)))
     if checking:
-        check_w = np.empty((phi.shape[1], q))
+        check_w = np.empty((check_feats[0][0].shape[1], q))
         check_rms = np.empty(q)
         check_mean = np.empty(q)
         for i in range(q):
@@ -734,7 +741,7 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
                        contact_point=pts, weights=w, sigma=sigma, sigma_fit=sigma_fit,
                        check_weights=check_w, check_rms=check_rms,
                        check_mean_rms=check_mean, run_sigma=run_sigma, run_step=run_step,
-                       step_map=step_map,
+                       step_map=step_map, state_basis=state_basis,
                        feature_mean=phi.mean(axis=0), runs=tuple(n for n, _, _ in runs),
                        settings=settings, fit_s=_time.perf_counter() - t0,
                        config_key=calibration_key(cfg),

@@ -14,7 +14,9 @@ variable                  what
 ``weights``               ``(feature, contact_point)``: ``W``, N per feature unit
 ``sigma``                 ``(contact_point,)``: the band before the record's check, N
 ``sigma_fit``             ``(contact_point,)``: the in-sample band, N
-``check_weights``         ``(feature, sensor)``: the held-out-sensor maps (absent: none)
+``check_weights``         ``(check_feature, sensor)``: the held-out-sensor maps (absent:
+                          none); ``check_feature`` the features without the state's
+                          (``feature`` in a file written before the state features)
 ``check_rms``             ``(sensor,)``: their RMS over the virtual runs, N
 ``check_mean_rms``        ``(sensor,)``: the RMS of their moving mean (the sensor check's
                           scale, :mod:`.sensor_check`), N (absent: no sensor check)
@@ -24,18 +26,23 @@ variable                  what
                           in a file written before it)
 ``run_step``              ``(run, varied)``: each run's step in design units
 ``step_map``              ``(summary, varied)``: a record's operating summary to its step
+``state_mean``            ``(state,)``: the base observer's mean posterior state (with
+                          ``base_state``, :mod:`.calibration_base`; absent: no state
+                          features)
+``state_basis``           ``(state, state_component)``: its leading principal directions
 ========================  =================================================================
 
 with coordinates ``contact_point`` (full-model numbering), ``sensor_point`` (the layout's
 contact points) and ``feature`` (names, e.g. ``d_18``, ``d_18-lag20ms``, ``speed_head``,
-``1``, ``phase_head_cos1``, ``phase_tail_sin2*load``); and the global attributes ``title``
-(``chaintension calibration``), ``config_key``, ``config`` (the TOML it was fitted for),
-``rate``, ``plant``, ``base``, ``base_modes`` (-1: nodal), ``spread``, ``duration`` (-1:
-the configured ramp plus 4 s), ``seed``, ``vary``, ``band``, ``check``, ``runs``,
-``phase_harmonics``, ``truth_band_Hz`` (-1: the raw truth), ``feature_lags_s``,
-``fit_s``, ``created`` and ``chaintension_version``. A file without ``phase_harmonics``
-(written before the phase features) is read as made without them and against the raw
-truth, as it was; one without ``base_modes`` as nodal.
+``1``, ``phase_head_cos1``, ``phase_tail_sin2*load``, ``state_pc1``); and the global
+attributes ``title`` (``chaintension calibration``), ``config_key``, ``config`` (the TOML
+it was fitted for), ``rate``, ``plant``, ``base``, ``base_modes`` (-1: nodal),
+``base_state``, ``spread``, ``duration`` (-1: the configured ramp plus 4 s), ``seed``,
+``vary``, ``band``, ``check``, ``runs``, ``phase_harmonics``, ``truth_band_Hz`` (-1: the
+raw truth), ``feature_lags_s``, ``fit_s``, ``created`` and ``chaintension_version``. A
+file without ``phase_harmonics`` (written before the phase features) is read as made
+without them and against the raw truth, as it was; one without ``base_modes`` as nodal,
+one without ``base_state`` as made without state features.
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ import xarray as xr
 from ..errors import DataError
 from ..io.sensors import SPEED_COLUMNS, TORQUE_COLUMNS
 from .calibration import FEATURE_LAGS, Calibration
+from .calibration_base import StateBasis
 from .calibration_runs import CalibrationSettings
 from .phase import phase_feature_names
 
@@ -58,15 +66,17 @@ __all__ = ["CALIBRATION_TITLE", "feature_names", "read_calibration", "write_cali
 CALIBRATION_TITLE = "chaintension calibration"
 
 
-def feature_names(points, harmonics: int = 0) -> list[str]:
-    """The names of the features of a layout with sensors at ``points`` and ``harmonics``
-    of the pocket phase (pure), in the order of
-    :func:`~chaintension.observe.calibration.calibration_features`."""
+def feature_names(points, harmonics: int = 0, state: int = 0) -> list[str]:
+    """The names of the features of a layout with sensors at ``points``, ``harmonics``
+    of the pocket phase and ``state`` components of the base observer's state (pure), in
+    the order of :func:`~chaintension.observe.calibration.calibration_features` (the state's
+    last)."""
     names = [f"d_{int(p)}" for p in points]
     for lag in FEATURE_LAGS:
         names += [f"d_{int(p)}-lag{1000 * lag:g}ms" for p in points]
     phase = phase_feature_names(harmonics) if harmonics else []
-    return [*names, *SPEED_COLUMNS, *TORQUE_COLUMNS, "1", *phase]
+    return [*names, *SPEED_COLUMNS, *TORQUE_COLUMNS, "1", *phase,
+            *(f"state_pc{i + 1}" for i in range(state))]
 
 
 def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
@@ -84,7 +94,7 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
                          {"long_name": "the features' mean over the virtual runs"}),
     }
     if cal.check_weights is not None:
-        data["check_weights"] = (("feature", "sensor"), cal.check_weights,
+        data["check_weights"] = (("check_feature", "sensor"), cal.check_weights,
                                  {"long_name": "held-out-sensor maps"})
         data["check_rms"] = (("sensor",), cal.check_rms,
                              {"units": "N", "long_name": "held-out-sensor RMS, virtual runs"})
@@ -99,13 +109,24 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
                             {"long_name": "each run's step, design units"})
         data["step_map"] = (("summary", "varied"), cal.step_map,
                             {"long_name": "operating summary -> step"})
+    sb = cal.state_basis
+    if sb is not None:
+        data["state_mean"] = (("state",), sb.mean,
+                              {"long_name": "the base observer's mean posterior state"})
+        data["state_basis"] = (("state", "state_component"), sb.basis,
+                               {"long_name": "its leading principal directions"})
     coords = {"contact_point": ("contact_point", np.asarray(cal.contact_point, dtype=int)),
               "sensor_point": ("sensor", np.asarray(cal.points, dtype=int)),
-              "feature": ("feature", feature_names(cal.points, s.phase_harmonics))}
+              "feature": ("feature", feature_names(cal.points, s.phase_harmonics,
+                                                   0 if sb is None else sb.size))}
+    if cal.check_weights is not None:  # the readings' features: no state
+        coords["check_feature"] = ("check_feature",
+                                   feature_names(cal.points, s.phase_harmonics))
     attrs = {"title": CALIBRATION_TITLE, "config_key": cal.config_key, "config": config_toml,
              "rate": float(cal.rate), "plant": s.plant, "spread": float(s.spread),
              "duration": -1.0 if s.duration is None else float(s.duration), "base": s.base,
              "base_modes": -1 if s.base_modes is None else int(s.base_modes),
+             "base_state": int(s.base_state),
              "seed": int(s.seed), "vary": ",".join(s.vary), "band": s.band,
              "check": int(s.check), "runs": "\n".join(cal.runs),
              "phase_harmonics": int(s.phase_harmonics),
@@ -159,7 +180,10 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
     # a file of a version before the phase features and the truth's band: neither
     harmonics = int(a.get("phase_harmonics", 0))
     band = float(a.get("truth_band_Hz", -1.0))
-    if list(ds["feature"].values) != feature_names(points, harmonics):
+    sb = (StateBasis(mean=ds["state_mean"].values, basis=ds["state_basis"].values)
+          if "state_basis" in ds else None)
+    if list(ds["feature"].values) != feature_names(points, harmonics,
+                                                   0 if sb is None else sb.size):
         raise DataError(f"{p}: its features do not match its sensors {list(points)}")
     duration = float(a["duration"])
     settings = CalibrationSettings(
@@ -168,6 +192,7 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         vary=tuple(v for v in str(a["vary"]).split(",") if v), band=str(a["band"]),
         check=bool(int(a["check"])), base=str(a.get("base", "interpolate")),
         base_modes=None if int(a.get("base_modes", -1)) < 0 else int(a["base_modes"]),
+        base_state=int(a.get("base_state", 0)),
         phase_harmonics=harmonics, truth_band=None if band < 0 else band)
     has_check = "check_weights" in ds
     return Calibration(
@@ -181,7 +206,7 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         feature_mean=ds["feature_mean"].values,
         run_sigma=ds["run_sigma"].values if "run_sigma" in ds else None,
         run_step=ds["run_step"].values if "run_sigma" in ds else None,
-        step_map=ds["step_map"].values if "run_sigma" in ds else None,
+        step_map=ds["step_map"].values if "run_sigma" in ds else None, state_basis=sb,
         runs=tuple(r for r in str(a["runs"]).split("\n") if r), settings=settings,
         fit_s=float(a["fit_s"]), config_key=str(a["config_key"]),
         created=str(a["created"]), version=str(a["chaintension_version"]))

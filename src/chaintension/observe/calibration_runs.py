@@ -29,7 +29,7 @@ from ..simulation.run import simulate
 from .design import OBSERVERS
 
 __all__ = ["BANDS", "VARIED", "CalibrationSettings", "calibration_configs", "calibration_key",
-           "virtual_runs"]
+           "sample_runs", "virtual_runs", "virtual_truths"]
 
 #: What a calibration's virtual runs may move away from the configuration: name ->
 #: (section, field) of :class:`chaintension.config.ConveyorConfig`.
@@ -83,6 +83,12 @@ class CalibrationSettings:
         With an observer base: keep this many flexible modes (the modal observer of
         :mod:`chaintension.observe.modal`, the paper's other dimension-minimized observer)
         instead of the nodal one. ``None`` (default): nodal.
+    base_state : int
+        With an observer base: the observer's posterior state, projected on this many of
+        its leading principal directions over the virtual runs, is a feature of the
+        correction too (:mod:`.calibration_base`, which says why and what it gave); 0:
+        not. 64 by default (all of a smaller state's). Ignored with the interpolation
+        base, which has no state.
     phase_harmonics : int
         Harmonics of the pocket frequency in the sprocket-phase features
         (:mod:`chaintension.observe.phase`); 0: no phase features. 3 by default.
@@ -102,6 +108,7 @@ class CalibrationSettings:
     check: bool = True
     base: str = "interpolate"
     base_modes: int | None = None
+    base_state: int = 64
     phase_harmonics: int = 3
     truth_band: float | None = TRUTH_BAND
 
@@ -132,6 +139,11 @@ class CalibrationSettings:
             if self.base == "interpolate":
                 raise ConfigError("calibration base_modes needs an observer base (the "
                                   "interpolation has no modes)")
+        if (isinstance(self.base_state, bool)
+                or not isinstance(self.base_state, (int, np.integer))
+                or not 0 <= self.base_state <= 4096):
+            raise ConfigError(f"calibration base_state = {self.base_state!r}: expected a "
+                              "whole number of state components in 0..4096")
         if (isinstance(self.phase_harmonics, bool)
                 or not isinstance(self.phase_harmonics, (int, np.integer))
                 or not 0 <= self.phase_harmonics <= 10):
@@ -248,6 +260,20 @@ def virtual_runs(cfg: ConveyorConfig, layout: SensorLayout,
         configuration (:func:`fit_calibration`'s ``runs``).
     """
     settings = settings or CalibrationSettings()
+    return sample_runs(virtual_truths(cfg, layout.rate, settings, say=say), layout, settings)
+
+
+def virtual_truths(cfg: ConveyorConfig, rate: float,
+                   settings: CalibrationSettings | None = None, say=None
+                   ) -> list[tuple[str, object]]:
+    """The virtual runs' truths, simulated at ``rate`` (Hz), not yet sampled by sensors:
+    what every sensor layout of one conveyor can share (:func:`sample_runs`).
+
+    Returns
+    -------
+    list of (name, truth)
+    """
+    settings = settings or CalibrationSettings()
     element_table(cfg)  # validates the conveyor before the runs
     duration = settings.duration or float(cfg.drive.ramp_time) + 4.0
     configs = calibration_configs(cfg, settings.spread, settings.vary)
@@ -255,11 +281,21 @@ def virtual_runs(cfg: ConveyorConfig, layout: SensorLayout,
     for k, (name, c) in enumerate(configs.items()):
         t1 = _time.perf_counter()
         truth = simulate(build_model(c), duration=duration, plant=settings.plant,
-                         solver="rk4", sample_rate=layout.rate).to_xarray()
+                         solver="rk4", sample_rate=rate).to_xarray()
         check_run(name, truth, c, settings.plant)
-        data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed + k))
-        out.append((name, truth, data))
+        out.append((name, truth))
         if say is not None:
             say(f"calibration run {k + 1}/{len(configs)} ({name}, {settings.plant} "
                 f"plant): {_time.perf_counter() - t1:.1f} s")
     return out
+
+
+def sample_runs(truths: list[tuple[str, object]], layout: SensorLayout,
+                settings: CalibrationSettings | None = None
+                ) -> list[tuple[str, object, SensorData]]:
+    """The virtual truths sampled with a layout (run ``k``'s noise seeded ``settings.seed
+    + k``): :func:`virtual_runs`'s result."""
+    settings = settings or CalibrationSettings()
+    return [(name, truth, synthesize(truth, layout,
+                                     rng=np.random.default_rng(settings.seed + k)))
+            for k, (name, truth) in enumerate(truths)]

@@ -11,6 +11,7 @@ and a flagged channel is no longer used.
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from dataclasses import dataclass
 
@@ -261,6 +262,10 @@ class EstimateResult:
     tuning : NoiseTuning or None
         How the process noise was fitted to the record, when it was
         (:func:`estimate_from_data` with ``tune_noise``).
+    state : ndarray, (T, N), or None
+        The posterior scaled state of every sample (:mod:`.system`'s ``x_hat``), kept only
+        when asked (:func:`estimate`'s ``keep_state``; a calibration's correction reads it,
+        :mod:`.calibration_base`), else ``None``.
     """
 
     design: ObserverDesign
@@ -276,6 +281,7 @@ class EstimateResult:
     fault_time: np.ndarray
     run_s: float
     tuning: object = None
+    state: np.ndarray | None = None
 
     @property
     def realtime_factor(self) -> float:
@@ -360,7 +366,7 @@ def _check_data(design: ObserverDesign, data: SensorData) -> None:
 
 
 def estimate(design: ObserverDesign, data: SensorData, *, faults: FaultSettings | None = None,
-             progress: bool = False) -> EstimateResult:
+             progress: bool = False, keep_state: bool = False) -> EstimateResult:
     """Estimate the tension over a whole sensor record (batch).
 
     Parameters
@@ -371,6 +377,9 @@ def estimate(design: ObserverDesign, data: SensorData, *, faults: FaultSettings 
     data : SensorData
     faults : FaultSettings, optional
     progress : bool
+    keep_state : bool
+        Keep every sample's posterior state in the result (``state``, ``(T, N)``; off by
+        default: on a whole face it is as large as the tension itself).
 
     Returns
     -------
@@ -382,8 +391,10 @@ def estimate(design: ObserverDesign, data: SensorData, *, faults: FaultSettings 
         t0 = _time.perf_counter()
         fast = _steady_batch(design, data, faults)
         if fast is not None:
-            return fast(_time.perf_counter() - t0)
-    return _streaming_batch(design, data, faults, progress)
+            res = fast(_time.perf_counter() - t0)
+            return res if keep_state else dataclasses.replace(res, state=None)
+    res = _streaming_batch(design, data, faults, progress)
+    return res if keep_state else dataclasses.replace(res, state=None)
 
 
 def _regular_and_complete(design: ObserverDesign, data: SensorData) -> bool:
@@ -497,7 +508,8 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
                               speed=speed, pretension=s.pretension(post),
                               resistance=s.resistance(post),
                               sensor_fault=np.zeros(s.n_outputs, bool),
-                              fault_time=np.full(s.n_outputs, -1.0), run_s=run_s)
+                              fault_time=np.full(s.n_outputs, -1.0), run_s=run_s,
+                              state=post)
 
     return finish
 
@@ -602,4 +614,4 @@ def run_rows(est: Estimator, data: SensorData, start: int, stop: int, *,
     return EstimateResult(design=design, time=data.time[start:stop].copy(), tension=out_t,
                           tension_std=out_s, residual=res, measured=meas, speed=speed,
                           pretension=pre, resistance=resist, sensor_fault=est.flagged.copy(),
-                          fault_time=est.fault_time.copy(), run_s=run_s)
+                          fault_time=est.fault_time.copy(), run_s=run_s, state=post)
