@@ -130,3 +130,43 @@ def test_reproduce_cli_unknown_truth_is_a_clear_error(capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1 and "bogus" in err[0] and "Traceback" not in err[0]
+
+
+def test_study_calibrated_rows_and_the_bias_check(tmp_path):
+    """``calibration``: a ``cal-`` row beside each reduction, its sensor check the fault
+    monitor; ``bias``: on how many sensors a 2 kN bias is flagged within 0.5 s. A 40-pitch
+    conveyor against the prototype, calibrated on three prototype runs."""
+    import dataclasses
+
+    from chaintension.config import load_preset
+    from chaintension.model.chain import build_model
+    from chaintension.observe.calibration_runs import CalibrationSettings
+    from chaintension.study.report import write_report
+
+    cfg = load_preset("paper")
+    cfg = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor,
+                                                   centre_distance=40 * cfg.chain.pitch))
+    cal = CalibrationSettings(duration=2.6, vary=("pretension",), phase_harmonics=0)
+    settings = StudySettings(I0s=(2,), duration=2.6, window=(1.0, 2.0), q=4,
+                             truth="prototype", calibration=cal, bias=2e3)
+    res = run_study(build_model(cfg), settings)
+    tab = res.table
+    assert list(tab["method"]) == ["lumped", "cal-lumped", "modal", "cal-modal"]
+    assert ((tab["bias_found"] >= 0) & (tab["bias_found"] <= tab["q"])).all()
+    assert (tab["faults_flagged"] >= 0).all()
+    cal_rows = tab[tab["method"].str.startswith("cal-")]
+    kal_rows = tab[~tab["method"].str.startswith("cal-")]
+    # the correction on top of each observer: better than the observer alone
+    assert (cal_rows["rms_N"].to_numpy() < kal_rows["rms_N"].to_numpy()).all(), tab
+    text = write_report(res, tmp_path).read_text()
+    assert "Calibrated rows: the correction fitted on virtual `prototype` runs" in text
+    assert "cal-lumped: its sensor check flags" in text
+    assert "a 2000 N bias on one tension sensor is flagged within 0.5 s on" in text
+
+
+def test_study_bias_validation():
+    with pytest.raises(SimulationError, match="bias = -1.0: expected a number of N > 0"):
+        StudySettings(bias=-1.0)
+    with pytest.raises(SimulationError, match="the bias check starts at 2 s and needs 0.5 s "
+                                              "before the duration 2.3 s"):
+        StudySettings(duration=2.3, window=(1.0, 2.0), bias=2e3)

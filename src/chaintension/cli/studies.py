@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from ..simulation.plants import PLANTS
 from ._common import (
     add_source,
     conveyor_config,
@@ -27,8 +28,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         args.preset = "paper"
     check_folder(args.out, what="--out")
     cfg = conveyor_config(args)
+    calibration = None
+    if args.calibrate is not None:
+        from ..observe.calibration_runs import CalibrationSettings
+        calibration = CalibrationSettings(plant=args.calibrate)
     settings = StudySettings(truth=args.truth, q=args.q or 8, duration=args.duration,
-                             seed=args.seed, I0s=tuple(args.I0s))
+                             seed=args.seed, I0s=tuple(args.I0s), calibration=calibration,
+                             bias=args.bias)
     model = build_model(cfg)
 
     def say(msg: str) -> None:
@@ -38,7 +44,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     result = run_study(model, settings, progress=say)
     source = f"--preset {args.preset}" if args.preset else args.config
     cmd = (f"chaintension reproduce {source} --truth {args.truth} --q {settings.q} "
-           f"--I0s {','.join(str(i) for i in settings.I0s)} --out {args.out}")
+           f"--I0s {','.join(str(i) for i in settings.I0s)}"
+           + (f" --calibrate {args.calibrate}" if args.calibrate else "")
+           + (f" --bias {args.bias:g}" if args.bias else "") + f" --out {args.out}")
     path = write_report(result, args.out, command=cmd)
     from ..study.report import markdown_table
 
@@ -85,6 +93,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--I0s", type=int_list, default=[1, 2, 3, 4, 5, 6, 7, 8, 9],
                    help="lumping factors (default 1,2,...,9; the last element of a strand "
                         "takes the remainder where one does not divide Ns)")
+    p.add_argument("--calibrate", choices=list(PLANTS), default=None, metavar="PLANT",
+                   help="also the correction fitted on virtual runs of the configuration on "
+                        "this plant on top of each observer (cal-lumped, cal-modal rows; "
+                        "7 virtual runs and two fits per I0: minutes)")
+    p.add_argument("--bias", type=positive_float, default=None, metavar="N",
+                   help="also check on how many sensors a bias of N newtons is flagged "
+                        "within 0.5 s (the bias_found column; one estimate per sensor)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(handler=_cmd_reproduce)
 

@@ -21,7 +21,7 @@ import pandas as pd
 from ..io.ncappend import write_netcdf
 from ..io.output import check_folder, write_atomic, write_figure
 from ..simulation.band import TRUTH_BAND
-from .paper import StudyResult
+from .paper import BIAS_WITHIN, StudyResult
 
 __all__ = ["write_report", "markdown_table", "findings"]
 
@@ -90,7 +90,7 @@ def findings(result: StudyResult) -> list[str]:
         design = t["design_s"].to_numpy()
         flagged = t[t["faults_flagged"] > 0]
         why = ""
-        if cost[-1] >= cost[0] and len(flagged):
+        if cost[-1] >= cost[0] and len(flagged) and not method.startswith("cal-"):
             why = (f"; the fault monitor flagged channels at I0 = {_i0_list(flagged['I0'])}, "
                    "where the estimator leaves its vectorised path for the sample-by-sample "
                    "one")
@@ -101,6 +101,23 @@ def findings(result: StudyResult) -> list[str]:
             f"{design[-1]:.3f} s "
             f"from I0 = {i0[0]} to {i0[-1]} (one timing per row, not repeated: differences of "
             f"a few ms are not a trend){why}.")
+        monitor = ("its sensor check" if method.startswith("cal-")
+                   else "the fault monitor")
+        if len(flagged):
+            text = (f"{method}: {monitor} flags a channel of the healthy record (a false flag) "
+                    f"at I0 = {_i0_list(flagged['I0'])}: "
+                    + ", ".join(str(int(n)) for n in flagged["faults_flagged"]))
+        else:
+            text = f"{method}: {monitor} flags no channel of the healthy record at any I0"
+        found = t[t["bias_found"] >= 0] if "bias_found" in t else t.iloc[:0]
+        if len(found) and result.settings.bias is not None:
+            f, q = found["bias_found"].to_numpy(), found["q"].to_numpy()
+            full = found[f == q]
+            text += (f"; a {result.settings.bias:g} N bias on one tension sensor is flagged "
+                     f"within {BIAS_WITHIN:g} s on {f.min()} to {f.max()} of the {q.max()} "
+                     "sensors, on every one at "
+                     + (f"I0 = {_i0_list(full['I0'])}" if len(full) else "no I0"))
+        lines.append(text + ".")
         cover = t["coverage_2sigma"].to_numpy()
         low = t[t["coverage_2sigma"] < COVERAGE_LOW]
         text = (f"{method}: 2-sigma coverage {np.nanmin(cover):.2f} to {np.nanmax(cover):.2f} "
@@ -212,17 +229,18 @@ def _figures(result: StudyResult, out: Path) -> dict[str, str]:
 
     # Figure 15: RMS and cost against I0
     tab = result.table
+    methods = list(tab["method"].unique())  # the calibrated rows' too
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), layout="constrained")
-    width = 0.8 / len(result.settings.methods)
+    width = 0.8 / len(methods)
     x = np.arange(len(i0s))
-    for j, m in enumerate(result.settings.methods):
+    for j, m in enumerate(methods):
         tm = tab[tab["method"] == m].set_index("I0").loc[i0s]
         axes[0].bar(x + j * width, tm["rms_N"], width, label=m)
         axes[1].bar(x + j * width, tm["run_s_per_sim_s"] * 1e3, width, label=m)
         axes[2].bar(x + j * width, tm["design_s"], width, label=m)
     for ax, lab in zip(axes, ["RMS error, all links (N)", "estimation cost (ms per simulated s)",
                               "design time (s)"]):
-        ax.set_xticks(x + width * (len(result.settings.methods) - 1) / 2, [str(i) for i in i0s])
+        ax.set_xticks(x + width * (len(methods) - 1) / 2, [str(i) for i in i0s])
         ax.set_xlabel("I0")
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3, axis="y")
@@ -269,6 +287,12 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         f"I0 = {_i0_list(s.I0s)} (lumped estimates "
         "interpolated on the steady slope); `rms_retained_N` at the retained points only.",
         "",
+        *([f"Calibrated rows: the correction fitted on virtual `{s.calibration.plant}` runs "
+           f"of the configured conveyor and, one at a time, its "
+           f"{', '.join(s.calibration.vary)} at 1 -/+ {s.calibration.spread:g} times the "
+           "configured, on top of each observer (its estimate and its state); its sensor "
+           "check is the row's fault monitor.", ""]
+          if s.calibration is not None else []),
         "## What the numbers say",
         "",
         *[f"- {f}" for f in findings(result)],
@@ -278,7 +302,11 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         md_tab,
         "",
         "`M0 = 2 N'` is the paper's observer order; `n_states` adds the two resistance states; "
-        "`faults_flagged` counts channels the fault monitor dropped; `baseline_rms_N` is the "
+        "`faults_flagged` counts channels the fault monitor dropped (the sensor check's, on a "
+        "`cal-` row), `bias_found` the tension sensors on which a constant bias was flagged "
+        f"within {BIAS_WITHIN:g} s (-1: not checked); `cal-lumped` and `cal-modal` are "
+        "the model-error correction fitted on virtual runs of the configured conveyor on top "
+        "of each observer (`design_s` is then the fit's time); `baseline_rms_N` is the "
         "model-free baseline on the same sensors (the steady profile plus straight-line "
         "interpolation between them), `skill = 1 - rms_N / baseline_rms_N` (> 0: the model "
         "adds information) and `baseline_wins` the contact points where the baseline is "
