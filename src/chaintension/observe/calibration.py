@@ -151,11 +151,14 @@ from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
 from .phase import PhaseSpec, phase_features
 from .sensor_check import (
+    FLAG_SIGMA,
     FLAG_WINDOW,
+    LONG_WINDOW,
+    check_means,
     flag_sensors,
     judged_samples,
-    moving_mean,
     moving_mean_rms,
+    window_samples,
 )
 
 __all__ = ["Calibration", "base_estimate", "calibrated_estimate", "calibration_features",
@@ -252,6 +255,9 @@ class Calibration:
         The same for the residual's moving mean over
         :data:`.sensor_check.FLAG_WINDOW`: the scale of the sensor check
         (:mod:`.sensor_check`); ``None`` (no sensor check) in a file written before it.
+    check_long_rms : ndarray, (q,) or None, N
+        The same over :data:`.sensor_check.LONG_WINDOW`, where the check judges; ``None``
+        (the short window alone) in a file written before it.
     run_sigma : ndarray, (k, n) or None, N
         Each virtual run's own in-sample band (half the 95.45 % quantile of its residual
         under the map), for ``band = "operating-point"`` (:mod:`.calibration_band`);
@@ -300,6 +306,7 @@ class Calibration:
     run_step: np.ndarray | None = None
     step_map: np.ndarray | None = None
     state_basis: StateBasis | None = None
+    check_long_rms: np.ndarray | None = None
 
     def check(self, model: ChainModel, layout: SensorLayout) -> None:
         """Raise :class:`DataError` unless fitted for this conveyor (configuration key),
@@ -373,22 +380,25 @@ class Calibration:
         return out
 
     def faulty_sensors(self, model: ChainModel, data: SensorData,
-                       residuals: np.ndarray | None = None) -> np.ndarray:
+                       residuals: np.ndarray | None = None, *,
+                       threshold: float = FLAG_SIGMA) -> np.ndarray:
         """The sensor check of :mod:`.sensor_check` on a record: the sample index at which
         each tension sensor is flagged, ``(q,)`` int, ``-1`` where not (all ``-1``
         without the check's scale, ``check_mean_rms``). Judged only where the chain runs
-        (:func:`.sensor_check.judged_samples`)."""
-        q = len(self.points)
+        (:func:`.sensor_check.judged_samples`), over :data:`.sensor_check.FLAG_WINDOW` and,
+        with ``check_long_rms``, :data:`.sensor_check.LONG_WINDOW`; ``threshold`` in
+        sigmas."""
         if self.check_mean_rms is None or self.check_weights is None:
-            return np.full(q, -1)
-        k = max(1, int(round(FLAG_WINDOW * self.rate)))
+            return np.full(len(self.points), -1)
+        windows, sigma = [FLAG_WINDOW], [self.check_mean_rms]
+        if self.check_long_rms is not None:
+            windows, sigma = [FLAG_WINDOW, LONG_WINDOW], [*sigma, self.check_long_rms]
         if residuals is None:
             residuals = self.sensor_residuals(model, data)
-        mean = moving_mean(residuals, k)
-        mean[np.isnan(data.tension)] = np.nan  # a missing reading is not judged
-        mean[~judged_samples(data, model.config, k)] = np.nan
-        return flag_sensors(mean, np.maximum(self.check_mean_rms, 1e-9),
-                            self.bias_sensitivity(model))
+        mean = check_means(residuals, data, model.config,
+                           [window_samples(w, self.rate) for w in windows])
+        return flag_sensors(mean, np.maximum(sigma, 1e-9), self.bias_sensitivity(model),
+                            threshold=threshold)
 
     def bias_sensitivity(self, model: ChainModel) -> np.ndarray:
         """``S[i, j]``: how much a constant bias on tension sensor ``j`` moves sensor
@@ -723,12 +733,12 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
              if settings.band == "operating-point"
              else _band(settings.band, feats, targets, sigma_fit))
     held_out = len(feats) >= 2
-    check_w = check_rms = check_mean = None
-    k_mean = max(1, int(round(FLAG_WINDOW * layout.rate)))
+    check_w = check_rms = check_mean = check_long = None
+    k_mean, k_long = (window_samples(w, layout.rate) for w in (FLAG_WINDOW, LONG_WINDOW))
     if checking:
         check_w = np.empty((check_feats[0][0].shape[1], q))
-        check_rms = np.empty(q)
-        check_mean = np.empty(q)
+        check_rms, check_mean, check_long = np.empty(q), np.empty(q), np.empty(q)
+        judged = [judged_samples(data, cfg, k_long) for _, _, data in runs]
         for i in range(q):
             fi = [cf[i] for cf in check_feats]
             ti = [ct[i][:, None] for ct in check_targets]
@@ -737,10 +747,12 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
                 t - f @ check_w[:, i:i + 1] for f, t in zip(fi, ti, strict=True)]
             check_rms[i] = np.sqrt(np.mean(np.vstack(res) ** 2))
             check_mean[i] = moving_mean_rms(res, k_mean)
+            check_long[i] = moving_mean_rms(res, k_long, judged)
     return Calibration(points=tuple(int(p) for p in layout.points), rate=float(layout.rate),
                        contact_point=pts, weights=w, sigma=sigma, sigma_fit=sigma_fit,
                        check_weights=check_w, check_rms=check_rms,
-                       check_mean_rms=check_mean, run_sigma=run_sigma, run_step=run_step,
+                       check_mean_rms=check_mean, check_long_rms=check_long,
+                       run_sigma=run_sigma, run_step=run_step,
                        step_map=step_map, state_basis=state_basis,
                        feature_mean=phi.mean(axis=0), runs=tuple(n for n, _, _ in runs),
                        settings=settings, fit_s=_time.perf_counter() - t0,

@@ -20,6 +20,8 @@ variable                  what
 ``check_rms``             ``(sensor,)``: their RMS over the virtual runs, N
 ``check_mean_rms``        ``(sensor,)``: the RMS of their moving mean (the sensor check's
                           scale, :mod:`.sensor_check`), N (absent: no sensor check)
+``check_long_rms``        ``(sensor,)``: the same over the check's long window, N (absent:
+                          the short window alone, as written before it)
 ``feature_mean``          ``(feature,)``: the features' mean over the virtual runs
 ``run_sigma``             ``(run, contact_point)``: each virtual run's in-sample band, N
                           (the ``operating-point`` band, :mod:`.calibration_band`; absent
@@ -102,6 +104,10 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
         data["check_mean_rms"] = (("sensor",), cal.check_mean_rms,
                                   {"units": "N", "long_name": "held-out-sensor residual's "
                                    "moving-mean RMS, virtual runs (the sensor check's scale)"})
+    if cal.check_long_rms is not None:
+        data["check_long_rms"] = (("sensor",), cal.check_long_rms,
+                                  {"units": "N", "long_name": "the same over the sensor "
+                                   "check's long window, where it judges"})
     if cal.run_sigma is not None:
         data["run_sigma"] = (("run", "contact_point"), cal.run_sigma,
                              {"units": "N", "long_name": "each virtual run's in-sample band"})
@@ -203,6 +209,7 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         check_weights=ds["check_weights"].values if has_check else None,
         check_rms=ds["check_rms"].values if has_check else None,
         check_mean_rms=(ds["check_mean_rms"].values if "check_mean_rms" in ds else None),
+        check_long_rms=(ds["check_long_rms"].values if "check_long_rms" in ds else None),
         feature_mean=ds["feature_mean"].values,
         run_sigma=ds["run_sigma"].values if "run_sigma" in ds else None,
         run_step=ds["run_step"].values if "run_sigma" in ds else None,

@@ -53,11 +53,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FLAG_SIGMA", "FLAG_WINDOW", "flag_sensors", "judged_samples", "moving_mean",
-           "moving_mean_rms"]
+__all__ = ["FLAG_SIGMA", "FLAG_WINDOW", "LONG_WINDOW", "check_means", "flag_sensors",
+           "judged_samples", "moving_mean", "moving_mean_rms", "window_samples"]
 
 #: The residual's moving mean is taken over this window, s.
 FLAG_WINDOW = 0.1
+
+#: ... and over this longer one, s, judged against its own scale (see the module docstring).
+LONG_WINDOW = 0.3
 
 #: A sensor is flagged when its residual's moving mean exceeds this many of its sigmas.
 FLAG_SIGMA = 5.0
@@ -87,7 +90,8 @@ def moving_mean(e: np.ndarray, k: int) -> np.ndarray:
         return np.where(c > 0, s / c, np.nan)
 
 
-def moving_mean_rms(residuals: list[np.ndarray], k: int) -> float:
+def moving_mean_rms(residuals: list[np.ndarray], k: int,
+                    judged: list[np.ndarray] | None = None) -> float:
     """RMS over runs of the moving mean (``k`` samples) of each run's residual (pure).
 
     Parameters
@@ -95,9 +99,42 @@ def moving_mean_rms(residuals: list[np.ndarray], k: int) -> float:
     residuals : list of ndarray, each (T_r,)
         One residual series per run.
     k : int
+    judged : list of ndarray, each (T_r,) bool, optional
+        Only these samples of each run's moving mean count (all if none is judged
+        anywhere); every sample by default.
     """
-    means = np.concatenate([moving_mean(np.ravel(r), k) for r in residuals])
-    return float(np.sqrt(np.nanmean(means**2)))
+    means = [moving_mean(np.ravel(r), k) for r in residuals]
+    if judged is not None and any(np.any(j) for j in judged):
+        means = [m[np.asarray(j, dtype=bool)] for m, j in zip(means, judged, strict=True)]
+    return float(np.sqrt(np.nanmean(np.concatenate(means) ** 2)))
+
+
+def window_samples(window: float, rate: float) -> int:
+    """A window of ``window`` s at ``rate`` Hz in samples, at least 1 (pure)."""
+    return max(1, int(round(window * rate)))
+
+
+def check_means(residuals: np.ndarray, data, cfg, windows) -> np.ndarray:
+    """The residuals' moving means over each window, NaN where not judged,
+    ``(w, T, q)`` N.
+
+    Parameters
+    ----------
+    residuals : ndarray, (T, q), N
+    data : SensorData
+        A missing tension reading is not judged at its sample.
+    cfg : ConveyorConfig or None
+        For :func:`judged_samples`.
+    windows : sequence of int
+        In samples.
+    """
+    out = []
+    for k in windows:
+        m = moving_mean(residuals, k)
+        m[np.isnan(np.asarray(data.tension, dtype=float))] = np.nan
+        m[~judged_samples(data, cfg, k)] = np.nan
+        out.append(m)
+    return np.array(out)
 
 
 def judged_samples(data, cfg, window: int) -> np.ndarray:
@@ -129,10 +166,11 @@ def flag_sensors(mean: np.ndarray, sigma: np.ndarray, sensitivity: np.ndarray | 
 
     Parameters
     ----------
-    mean : ndarray, (T, q)
-        Each sensor's residual moving mean (N; NaN: not judged there).
-    sigma : ndarray, (q,)
-        Its reference RMS (N, > 0).
+    mean : ndarray, (T, q) or (w, T, q)
+        Each sensor's residual moving mean (N; NaN: not judged there), over one window or
+        over each of ``w`` windows.
+    sigma : ndarray, (q,) or (w, q)
+        Its reference RMS over each window (N, > 0).
     sensitivity : ndarray, (q, q), optional
         ``S[i, j]``: how much a bias on sensor ``j`` moves sensor ``i``'s residual
         (``S[j, j] = 1``); the identity (each sensor judged alone) by default.
@@ -142,23 +180,44 @@ def flag_sensors(mean: np.ndarray, sigma: np.ndarray, sensitivity: np.ndarray | 
     Returns
     -------
     ndarray of int, (q,)
-        The sample index of each sensor's flag, ``-1`` where not flagged.
+        The sample index of each sensor's flag, ``-1`` where not flagged: the first
+        sample where the largest ``g_j`` over the candidates and the windows exceeds
+        ``threshold**2``.
+
+    Raises
+    ------
+    ValueError
+        ``sigma`` not one row per window of ``mean``.
     """
-    z = np.asarray(mean, dtype=float) / np.asarray(sigma, dtype=float)
-    n, q = z.shape
+    m = np.asarray(mean, dtype=float)
+    sig = np.asarray(sigma, dtype=float)
+    if m.ndim == 2:
+        m = m[None]
+    if sig.ndim == 1:
+        sig = sig[None]
+    if m.ndim != 3 or sig.shape != (m.shape[0], m.shape[2]):
+        raise ValueError(f"sigma has shape {np.shape(sigma)}, the moving means "
+                         f"{np.shape(mean)}: one (q,) row per window wanted")
+    z = m / sig[:, None, :]
+    _, n, q = z.shape
     sens = np.eye(q) if sensitivity is None else np.asarray(sensitivity, dtype=float)
-    s = sens / np.asarray(sigma, dtype=float)[:, None]  # a bias's signature, scaled
+    s = sens[None] / sig[:, :, None]  # a bias's signature in each window, scaled
     flag = np.full(q, -1)
     judged = np.ones(q, bool)  # sensors whose residual is still judged
     start = 0
     while start < n and judged.any():
-        zz = np.where(np.isfinite(z[start:]) & judged, z[start:], 0.0)
-        sj = np.where(judged[:, None], s, 0.0)
-        norm = np.einsum("ij,ij->j", sj, sj)
-        cand = judged & (flag < 0) & (norm > 0)
+        zz = np.where(np.isfinite(z[:, start:]) & judged, z[:, start:], 0.0)
+        sj = np.where(judged[None, :, None], s, 0.0)
+        done = np.flatnonzero(flag >= 0)
+        if done.size:  # the flagged sensors' biases as unknowns: their signatures out
+            f = sj[:, :, done]
+            sj = sj - f @ (np.linalg.pinv(f) @ sj)
+        norm = np.einsum("wij,wij->wj", sj, sj)
+        cand = judged & (flag < 0) & (norm > 1e-12 * np.einsum("wij,wij->wj", s, s)).all(axis=0)
         if not cand.any():
             break
-        g = np.where(cand, (zz @ sj) ** 2 / np.where(norm > 0, norm, 1.0), 0.0)
+        g = np.einsum("wti,wij->wtj", zz, sj) ** 2 / np.where(norm > 0, norm, 1.0)[:, None]
+        g = np.where(cand, g, 0.0).max(axis=0)
         over = np.flatnonzero(g.max(axis=1) > threshold**2)
         if over.size == 0:
             break
