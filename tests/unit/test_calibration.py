@@ -44,7 +44,7 @@ from chaintension.observe.calibration_band import (
     operating_summary,
 )
 from chaintension.observe.calibration_base import StateBasis
-from chaintension.observe.calibration_file import feature_names
+from chaintension.observe.calibration_file import calibration_dataset, feature_names
 from chaintension.observe.calibration_runs import calibration_key, virtual_runs
 from chaintension.observe.pipeline import record_layout
 from chaintension.simulation.run import simulate
@@ -438,11 +438,13 @@ def test_check_widens_the_band_where_the_record_is_not_like_the_runs(short_face_
 def test_sensor_check_finds_a_2kN_bias_within_half_a_second_and_nothing_healthy(short_face,
                                                                                 sensor):
     """Sensors 1 and 3 of the short face: their held-out prediction's moving mean is good
-    to 220-250 N on the three 1.6 s runs (sensor 0, at the head sprocket, to 1.2 kN: a
-    2 kN bias there is 1.7 sigma, not seen on this small design; the paper preset's
-    figures are in benchmarks/prototype_variants.py)."""
+    to 220-250 N on the three 1.6 s runs (sensor 0, at the head sprocket, to 1.2 kN over
+    0.1 s and 660 N over the long window's 0.3 s, measured on this design's 0.6 s of
+    steady running per run: a 2 kN bias there is 3 sigma, not seen on this small design;
+    the paper preset's figures, where it is, are in benchmarks/sensor_check_bias.py)."""
     cfg, model, truth, data, layout, cal = short_face
     np.testing.assert_allclose(np.diag(cal.bias_sensitivity(model)), 1.0)
+    assert (cal.check_long_rms < cal.check_mean_rms).all()  # the long window averages more
     assert (cal.faulty_sensors(model, data) == -1).all()  # the healthy record: no flag
     assert cal.apply(model, data, layout).attrs["calibration_flagged"] == "none"
     tension = data.tension.copy()
@@ -518,6 +520,8 @@ def _calibrations():
             weights=arr(f, n), sigma=np.abs(arr(n)), sigma_fit=np.abs(arr(n)),
             check_weights=arr(f_check, q) if check else None,
             check_rms=np.abs(arr(q)) if check else None, feature_mean=arr(f),
+            check_mean_rms=np.abs(arr(q)) if check else None,
+            check_long_rms=np.abs(arr(q)) if check and draw(st.booleans()) else None,
             runs=tuple(draw(st.lists(st.text("abcx .0123456789", min_size=1, max_size=12)
                                      .map(str.strip).filter(bool), max_size=7))),
             settings=settings_, fit_s=draw(st.floats(0.0, 1e4)),
@@ -536,7 +540,8 @@ def test_calibration_file_round_trip(tmp_path_factory, cal):
                  "version"):
         assert getattr(back, name) == getattr(cal, name), name
     for name in ("contact_point", "weights", "sigma", "sigma_fit", "feature_mean",
-                 "check_weights", "check_rms", "run_sigma", "run_step", "step_map"):
+                 "check_weights", "check_rms", "check_mean_rms", "check_long_rms",
+                 "run_sigma", "run_step", "step_map"):
         a, b = getattr(back, name), getattr(cal, name)
         assert (a is None) == (b is None), name
         if a is not None:
@@ -545,6 +550,24 @@ def test_calibration_file_round_trip(tmp_path_factory, cal):
     if cal.state_basis is not None:
         np.testing.assert_array_equal(back.state_basis.mean, cal.state_basis.mean)
         np.testing.assert_array_equal(back.state_basis.basis, cal.state_basis.basis)
+
+
+def test_a_file_without_the_long_window_reads_as_the_short_window_alone(tmp_path):
+    q, n = 2, 3
+    f = (1 + len(FEATURE_LAGS)) * q + 5
+    cal = Calibration(points=(0, 9), rate=1000.0, contact_point=np.arange(n),
+                      weights=np.ones((f, n)), sigma=np.ones(n), sigma_fit=np.ones(n),
+                      check_weights=np.ones((f, q)), check_rms=np.full(q, 300.0),
+                      feature_mean=np.zeros(f), runs=("configured",),
+                      settings=CalibrationSettings(phase_harmonics=0), fit_s=1.0,
+                      check_mean_rms=np.array([900.0, 250.0]),
+                      check_long_rms=np.array([240.0, 90.0]))
+    ds = calibration_dataset(cal)
+    assert ds["check_long_rms"].attrs["units"] == "N"
+    ds.drop_vars("check_long_rms").to_netcdf(tmp_path / "old.nc", engine="netcdf4")
+    old = read_calibration(tmp_path / "old.nc")
+    assert old.check_long_rms is None
+    np.testing.assert_array_equal(old.check_mean_rms, cal.check_mean_rms)
 
 
 def test_feature_names():

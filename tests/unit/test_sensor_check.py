@@ -6,6 +6,7 @@ tests/unit/test_calibration.py (they need its virtual runs)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from chaintension.observe.sensor_check import flag_sensors, moving_mean, moving_mean_rms
 
@@ -87,3 +88,75 @@ def test_judged_only_where_the_chain_runs_after_the_ramp():
     assert not ok[t < 1.0].any() and ok[(t >= 1.0) & (t < 2.0)].all() and not ok[t >= 2.0].any()
     free = judged_samples(data, None, 100)
     assert not free[:100].any() and free[100:].all()
+
+
+def test_window_samples_and_the_judged_moving_mean_rms():
+    from chaintension.observe.sensor_check import window_samples
+
+    assert window_samples(0.3, 1000.0) == 300 and window_samples(0.1, 1.0) == 1
+    runs = [np.r_[np.full(4, 10.0), np.ones(4)], np.r_[np.full(4, 10.0), -np.ones(4)]]
+    judged = [np.arange(8) >= 5] * 2  # the start-up's 10 N left out
+    np.testing.assert_allclose(moving_mean_rms(runs, 1, judged), 1.0)
+    np.testing.assert_allclose(moving_mean_rms(runs, 1), np.sqrt((8 * 100 + 8) / 16))
+    # nothing judged anywhere: every sample, as without the masks
+    none = [np.zeros(8, bool)] * 2
+    assert moving_mean_rms(runs, 2, none) == moving_mean_rms(runs, 2)
+
+
+def test_check_means_one_row_per_window_nan_where_not_judged():
+    from chaintension.io.sensors import SensorData
+    from chaintension.observe.sensor_check import check_means
+
+    t = np.arange(50) * 1e-3
+    ten = np.zeros((50, 2))
+    ten[20, 1] = np.nan
+    data = SensorData(time=t, points=np.array([0, 5]), tension=ten,
+                      speed=np.ones((50, 2)), torque=np.zeros((50, 2)))
+    e = np.column_stack([np.ones(50), 2.0 * np.ones(50)])
+    m = check_means(e, data, None, [3, 10])
+    assert m.shape == (2, 50, 2)
+    assert np.isnan(m[0, :3]).all() and np.isnan(m[1, :10]).all()  # one window first
+    assert np.isnan(m[:, 20, 1]).all() and not np.isnan(m[:, 20, 0]).any()
+    np.testing.assert_allclose(m[1, 10:, 0], 1.0)
+    np.testing.assert_allclose(m[0, 21:, 1], 2.0)
+
+
+def _step(n, start, b, q):
+    """A bias ``b`` on sensor 0 from sample ``start``, no noise, ``(n, q)``."""
+    e = np.zeros((n, q))
+    e[start:, 0] = b
+    return e
+
+
+def test_the_long_window_finds_a_bias_the_short_one_misses_closed_form():
+    # a sprocket sensor: its short window's scale 1 kN (a 2 kN bias is 2 sigma), its long
+    # window's 250 N (8 sigma); the others' residuals unmoved (each judged alone)
+    q, k_short, k_long, start, b = 3, 100, 300, 1000, 2e3
+    e = _step(3000, start, b, q)
+    means = np.array([moving_mean(e, k_short), moving_mean(e, k_long)])
+    short, long_ = np.array([1e3, 300.0, 300.0]), np.array([250.0, 100.0, 100.0])
+    assert (flag_sensors(means[0], short) == -1).all()  # the old rule: missed
+    flag = flag_sensors(means, np.array([short, long_]))
+    # the long mean b (t - start + 1) / k_long passes 5 x 250 N at t - start + 1 > 187.5
+    assert flag[0] == start + 187 and (flag[1:] == -1).all()
+    with pytest.raises(ValueError, match=r"sigma has shape \(3,\), the moving means "
+                                         r"\(2, 3000, 3\): one \(q,\) row per window"):
+        flag_sensors(means, short)
+
+
+def test_a_flagged_bias_is_not_taken_again_for_a_far_sensor():
+    # sensor 0's bias moves sensors 2 and 3 by 0.15 of itself (not blinded, |S| < 0.2):
+    # 0.15 x 40 sigma = 6 sigma there; the flagged bias is an unknown of the later tests,
+    # so neither is flagged for it
+    q = 5
+    s = np.eye(q)
+    s[1, 0] = -0.5  # its neighbour, blinded once 0 is flagged
+    s[2, 0] = s[3, 0] = 0.15
+    e = np.zeros((2000, q))
+    e[500:] = 40.0 * s[:, 0]
+    flag = flag_sensors(moving_mean(e, 10), np.ones(q), s)
+    assert flag[0] >= 500 and (flag[1:] == -1).all()
+    # a second bias, on sensor 4, is still found
+    e[1500:, 4] += 20.0
+    flag = flag_sensors(moving_mean(e, 10), np.ones(q), s)
+    assert flag[0] >= 500 and 1500 <= flag[4] < 1510 and (flag[1:4] == -1).all()
