@@ -13,11 +13,14 @@ The test, per sensor ``i`` over a record (causal, sample by sample):
 
 - the residual ``e_i(t)``: the reading minus its prediction from the other sensors (their
   interpolation plus the held-out map);
-- its moving mean over :data:`FLAG_WINDOW` (0.1 s), ``m_i(t)``: the sensor noise averages
-  out, a bias does not;
+- its moving mean over :data:`FLAG_WINDOW` (0.1 s), ``m_i(t)``, and over
+  :data:`LONG_WINDOW` (0.3 s), ``M_i(t)``: the sensor noise averages out, a bias does not;
 - ``m_i`` against ``sigma_i``, the RMS of the same moving mean on the calibration's
   virtual runs, each run predicted by the maps fitted on the other runs
-  (``Calibration.check_mean_rms``);
+  (``Calibration.check_mean_rms``), and ``M_i`` against ``Sigma_i``, the same over the
+  long window and over the runs' samples the check would judge (below;
+  ``Calibration.check_long_rms``; a calibration without it, a file written before it,
+  judges the short window alone);
 - judged only where the chain runs (:func:`judged_samples`): from the configured drive
   ramp's end after the record's first sample, at half the nominal speed or more, and
   after one window. In the start-up the held-out prediction is poor (on the multibody
@@ -32,11 +35,34 @@ The test, per sensor ``i`` over a record (causal, sample by sample):
   constant bias vanish). The test is the generalized likelihood ratio of one biased
   sensor, with the residuals independent of scale ``sigma``: for each ``j``,
   ``g_j = (s_j^T m)^2 / (s_j^T s_j)``, ``s_j = S[:, j] / sigma``, ``m`` scaled by
-  ``sigma`` likewise; a sensor is flagged at the first sample where the largest ``g_j``
-  exceeds ``FLAG_SIGMA^2`` (5 sigma), and it is the ``j`` of that largest ``g_j``. Once
-  ``j`` is flagged, the sensors whose residual it moves by more than a fifth of itself
+  ``sigma`` likewise, in each window with its own scale; a sensor is flagged at the first
+  sample where the largest ``g_j`` over the sensors and the two windows exceeds
+  ``FLAG_SIGMA^2`` (5 sigma), and it is the ``j`` of that largest ``g_j``. Once ``j`` is
+  flagged, the sensors whose residual it moves by more than a fifth of itself
   (``|S[i, j]| > 0.2``: its neighbours) are no longer judged (blind); their readings stay
-  in use.
+  in use. Its bias stays in the others' residuals, so the later tests take it as an
+  unknown: each ``s_k`` is projected off the flagged sensors' (blinded) signatures
+  before ``g_k``. Without that a 2 kN bias on one sensor of the paper conveyor
+  (multibody, 15 % under the configured speed) flagged a far one 0.8 s later
+  (``|S| = 0.13`` of 2 kN is 2.6 of the long window's sigmas there, on top of the
+  model-form error).
+
+Why two windows: at the sprockets (points 0 and 73 of the paper conveyor, 8 sensors) the
+held-out prediction's moving mean over 0.1 s is good only to 760-870 N on the virtual
+runs (multibody plant), so that a 2 kN bias there is under 5 sigma even with its
+neighbours' residuals: the short window alone missed it on every truth. The error there is
+mostly faster than a few tenths of a second (the pocket frequency's polygon action, the
+waves off the wheels) and, on the runs, largest in the start-up: over 0.3 s and over the
+samples the check judges its RMS is 240-320 N at those sensors (over all samples 510-620
+N), against which a 2 kN bias is 6-8 sigma. The slow model-form error that no window
+averages away is in ``Sigma`` too, since it is measured on runs held out by run. The
+window's length was chosen on the paper conveyor's multibody truths alone (``paper``,
+``coal-30%-off``, ``pretension-20%-off``, ``speed-15%-off``), among 0.2, 0.3, 0.35, 0.4 and
+0.45 s: over 0.2 s a bias at point 73 took 0.47 s (the bar is 0.5 s); the worst delay
+over 0.3, 0.35, 0.4 and 0.45 s was 0.27, 0.27, 0.29 and 0.33 s, and the healthy records'
+largest statistic (below) at most 2.7, 3.0, 3.2 and 2.7 sigma: 0.3 s has the shortest
+delay with the smallest healthy statistic. The short window stays for the sensors between
+the sprockets, which it finds in 0.04-0.08 s.
 
 What a flag does (:meth:`.calibration.Calibration.apply`): the sensor's readings from the
 flag on are taken as missing: the baseline interpolates over its neighbours, the features
@@ -46,7 +72,30 @@ Thresholds: :data:`FLAG_SIGMA` and :data:`FLAG_WINDOW` were set on the calibrati
 virtual runs' statistics (a normal moving mean passes 5 sigma about once in 3.5 million
 windows), then judged on truths the calibration has not seen
 (``benchmarks/prototype_variants.py``: false flags on healthy records, and the delay of a
-2 kN bias).
+2 kN bias). The long window's scale is its runs' statistic likewise; no threshold is set
+on a truth.
+
+Measured (``python benchmarks/sensor_check_bias.py``: multibody truths of 5 s on multibody
+calibrations, 8 sensors, a 2 kN bias on each sensor in turn from 2 s and from 3 s; the
+largest statistic of the healthy record in sigmas, the threshold 5):
+
+- tuned on (the paper conveyor): ``paper``, ``coal-30%-off``, ``pretension-20%-off``,
+  ``speed-15%-off``: no flag on the healthy records (largest statistic 1.9-2.7); the bias
+  found on 8 of 8 sensors from either start, always the right one and no other, worst
+  delay 0.16-0.27 s (at the sprockets' points 0 and 73 0.13-0.27 s, elsewhere
+  0.04-0.13 s). The short window alone: 6 of 8, points 0 and 73 missed on every one.
+- held out (not looked at while choosing): ``pockets-9-coal+30%-off`` no flag (2.3), 8 of
+  8, worst 0.20 s (the short window alone: 8 of 8 but point 73 after 0.73 and 1.40 s);
+  ``centre-15.2m-pretension-15%-off`` no flag (1.9), 8 of 8, worst 0.17 s (alone: 6 of 8,
+  points 0 and 101 missed); ``all-off`` no flag (2.5), 8 of 8, worst 0.27 s (alone: 6 of
+  8); ``pockets-6`` no flag (1.2), **6 of 8: points 0 and 73 missed**, the others within
+  0.26 s (alone: 5 of 8, 91 missed too, 109 after 0.60 s). On the 6-pocket conveyor the
+  sprocket sensors' held-out error is slow: its judged moving-mean RMS is 970 and 800 N
+  over 0.3 s and stays 730-820 N over 0.41 s (one pocket period) and 0.82 s, so that
+  2 kN there is 2.5 sigma over any window; it needs a better prediction there, not a
+  longer window.
+- the ``prototype`` plant (``--plant prototype``): ``paper`` and ``pockets-9`` no flag
+  (2.3, 2.7), 8 of 8, worst 0.21 and 0.14 s (alone: 6 of 8, points 0 and 73 missed).
 """
 
 from __future__ import annotations
