@@ -7,7 +7,8 @@ as ``prototype_variants.py`` does; the calibration is fitted once per observer
 configuration on virtual runs of the same plant (:func:`fit_calibration`, default
 settings). Prints, per case:
 
-- the sensors flagged on the healthy record (false flags);
+- the sensors flagged on the healthy record (false flags), and its largest test
+  statistic in sigmas (found by bisection on the rule's threshold; it flags above 5);
 - for a ``--bias`` N (2 kN) bias added to each tension sensor in turn from each of
   ``--starts`` s (2 and 3): found or missed, the delay (s) from the bias's start to the
   flag, and any other sensor flagged;
@@ -15,11 +16,14 @@ settings). Prints, per case:
   residual's moving mean over each of the check's windows, N).
 
 The virtual runs and the records are cached (pickle) under ``--cache`` (``out/scheck``),
-so a rerun costs the calibrations' fits (seconds to a minute each) and the checks.
+so a rerun costs the calibrations' fits from the cached runs (75-135 s each on the shared
+2-core machine) and the checks (about 20 s a case and rule).
 
 Run from the repository root: ``python benchmarks/sensor_check_bias.py [--cases
-paper,coal-30%-off] [--plant prototype] [--starts 2,3]`` (a multibody calibration's runs
-8-10 min on the shared 2-core machine the first time, a truth about a minute).
+paper,coal-30%-off] [--plant prototype] [--starts 2,3] [--old]`` (``--old``: also the
+0.1 s window alone, the rule before the long window; ``--prepare``: only the records and
+runs). The first time a multibody calibration's seven runs take 2.5-3.5 min, a truth
+15-50 s; the runs' cache is about 270 MB a configuration.
 """
 
 from __future__ import annotations
