@@ -96,6 +96,15 @@ largest statistic of the healthy record in sigmas, the threshold 5):
   longer window.
 - the ``prototype`` plant (``--plant prototype``): ``paper`` and ``pockets-9`` no flag
   (2.3, 2.7), 8 of 8, worst 0.21 and 0.14 s (alone: 6 of 8, points 0 and 73 missed).
+- the truths of their configuration, run after the rule was fixed: ``pockets-9``,
+  ``centre-15.2m``, ``pretension-35kN`` no flag (2.0-2.5), 8 of 8 within 0.20 s;
+  ``pockets-8`` no flag (3.4), but from 3 s point 54's bias flagged point 36, **the wrong
+  sensor** (36's long-window scale is 46 N, 54's 114 N: 54's bias moves 36's residual
+  more, in sigmas, than its own, and the healthy error decided; the short window alone
+  found it in 0.04 s); ``speed-0.75`` no flag (2.2), 8 of 8 but point 73 from 3 s **after
+  0.65 s** (its pocket period, 0.47 s, is longer than the window); ``pretension-60kN``:
+  its calibration's ``pretension x1.25`` multibody run has zero tension throughout (let
+  through by :func:`.calibration_runs.check_run`), its scales 9-68 kN (0.1 s), 1.8-14 kN (0.3 s): nothing found.
 """
 
 from __future__ import annotations
