@@ -104,7 +104,8 @@ largest statistic of the healthy record in sigmas, the threshold 5):
   found it in 0.04 s); ``speed-0.75`` no flag (2.2), 8 of 8 but point 73 from 3 s **after
   0.65 s** (its pocket period, 0.47 s, is longer than the window); ``pretension-60kN``:
   its calibration's ``pretension x1.25`` multibody run has zero tension throughout (let
-  through by :func:`.calibration_runs.check_run`), its scales 9-68 kN (0.1 s), 1.8-14 kN (0.3 s): nothing found.
+  through by :func:`.calibration_runs.check_run`), its scales 9-68 kN (0.1 s) and
+  1.8-14 kN (0.3 s): nothing found.
 """
 
 from __future__ import annotations
