@@ -783,4 +783,10 @@ def test_a_diverged_virtual_run_is_refused_in_one_line():
                       "multibody")
         assert "'pretension x1.35' on the multibody plant diverged" in str(info.value)
         assert "\n" not in str(info.value)
+    with pytest.raises(SimulationError, match="calibration run 'pretension x1.25' on the "
+                                              "multibody plant lost the chain's tension "
+                                              r"\(largest 0 N, under 0.05 x its") as info:
+        check_run("pretension x1.25", xr.Dataset({"tension": (("time", "p"), ok * 0)}), cfg,
+                  "multibody")
+    assert "\n" not in str(info.value)
 

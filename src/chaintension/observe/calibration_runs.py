@@ -216,9 +216,17 @@ def calibration_configs(cfg: ConveyorConfig, spread: float = 0.25,
 DIVERGED = 10.0
 
 
+#: A virtual run whose every tension stays under this fraction of its conveyor's pretension
+#: has lost the chain's tension (a tensioned loop cannot: found on the multibody plant at
+#: 1.25 x a 60 kN pretension, a run of zero tension everywhere that the sensor check's
+#: scales then took for 9-68 kN of prediction error).
+SLACK = 0.05
+
+
 def check_run(name: str, truth, cfg: ConveyorConfig, plant: str) -> None:
-    """Refuse a virtual run whose tension is not finite or beyond :data:`DIVERGED` times
-    the breaking force (pure check of a simulated truth).
+    """Refuse a virtual run whose tension is not finite, beyond :data:`DIVERGED` times the
+    breaking force, or everywhere under :data:`SLACK` times the run's pretension (pure check
+    of a simulated truth).
 
     Raises
     ------
@@ -235,6 +243,12 @@ def check_run(name: str, truth, cfg: ConveyorConfig, plant: str) -> None:
         raise SimulationError(f"calibration run {name!r} on the {plant} plant diverged "
                               f"({what}): a smaller calibration spread keeps the virtual "
                               "conveyors nearer the configured one")
+    pretension = float(cfg.conveyor.pretension)
+    if peak < SLACK * pretension:
+        raise SimulationError(f"calibration run {name!r} on the {plant} plant lost the "
+                              f"chain's tension (largest {peak:.3g} N, under {SLACK:g} x its "
+                              f"{pretension:.3g} N pretension): a smaller calibration spread "
+                              "keeps the virtual conveyors nearer the configured one")
 
 
 def virtual_runs(cfg: ConveyorConfig, layout: SensorLayout,
