@@ -18,6 +18,14 @@ readings and ``x``), and the fit picks what the state adds. The state is project
 leading principal directions over the virtual runs (:func:`fit_state_basis`), which bounds
 the number of features whatever the observer's order (a nodal observer of the paper's
 146 elements has 294 states).
+
+What it gave (``benchmarks/calibrated_reduced.py``, the paper conveyor's truths with 30 %
+less coal and 20 % less pretension than configured, I0 = 2..9, 64 components, set before
+measuring and not tuned): on the multibody plant the modal observer plus the correction
+0.70-0.82 % RMS (1.42-2.82 % from the readings alone), worst point 1.09-1.32 %; the
+lumped observer plus the correction 0.74-0.83 %, worst 1.10-1.34 %; the interpolation
+plus the correction 0.80-0.89 %. On the prototype plant (I0 = 2, 5, 9): 0.33-0.35 %,
+0.34-0.41 % and 0.38-0.46 %.
 """
 
 from __future__ import annotations
