@@ -162,6 +162,7 @@ def test_study_calibrated_rows_and_the_bias_check(tmp_path):
     assert "Calibrated rows: the correction fitted on virtual `prototype` runs" in text
     assert "cal-lumped: its sensor check flags" in text
     assert "a 2000 N bias on one tension sensor is flagged within 0.5 s on" in text
+    assert " to 0 of" not in text  # one count is said once
 
 
 def test_study_bias_validation():

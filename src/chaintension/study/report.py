@@ -114,9 +114,12 @@ def findings(result: StudyResult) -> list[str]:
             f, q = found["bias_found"].to_numpy(), found["q"].to_numpy()
             full = found[f == q]
             text += (f"; a {result.settings.bias:g} N bias on one tension sensor is flagged "
-                     f"within {BIAS_WITHIN:g} s on {f.min()} to {f.max()} of the {q.max()} "
-                     "sensors, on every one at "
-                     + (f"I0 = {_i0_list(full['I0'])}" if len(full) else "no I0"))
+                     f"within {BIAS_WITHIN:g} s on ")
+            if f.min() == f.max():
+                text += f"{f.min()} of the {q.max()} sensors at every I0"
+            else:
+                text += (f"{f.min()} to {f.max()} of the {q.max()} sensors, on every one at "
+                         + (f"I0 = {_i0_list(full['I0'])}" if len(full) else "no I0"))
         lines.append(text + ".")
         cover = t["coverage_2sigma"].to_numpy()
         low = t[t["coverage_2sigma"] < COVERAGE_LOW]
