@@ -33,11 +33,11 @@ from prototype_variants import _cases  # run from benchmarks/
 from chaintension import build_model, layout_from_config, load_preset, simulate, synthesize
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import CalibrationSettings, fit_calibration
-from chaintension.observe.calibration import (
-    _phase_spec,
-    _sensor_profile,
-    base_estimate,
+from chaintension.observe.calibration_base import base_estimate
+from chaintension.observe.calibration_features import (
     calibration_features,
+    phase_spec,
+    sensor_profile,
 )
 from chaintension.observe.calibration_file import read_calibration, write_calibration
 from chaintension.observe.calibration_runs import virtual_runs
@@ -65,8 +65,8 @@ def _calibration(cache, key, model, layout, settings):
                         say=lambda s: print(f"#   {s}", flush=True))
     cal = fit_calibration(model, layout, settings=settings, runs=runs)
     pts = np.asarray(model.table.contact_origin, dtype=int)
-    profile = _sensor_profile(model, layout.points)
-    phase = _phase_spec(model, settings)
+    profile = sensor_profile(model, layout.points)
+    phase = phase_spec(model, settings)
     arrays = {}
     for k, (_, truth, data) in enumerate(runs):
         base = base_estimate(model, data, layout, settings.base)
@@ -118,8 +118,8 @@ def main() -> None:
         rlayout = record_layout(model, first)
         cal = _calibration(args.cache, key, model, rlayout, settings)
         pts = np.asarray(model.table.contact_origin, dtype=int)
-        profile = _sensor_profile(model, rlayout.points)
-        phase = _phase_spec(model, cal.settings)
+        profile = sensor_profile(model, rlayout.points)
+        phase = phase_spec(model, cal.settings)
         arrays = {}
         for s in [int(v) for v in args.seeds.split(",")]:
             data = synthesize(truth, layout, rng=np.random.default_rng(s))

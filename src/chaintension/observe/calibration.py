@@ -136,8 +136,7 @@ import numpy as np
 from .._version import __version__
 from ..errors import DataError
 from ..io.sensors import SensorData, SensorLayout
-from ..model.chain import ChainModel, build_model
-from ..model.elements import element_table
+from ..model.chain import ChainModel
 from ..simulation.band import truth_in_band
 from .baseline import BASELINES, BaselineResult, loop_interpolation
 from .calibration_band import (
@@ -147,9 +146,17 @@ from .calibration_band import (
     operating_summary,
 )
 from .calibration_base import StateBasis, base_and_state, base_estimate, fit_state_basis
+from .calibration_features import (
+    FEATURE_LAGS,
+    calibration_features,
+    held_out_sensor,
+    phase_spec,
+    sensor_columns,
+    sensor_positions,
+    sensor_profile,
+)
 from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
-from .phase import PhaseSpec, phase_features
 from .sensor_check import (
     FLAG_SIGMA,
     FLAG_WINDOW,
@@ -164,63 +171,8 @@ from .sensor_check import (
 __all__ = ["Calibration", "base_estimate", "calibrated_estimate", "calibration_features",
            "fit_calibration", "fit_map", "held_out_residuals"]
 
-#: The readings' differences over these lags (s) are features (wave direction).
-FEATURE_LAGS = (0.002, 0.005, 0.010, 0.020, 0.040, 0.080, 0.160)
-
 #: The fraction of a normal variable within 2 sigma.
 _TWO_SIGMA = 0.9545
-
-def calibration_features(data: SensorData, profile: np.ndarray, *,
-                         filled: np.ndarray | None = None,
-                         fill_speed_torque: np.ndarray | None = None,
-                         phase: PhaseSpec | None = None) -> np.ndarray:
-    """The features ``phi(t)`` of the module docstring, ``(T, 8 q + 5 [+ 12 K])``.
-
-    Parameters
-    ----------
-    data : SensorData
-    profile : ndarray, (q,), N
-        The configured steady tension at the sensors.
-    filled : ndarray, (T, q), N, optional
-        Replacements for missing tension readings (the baseline at the sensors).
-    fill_speed_torque : ndarray, (4,), optional
-        Replacements for missing speeds (rad/s) and torques (N m); default 0.
-    phase : PhaseSpec, optional
-        With it (and ``phase.harmonics >= 1``), the sprocket-phase features of
-        :func:`.phase.phase_features` follow the constant.
-
-    Returns
-    -------
-    ndarray, (T, 8 q + 5) or (T, 8 q + 5 + 12 K)
-        Deviations (N), their differences over each of :data:`FEATURE_LAGS` (N), speeds
-        (rad/s), torques (N m), 1[, the phase features]. Before a lag's first sample the
-        difference is taken to the first sample.
-    """
-    y = np.array(data.tension, dtype=float)
-    if filled is not None:
-        y = np.where(np.isnan(y), filled, y)
-    d = np.nan_to_num(y - profile)  # a reading still missing: no deviation
-    st = np.hstack([data.speed, data.torque]).astype(float)
-    fill = np.zeros(4) if fill_speed_torque is None else fill_speed_torque
-    st = np.where(np.isnan(st), fill, st)
-    cols = [d]
-    for lag in FEATURE_LAGS:
-        k = max(1, int(round(lag / data.dt)))
-        back = np.vstack([np.repeat(d[:1], min(k, d.shape[0]), axis=0), d[:-k]])[:d.shape[0]]
-        cols.append(d - back)
-    cols += [st, np.ones((d.shape[0], 1))]
-    if phase is not None and phase.harmonics > 0:
-        cols.append(phase_features(dataclasses.replace(data, speed=st[:, :2], torque=st[:, 2:]),
-                                   phase, d))
-    return np.hstack(cols)
-
-
-def _phase_spec(model: ChainModel, settings: CalibrationSettings) -> PhaseSpec | None:
-    """The phase features' spec of a model's conveyor, or None without them."""
-    if settings.phase_harmonics == 0 or model.config is None:
-        return None
-    return PhaseSpec.from_config(model.config, settings.phase_harmonics)
-
 
 @dataclass(frozen=True, eq=False)
 class Calibration:
@@ -370,12 +322,12 @@ class Calibration:
         if self.check_weights is None:
             raise DataError("the calibration has no held-out-sensor maps (one sensor, or "
                             "fitted without the check)")
-        profile = _sensor_profile(model, self.points)
-        pos, loop = _sensor_positions(model, self.points)
-        phase = _phase_spec(model, self.settings)
+        profile = sensor_profile(model, self.points)
+        pos, loop = sensor_positions(model, self.points)
+        phase = phase_spec(model, self.settings)
         out = np.empty(data.tension.shape)
         for i in range(len(self.points)):
-            pred, phi = _held_out_sensor(data, profile, pos, loop, i, phase)
+            pred, phi = held_out_sensor(data, profile, pos, loop, i, phase)
             out[:, i] = data.tension[:, i] - pred - phi @ self.check_weights[:, i]
         return out
 
@@ -411,7 +363,7 @@ class Calibration:
         vanish, and its small share in the phase features' load term is left out).
         """
         q = len(self.points)
-        pos, loop = _sensor_positions(model, self.points)
+        pos, loop = sensor_positions(model, self.points)
         out = np.eye(q)
         for i in range(q):
             others = np.delete(np.arange(q), i)
@@ -472,9 +424,9 @@ class Calibration:
                                      modes=self.settings.base_modes,
                                      keep_state=self.state_basis is not None)
         k = (1 + len(FEATURE_LAGS)) * len(self.points)  # the speeds' column
-        idx = _sensor_columns(model, self.points)
-        profile = _sensor_profile(model, self.points)
-        phase = _phase_spec(model, self.settings)
+        idx = sensor_columns(model, self.points)
+        profile = sensor_profile(model, self.points)
+        phase = phase_spec(model, self.settings)
         phi = calibration_features(data, profile, filled=base.tension[:, idx]
                                    if idx is not None else None,
                                    fill_speed_torque=self.feature_mean[k:k + 4], phase=phase)
@@ -519,41 +471,6 @@ class Calibration:
             description="estimated link tension (interpolation between sensors plus a "
                         f"model-error correction fitted on virtual {self.settings.plant} "
                         "runs)")
-
-
-def _sensor_positions(model: ChainModel, points) -> tuple[np.ndarray, float]:
-    """The sensors' positions along the loop (m) and the loop's length (m)."""
-    full = model.table if model.table.I0 == 1 else element_table(model.config)
-    return full.contact_position[np.asarray(points, dtype=int)], float(full.loop_length)
-
-
-def _held_out_sensor(data: SensorData, profile: np.ndarray, positions: np.ndarray,
-                     loop_length: float, i: int, phase: PhaseSpec | None = None
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Sensor ``i`` held out: its reading predicted by its neighbours' interpolation
-    ``(T,)`` N, and the features with that interpolation in its place ``(T, f)``."""
-    others = np.delete(np.arange(positions.size), i)
-    w, *_ = loop_interpolation(positions[[i]], positions[others], loop_length)
-    d = np.nan_to_num(data.tension[:, others] - profile[others])
-    pred = profile[i] + d @ w.toarray()[0]
-    y = data.tension.copy()
-    y[:, i] = pred
-    return pred, calibration_features(dataclasses.replace(data, tension=y), profile,
-                                      phase=phase)
-
-
-def _sensor_columns(model: ChainModel, points) -> np.ndarray | None:
-    """Columns of the model's contact points at the sensors (None if not all are)."""
-    origin = np.asarray(model.table.contact_origin, dtype=int)
-    where = {int(p): j for j, p in enumerate(origin)}
-    cols = [where.get(int(p)) for p in points]
-    return None if any(c is None for c in cols) else np.asarray(cols, dtype=int)
-
-
-def _sensor_profile(model: ChainModel, points) -> np.ndarray:
-    """The configured steady tension at the sensors, (q,) N."""
-    full = model if model.table.I0 == 1 else build_model(model.config)
-    return full.steady_state().tension[np.asarray(points, dtype=int)]
 
 
 def fit_map(phi: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -694,14 +611,14 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     if runs is None:
         runs = virtual_runs(cfg, layout, settings, say=say)
     pts = np.asarray(model.table.contact_origin, dtype=int)
-    profile = _sensor_profile(model, layout.points)
-    pos, loop = _sensor_positions(model, layout.points)
+    profile = sensor_profile(model, layout.points)
+    pos, loop = sensor_positions(model, layout.points)
     q = len(layout.points)
     checking = settings.check and q >= 2
     design = (None if settings.base == "interpolate"
               else design_observer(model, layout, method=settings.base,
                                    modes=settings.base_modes))
-    phase = _phase_spec(model, settings)
+    phase = phase_spec(model, settings)
     with_state = design is not None and settings.base_state > 0
     feats, targets, check_feats, check_targets, states = [], [], [], [], []
     for _, truth, data in runs:
@@ -712,7 +629,7 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
         targets.append(truth_in_band(truth, pts, data.time, settings.truth_band)[0]
                        - base.tension)
         if checking:
-            held = [_held_out_sensor(data, profile, pos, loop, i, phase) for i in range(q)]
+            held = [held_out_sensor(data, profile, pos, loop, i, phase) for i in range(q)]
             check_feats.append([phi for _, phi in held])
             check_targets.append([data.tension[:, i] - pred for i, (pred, _) in
                                   enumerate(held)])
