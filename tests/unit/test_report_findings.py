@@ -60,7 +60,13 @@ def test_a_flagged_fault_is_named_only_where_it_happened():
     assert "fault monitor flagged channels at I0 = 2," in text
     res = _result([_row(1, "modal", cost=0.050), _row(2, "modal", cost=0.030, faults=2)])
     text = "\n".join(findings(res))
-    assert "cost falls from 0.050 to 0.030" in text and "fault monitor" not in text
+    assert "cost falls from 0.050 to 0.030" in text and "fault monitor flagged" not in text
+    # the healthy record's flags are said apart, where they were
+    assert "modal: the fault monitor flags a channel of the healthy record (a false flag) " \
+           "at I0 = 2: 2." in text
+    res = _result([_row(1, "cal-modal", cost=0.010), _row(2, "cal-modal", cost=0.030)])
+    assert "cal-modal: its sensor check flags no channel of the healthy record at any I0." \
+        in "\n".join(findings(res))
 
 
 def test_every_row_beats_or_loses_to_the_baseline():

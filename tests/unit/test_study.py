@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -161,8 +163,10 @@ def test_study_calibrated_rows_and_the_bias_check(tmp_path):
     text = write_report(res, tmp_path).read_text()
     assert "Calibrated rows: the correction fitted on virtual `prototype` runs" in text
     assert "cal-lumped: its sensor check flags" in text
-    assert "a 2000 N bias on one tension sensor is flagged within 0.5 s on" in text
-    assert " to 0 of" not in text  # one count is said once
+    # one row per method: each count is said once
+    assert re.search(r"cal-lumped: its sensor check flags .*; a 2000 N bias on one tension "
+                     r"sensor is flagged within 0.5 s on \d of the 4 sensors at every I0\.",
+                     text), text
 
 
 def test_study_bias_validation():

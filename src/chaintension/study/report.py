@@ -147,8 +147,10 @@ def findings(result: StudyResult) -> list[str]:
                          f"I0 = {_i0_list(worse['I0'])}")
             n_pts = int(result.truth.sizes["contact_point"])
             wins = t["baseline_wins"].to_numpy()
-            lines.append(text + f"; the baseline is better at {wins.min()} to {wins.max()} "
-                         f"of {n_pts} contact points.")
+            at = (f"{wins.min()}" if wins.min() == wins.max()
+                  else f"{wins.min()} to {wins.max()}")
+            lines.append(text + f"; the baseline is better at {at} of {n_pts} contact "
+                         "points.")
     if {"lumped", "modal"} <= set(tab["method"]):
         wins = []
         for i0, grp in tab.groupby("I0"):
