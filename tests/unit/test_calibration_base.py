@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -67,8 +69,8 @@ def test_state_basis_errors():
 @pytest.fixture(scope="module")
 def short_record():
     cfg = load_preset("paper")
-    cfg = cfg.replace(conveyor=cfg.conveyor.__class__(
-        **{**cfg.conveyor.__dict__, "centre_distance": 30 * cfg.chain.pitch}))
+    cfg = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor,
+                                                   centre_distance=30 * cfg.chain.pitch))
     model = build_model(cfg)
     truth = simulate(model, duration=0.6).to_xarray()
     layout = layout_from_config(cfg, q=3)

@@ -22,7 +22,7 @@ from chaintension.config import config_to_toml, load_preset
 from chaintension.io.sensors import SensorLayout
 from chaintension.model.chain import build_model
 from chaintension.observe import ObserverError, design_observer
-from chaintension.observe.estimator import _TensionStd
+from chaintension.observe.contact_tension import TensionStd
 from chaintension.observe.riccati import solve_filter_dare
 from chaintension.study.placement import (
     PLACEMENT_COLUMNS,
@@ -74,7 +74,7 @@ def test_evaluator_sigma_is_the_estimators_steady_sigma(short, settings):
     ev = LayoutEvaluator(short, np.arange(short.n), settings)
     got = ev.evaluate(pts)
     design = design_observer(short, SensorLayout(points=pts, rate=settings.rate))
-    ref = _TensionStd(design.system.tension_rows)(design.gain.P_post)
+    ref = TensionStd(design.system.tension_rows)(design.gain.P_post)
     np.testing.assert_allclose(got.sigma, ref, rtol=1e-7)
     assert ev.evaluate(list(reversed(pts))) is got  # cached by layout
 

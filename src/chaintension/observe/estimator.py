@@ -24,6 +24,7 @@ from ..errors import DataError, plain
 from ..io.sensors import SensorData
 from ..model.drives import DRIVES
 from .availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
+from .contact_tension import TensionStd, bulk_tension, tension_rows
 from .design import ObserverDesign
 from .fault_record import record_screen, would_flag
 from .faults import FaultMonitor, FaultSettings, channel_limits, noisy_channels
@@ -66,35 +67,6 @@ class EstimateSample:
     state: np.ndarray | None = None
 
 
-class _TensionStd:
-    """1-sigma of the tension at every contact point from a state covariance.
-
-    ``diag(R P R^T)`` for the tension rows ``R``: nodal rows have 3 non-zeros
-    (``s_i, v_i, v_{i+1}``), so it costs ``O(9 n)``; modal rows are dense (BLAS).
-    """
-
-    def __init__(self, rows) -> None:
-        rows = rows.tocsr()
-        rows.sort_indices()
-        counts = np.diff(rows.indptr)
-        width = int(counts.max())
-        self._dense = rows.toarray() if width > 8 else None
-        self._idx = np.zeros((rows.shape[0], width), dtype=int)
-        self._val = np.zeros((rows.shape[0], width))
-        for i in range(rows.shape[0]):
-            sl = slice(rows.indptr[i], rows.indptr[i + 1])
-            self._idx[i, :counts[i]] = rows.indices[sl]
-            self._val[i, :counts[i]] = rows.data[sl]
-
-    def __call__(self, p: np.ndarray) -> np.ndarray:
-        if self._dense is not None:
-            var = np.einsum("ij,ij->i", self._dense @ p, self._dense)
-        else:
-            block = p[self._idx[:, :, None], self._idx[:, None, :]]
-            var = np.einsum("ia,iab,ib->i", self._val, block, self._val)
-        return np.sqrt(np.maximum(var, 0.0))
-
-
 class Estimator:
     """Streaming estimation: feed samples one at a time with :meth:`step`.
 
@@ -130,8 +102,8 @@ class Estimator:
         p = sysm.n_outputs
         self.monitor = FaultMonitor(self.faults, noisy_channels(sysm), sysm.dt,
                                     **_monitor_inputs(sysm, self.faults))
-        self._std = _TensionStd(sysm.tension_rows)
-        self._rows = _tension_rows(sysm)
+        self._std = TensionStd(sysm.tension_rows)
+        self._rows = tension_rows(sysm)
         self._steady_std = None if design.time_varying else self._std(design.gain.P_post)
         # steady Kalman: one design per set of long-available sensors (observe.availability)
         self.regimes = (SteadyRegimes(sysm, design.gain, self._std,
@@ -490,8 +462,8 @@ def _steady_batch(design: ObserverDesign, data: SensorData, faults: FaultSetting
 
     rows = s.tension_rows
     n_obs = rows.shape[0]
-    tension = _bulk_tension(s, post, u)
-    steady_std = _TensionStd(rows)
+    tension = bulk_tension(s, post, u)
+    steady_std = TensionStd(rows)
     std = np.broadcast_to(steady_std(g.P_post), (n_t, n_obs))
     if rejected and g.method == "kalman":  # one measurement fewer: a wider band there
         std = np.array(std)
@@ -523,50 +495,6 @@ def _monitor_inputs(s, faults: FaultSettings) -> dict:
     return {"limits": channel_limits(s, faults), "sigma": s.y_sigma,
             "rest": (float(s.model.table.pretension), float(s.model.drive.speed)),
             "load": load}
-
-
-def _tension_rows(s):
-    """The tension rows, dense where they are (modal rows: BLAS instead of sparse)."""
-    rows = s.tension_rows
-    return rows.toarray() if rows.nnz > 0.1 * rows.shape[0] * rows.shape[1] else rows
-
-
-def _bulk_tension(s, post: np.ndarray, u: np.ndarray, rows=None) -> np.ndarray:
-    """Tension at every contact point for many posteriors, ``(T, n_obs)`` N; ``rows`` as
-    :func:`_tension_rows` gives them (made here when not given).
-
-    Dense rows (the modal observer of a whole face: thousands of points, a few hundred
-    states): one BLAS product written straight into the result, with the torque
-    feedthrough and the pretension offset as extra columns of the state, so the only large
-    array touched is the result itself (a temporary per term doubled the time on face-300).
-    """
-    rows = _tension_rows(s) if rows is None else rows
-    n_t, n_obs = post.shape[0], rows.shape[0]
-    pre = s.model.table.pretension
-    if isinstance(rows, np.ndarray):
-        n = post.shape[1]
-        coef = np.empty((n + 3, n_obs))
-        coef[:n] = rows.T
-        coef[n:n + 2] = np.asarray(s.tension_u).T
-        coef[n + 2] = pre
-        tension = np.empty((n_t, n_obs))
-        chunk = max(1, int(2**22 // max(n + 3, 1)))  # the augmented states: ~32 MB a chunk
-        aug = np.empty((min(chunk, n_t), n + 3))
-        for a in range(0, n_t, chunk):
-            b = min(n_t, a + chunk)
-            m = b - a
-            aug[:m, :n] = post[a:b]
-            aug[:m, n:n + 2] = u[a:b]
-            aug[:m, n + 2] = 1.0
-            np.matmul(aug[:m], coef, out=tension[a:b])
-        return tension
-    tension = np.empty((n_t, n_obs))
-    chunk = max(1, int(2e7 // max(n_obs, 1)))
-    for a in range(0, n_t, chunk):
-        b = min(n_t, a + chunk)
-        tension[a:b] = (rows @ post[a:b].T).T + u[a:b] @ s.tension_u.T
-    tension += pre
-    return tension
 
 
 def _streaming_batch(design: ObserverDesign, data: SensorData, faults: FaultSettings,
@@ -609,7 +537,7 @@ def run_rows(est: Estimator, data: SensorData, start: int, stop: int, *,
         u_used[k] = est._u_prev
         if bar is not None and k % 500 == 0:
             bar.update(min(500, n_t - k))
-    out_t = _bulk_tension(design.system, post, u_used, rows=est._rows)
+    out_t = bulk_tension(design.system, post, u_used, rows=est._rows)
     run_s = _time.perf_counter() - t0
     return EstimateResult(design=design, time=data.time[start:stop].copy(), tension=out_t,
                           tension_std=out_s, residual=res, measured=meas, speed=speed,

@@ -194,8 +194,8 @@ def run_study(full: ChainModel, settings: StudySettings | None = None, *,
     span = settings.duration
     for i0 in settings.I0s:
         red = full.lumped(i0)
-        base = equal_interval_layout(red, 1, cfg.sensors)
-        qmin = find_q_min(red, base, q_max=min(red.n, 64))
+        qmin = find_q_min(red, equal_interval_layout(red, 1, cfg.sensors),
+                          q_max=min(red.n, 64))
         q = max(settings.q, qmin or settings.q)
         layout = equal_interval_layout(red, q, cfg.sensors)
         data = synthesize(truth, layout, rng=np.random.default_rng(settings.seed))
