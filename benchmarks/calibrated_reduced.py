@@ -22,8 +22,13 @@ only, as before the state features).
 
 The truths are ``prototype`` runs of the paper conveyor carrying 30 % less coal and at
 20 % less pretension than configured (5 s, sensors with the configured 1 % noise, seed 1;
-neither is a virtual run's conveyor). Each row: RMS over the lumped model's contact points
-and at the worst one (% of the mean tension) over the steady window (after the ramp), the
+neither is a virtual run's conveyor). Each row is judged at every contact point of the full
+model (146 on the paper conveyor): the lumped ``kalman`` observer's estimate carried there
+on the steady slope (:func:`chaintension.observe.resolution.to_full_resolution`, as
+``chaintension reproduce`` does), the corrections of a lumped base fitted at every link
+(``CalibrationSettings.every_link``, the default; ``--own-points``: fitted at the lumped
+model's points and carried on the steady slope, as before it). Each row: RMS over the
+points and at the worst one (% of the mean tension) over the steady window (after the ramp), the
 2-sigma coverage overall and its range over points, the interpolation baseline's RMS on the
 same points, the skill and the issue's bars missed. An ``I0`` the model or an observer
 refuses is printed with the reason.
@@ -61,6 +66,7 @@ from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import CalibrationSettings, fit_calibration
 from chaintension.observe.calibration_runs import virtual_runs
 from chaintension.observe.pipeline import record_layout
+from chaintension.observe.resolution import to_full_resolution
 from chaintension.simulation.run import run_windows
 from chaintension.study.evaluate import compare_to_baseline
 
@@ -121,6 +127,9 @@ def main() -> None:
     ap.add_argument("--base-state", type=int, default=CalibrationSettings.base_state,
                     help="with an observer base: state components among the features "
                          "(CalibrationSettings.base_state)")
+    ap.add_argument("--own-points", action="store_true",
+                    help="fit a lumped base's correction at the lumped model's points only "
+                         "(every_link = false) and carry it on the steady slope")
     ap.add_argument("--cache", default=None,
                     help="a pickle file keeping the virtual runs and the truths (made if "
                          "missing; reused if its settings match)")
@@ -128,8 +137,10 @@ def main() -> None:
     avoid_hugepage_stalls()
     cfg = load_preset("paper")
     layout = layout_from_config(cfg, q=args.q)
-    settings = CalibrationSettings(plant=args.plant, base_state=args.base_state)
+    settings = CalibrationSettings(plant=args.plant, base_state=args.base_state,
+                                   every_link=not args.own_points)
     print(f"# plant {args.plant}; base_state {args.base_state}; "
+          f"every_link {settings.every_link}; "
           f"{time.strftime('%Y-%m-%d %H:%M')}", flush=True)
     runs, truths = _runs_and_truths(cfg, layout, settings, args)
     print("I0 | truth | estimator | RMS % | worst % | cover 2s (min-max over points) | "
@@ -152,14 +163,14 @@ def main() -> None:
             continue
         for tname, (truth, data) in truths.items():
             lay = record_layout(model, data)
-            base = estimate_from_data(model, data, method="interpolate").to_xarray()
+            base_full = estimate_from_data(full, data, method="interpolate").to_xarray()
             ests = {"kalman": estimate_from_data(model, data).to_xarray()}
             for b, cal in cals.items():
                 ests[f"cal/{b}"] = cal.apply(model, data, lay).to_xarray()
-            rows = [(label, est, base) for label, est in ests.items()]
+            rows = [(label, to_full_resolution(est, full), base_full)
+                    for label, est in ests.items()]
             if modal is not None:
                 lay_full = record_layout(full, data)
-                base_full = estimate_from_data(full, data, method="interpolate").to_xarray()
                 rows += [("kalman-modal", estimate_from_data(full, data, modes=modes)
                           .to_xarray(), base_full),
                          ("cal/modal", modal.apply(full, data, lay_full).to_xarray(),
@@ -171,8 +182,9 @@ def main() -> None:
                       f"{100 * e.max_rms_relative:.2f} | {e.coverage_2sigma:.3f} "
                       f"({cp.min():.3f}-{cp.max():.3f}) | {100 * c.baseline.rms_relative:.2f} | "
                       f"{c.skill:.3f} | {_bars(c)}", flush=True)
-        print(f"# I0 = {i0}: {model.table.n} contact points ({modes} modes for the modal "
-              f"rows, judged at {full.table.n}), the fits {fit_s:.0f} s wall", flush=True)
+        print(f"# I0 = {i0}: the lumped model has {model.table.n} contact points ({modes} "
+              f"modes for the modal rows); every row judged at {full.table.n}; the fits "
+              f"{fit_s:.0f} s wall", flush=True)
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ from chaintension.observe.calibration_base import StateBasis
 from chaintension.observe.calibration_file import calibration_dataset, feature_names
 from chaintension.observe.calibration_runs import calibration_key, virtual_runs
 from chaintension.observe.pipeline import record_layout
+from chaintension.observe.resolution import to_full_resolution
 from chaintension.simulation.run import simulate
 from chaintension.study.evaluate import compare_to_baseline
 
@@ -746,22 +747,70 @@ def test_correction_on_top_of_a_reduced_observer(short_face):
                            settings=dataclasses.replace(settings_, base="kalman"))
     plain = fit_calibration(lumped, layout, runs=runs, settings=dataclasses.replace(
         settings_, base="kalman", base_state=0))
+    _RUNS["lumped_cal"] = cal2
     assert cal2.runs == cal.runs
     res = cal2.apply(lumped, data, layout)
     n_states = 2 * lumped.n + 2
     assert res.attrs["calibration_base"] == f"kalman, {min(64, n_states)} state components"
     assert plain.apply(lumped, data, layout).attrs["calibration_base"] == "kalman"
-    est = res.to_xarray()
+    own = list(lumped.table.contact_origin)  # judged at the lumped model's points
+    est = res.to_xarray().sel(contact_point=own)
     alone = estimate_from_data(lumped, data).to_xarray()
     base = estimate_from_data(lumped, data, method="interpolate").to_xarray()
     c = compare_to_baseline(est, base, truth, window=(1.0, 1.6))
     a = compare_to_baseline(alone, base, truth, window=(1.0, 1.6))
-    p = compare_to_baseline(plain.apply(lumped, data, layout).to_xarray(), base, truth,
-                            window=(1.0, 1.6))
+    p = compare_to_baseline(plain.apply(lumped, data, layout).to_xarray()
+                            .sel(contact_point=own), base, truth, window=(1.0, 1.6))
     assert c.estimate.rms_overall < 0.5 * a.estimate.rms_overall, (c, a)
     assert p.estimate.rms_overall < 0.85 * p.baseline.rms_overall, p
     assert c.estimate.rms_overall < 0.35 * c.baseline.rms_overall, c
     assert c.estimate.rms_overall < 0.5 * p.estimate.rms_overall, (c, p)
+
+
+def test_the_correction_of_a_lumped_base_at_every_link(short_face, tmp_path):
+    """``every_link`` (the default) fits the lumped observer's correction at every link of
+    the full model: at the retained points the same estimate as the fit at the model's
+    own points (least squares column by column on the same features: two methods), and
+    between them better than that estimate carried on the steady slope
+    (:func:`to_full_resolution`), against the truth. The file keeps where the base
+    estimates, and the calibration refuses a model of another I0."""
+    cfg, model, truth, data, layout, _ = short_face
+    settings_, runs = _RUNS["short_face"]
+    lumped = build_model(cfg, I0=2)
+    every = _RUNS.get("lumped_cal") or fit_calibration(
+        lumped, layout, runs=runs, settings=dataclasses.replace(settings_, base="kalman"))
+    own = fit_calibration(lumped, layout, runs=runs, settings=dataclasses.replace(
+        settings_, base="kalman", every_link=False))
+    pts = np.asarray(lumped.table.contact_origin, dtype=int)
+    assert np.array_equal(every.contact_point, np.arange(model.n))
+    assert np.array_equal(every.base_points, pts) and own.base_points is None
+    res, res_own = every.apply(lumped, data, layout), own.apply(lumped, data, layout)
+    assert res.tension.shape == (data.time.size, model.n)
+    assert res.attrs["calibration_base_I0"] == 2
+    scale = float(np.abs(res_own.tension).max())
+    np.testing.assert_allclose(res.tension[:, pts], res_own.tension, rtol=0,
+                               atol=1e-9 * scale)
+    np.testing.assert_allclose(res.tension_std[:, pts], res_own.tension_std, rtol=1e-9)
+    ds = res.to_xarray()
+    assert ds.attrs["I0"] == 1 and ds.sizes["contact_point"] == model.n
+    carried = to_full_resolution(res_own.to_xarray(), model)
+    between = [i for i in range(model.n) if i not in set(pts)]
+    base = estimate_from_data(model, data, method="interpolate").to_xarray()
+    c = compare_to_baseline(ds.sel(contact_point=between), base.sel(contact_point=between),
+                            truth, window=(1.0, 1.6))
+    k = compare_to_baseline(carried.sel(contact_point=between),
+                            base.sel(contact_point=between), truth, window=(1.0, 1.6))
+    assert c.estimate.rms_overall < 0.8 * k.estimate.rms_overall, (c, k)
+    path = tmp_path / "every.nc"
+    write_calibration(every, path)
+    back = read_calibration(path)
+    assert back.settings.every_link and np.array_equal(back.base_points, pts)
+    np.testing.assert_array_equal(back.apply(lumped, data, layout).tension, res.tension)
+    with pytest.raises(DataError, match="base estimates 42 contact points, the model has "
+                                        "82"):
+        every.check(model, layout)
+    with pytest.raises(ConfigError, match="every_link"):
+        CalibrationSettings(every_link="yes")
 
 
 def test_a_diverged_virtual_run_is_refused_in_one_line():

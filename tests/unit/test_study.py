@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import numpy as np
@@ -14,7 +15,11 @@ from chaintension.io.sensors import SensorLayout, equal_interval_points, synthes
 from chaintension.observe import ObserverError, design_observer
 from chaintension.observe.estimator import estimate
 from chaintension.observe.pbh import observability, q_min
-from chaintension.observe.resolution import interpolation_matrix, to_full_resolution
+from chaintension.observe.resolution import (
+    FullResolution,
+    interpolation_matrix,
+    to_full_resolution,
+)
 from chaintension.observe.system import observer_system
 from chaintension.simulation.run import simulate
 from chaintension.study.paper import TABLE_COLUMNS, StudySettings, run_study
@@ -87,6 +92,40 @@ def test_interpolation_follows_the_steady_slope(full):
     assert out["retained"].values.sum() == pts.size
     with pytest.raises(Exception, match="both ends"):
         interpolation_matrix(full, pts[1:])
+
+
+def test_full_resolution_closed_form(full):
+    """:class:`FullResolution` keeps the retained points, carries a deviation linear along
+    a strand exactly (a straight line interpolates itself), and agrees with
+    :func:`to_full_resolution` on a dataset (two paths to one result)."""
+    red = full.lumped(4)
+    lift = FullResolution.of(red)
+    pts = lift.retained
+    ss = full.steady_state().tension
+    assert lift.full.n == full.n and np.array_equal(pts, red.table.contact_origin)
+    ns = full.table.links_per_strand
+    # a deviation linear in the index on each strand, sampled at the retained points
+    dev = np.where(np.arange(full.n) <= ns, 3.0 * np.arange(full.n),
+                   -2.0 * np.arange(full.n) + 500.0)
+    t = lift.tension(np.vstack([ss[pts] + dev[pts], ss[pts]]))
+    np.testing.assert_allclose(t[0], ss + dev, rtol=0, atol=1e-9 * ss.max())
+    np.testing.assert_allclose(t[1], ss, rtol=1e-12)
+    np.testing.assert_allclose(lift.std(np.full((1, pts.size), 7.0)), 7.0, rtol=1e-12)
+    rng = np.random.default_rng(3)
+    vals = ss[pts] + rng.normal(0, 1e3, (3, pts.size))
+    ds = xr.Dataset({"tension": (("time", "contact_point"), vals),
+                     "tension_std": (("time", "contact_point"), np.abs(vals) * 1e-2)},
+                    coords={"time": np.arange(3.0), "contact_point": pts,
+                            "position": ("contact_point", full.table.contact_position[pts]),
+                            "strand": ("contact_point", full.table.contact_strand[pts])})
+    out = to_full_resolution(ds, full)
+    np.testing.assert_allclose(out["tension"].values, lift.tension(vals), rtol=1e-12)
+    np.testing.assert_allclose(out["tension_std"].values, lift.std(np.abs(vals) * 1e-2),
+                               rtol=1e-12)
+    no_cfg = dataclasses.replace(red, config=None)
+    with pytest.raises(Exception, match="needs the full model"):
+        FullResolution.of(no_cfg)
+    assert FullResolution.of(no_cfg, full=full).full is full
 
 
 def test_study_table_and_report(full, tmp_path):

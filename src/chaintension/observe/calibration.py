@@ -157,6 +157,7 @@ from .calibration_features import (
 )
 from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
+from .resolution import FullResolution
 from .sensor_check import (
     FLAG_SIGMA,
     FLAG_WINDOW,
@@ -184,7 +185,8 @@ class Calibration:
         The sensor layout's contact points it was fitted for (full-model numbering).
     rate : float, Hz
     contact_point : ndarray of int, (n,)
-        The contact points it estimates (the model's, full-model numbering).
+        The contact points it estimates (full-model numbering): the model's, or with
+        :attr:`base_points` every link of the full model.
     weights : ndarray, (f, n)
         ``W``: the correction is ``phi(t) @ W``, N; ``f = 8 q + 5 + 12 K`` features of the
         readings (:func:`calibration_features`) plus ``state_basis.size`` of the base
@@ -210,6 +212,11 @@ class Calibration:
     check_long_rms : ndarray, (q,) or None, N
         The same over :data:`.sensor_check.LONG_WINDOW`, where the check judges; ``None``
         (the short window alone) in a file written before it.
+    base_points : ndarray of int, (m,) or None
+        With ``settings.every_link`` and a lumped model: the lumped model's contact points,
+        where the base estimates (full numbering); the base is carried from them to every
+        link (:class:`.resolution.FullResolution`) before the correction. ``None``: the
+        base estimates :attr:`contact_point` itself.
     run_sigma : ndarray, (k, n) or None, N
         Each virtual run's own in-sample band (half the 95.45 % quantile of its residual
         under the map), for ``band = "operating-point"`` (:mod:`.calibration_band`);
@@ -259,6 +266,7 @@ class Calibration:
     step_map: np.ndarray | None = None
     state_basis: StateBasis | None = None
     check_long_rms: np.ndarray | None = None
+    base_points: np.ndarray | None = None
 
     def check(self, model: ChainModel, layout: SensorLayout) -> None:
         """Raise :class:`DataError` unless fitted for this conveyor (configuration key),
@@ -276,9 +284,10 @@ class Calibration:
             raise DataError(f"the calibration was fitted at {float(self.rate):g} Hz, the "
                             f"record is sampled at {float(layout.rate):g} Hz")
         pts = np.asarray(model.table.contact_origin, dtype=int)
-        if not np.array_equal(pts, self.contact_point):
-            raise DataError(f"the calibration estimates {self.contact_point.size} contact "
-                            f"points, the model has {pts.size} (another I0 or conveyor)")
+        own = self.contact_point if self.base_points is None else self.base_points
+        if not np.array_equal(pts, own):
+            raise DataError(f"the calibration's base estimates {own.size} contact points, "
+                            f"the model has {pts.size} (another I0 or conveyor)")
 
     def check_ratio(self, model: ChainModel, data: SensorData,
                     residuals: np.ndarray | None = None) -> float | None:
@@ -432,7 +441,12 @@ class Calibration:
                                    fill_speed_torque=self.feature_mean[k:k + 4], phase=phase)
         if self.state_basis is not None:
             phi = np.hstack([phi, self.state_basis.features(state)])
-        tension = base.tension + phi @ self.weights
+        out_model, base_t, base_std = model, base.tension, base.tension_std
+        if self.base_points is not None:  # the lumped base carried to every link first
+            lift = FullResolution.of(model)
+            out_model, base_t, base_std = (lift.full, lift.tension(base.tension),
+                                           lift.std(base.tension_std))
+        tension = base_t + phi @ self.weights
         ratio = self.check_ratio(model, data, residuals) if self.settings.check else None
         factor = 1.0 if ratio is None else max(1.0, ratio)
         missing = (np.isnan(data.tension).any(axis=1) | np.isnan(data.speed).any(axis=1)
@@ -443,7 +457,7 @@ class Calibration:
             sigma = operating_point_band(self.run_sigma, self.run_step, step)
         std = np.broadcast_to(factor * sigma, tension.shape).copy()
         if missing.any():
-            std[missing] = np.maximum(std[missing], base.tension_std[missing])
+            std[missing] = np.maximum(std[missing], base_std[missing])
         attrs = {"calibration_plant": self.settings.plant,
                  "calibration_base": self.settings.base
                  + ("" if self.settings.base_modes is None
@@ -453,6 +467,8 @@ class Calibration:
                  "calibration_band": self.settings.band,
                  "calibration_runs": ", ".join(self.runs),
                  "calibration_band_factor": float(factor)}
+        if self.base_points is not None:
+            attrs["calibration_base_I0"] = int(model.table.I0)
         if ratio is not None:
             attrs["calibration_check_ratio"] = float(ratio)
         if step is not None:
@@ -465,7 +481,7 @@ class Calibration:
         attrs["calibration_flagged"] = ", ".join(
             f"{self.points[j]}@{fault_t[j]:.3f}s" for j in np.flatnonzero(fault)) or "none"
         return dataclasses.replace(
-            base, name="calibrated", tension=tension, tension_std=std,
+            base, name="calibrated", model=out_model, tension=tension, tension_std=std,
             fault=fault, fault_at=fault_t,
             run_s=base.run_s + _time.perf_counter() - t0, attrs=attrs,
             description="estimated link tension (interpolation between sensors plus a "
@@ -611,6 +627,9 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
     if runs is None:
         runs = virtual_runs(cfg, layout, settings, say=say)
     pts = np.asarray(model.table.contact_origin, dtype=int)
+    lift = (FullResolution.of(model) if settings.every_link and model.table.I0 > 1
+            else None)
+    out_pts = pts if lift is None else np.arange(lift.full.n)
     profile = sensor_profile(model, layout.points)
     pos, loop = sensor_positions(model, layout.points)
     q = len(layout.points)
@@ -626,8 +645,8 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
                                      keep_state=with_state)
         states.append(state)
         feats.append(calibration_features(data, profile, phase=phase))
-        targets.append(truth_in_band(truth, pts, data.time, settings.truth_band)[0]
-                       - base.tension)
+        targets.append(truth_in_band(truth, out_pts, data.time, settings.truth_band)[0]
+                       - (base.tension if lift is None else lift.tension(base.tension)))
         if checking:
             held = [held_out_sensor(data, profile, pos, loop, i, phase) for i in range(q)]
             check_feats.append([phi for _, phi in held])
@@ -666,7 +685,8 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
             check_mean[i] = moving_mean_rms(res, k_mean)
             check_long[i] = moving_mean_rms(res, k_long, judged)
     return Calibration(points=tuple(int(p) for p in layout.points), rate=float(layout.rate),
-                       contact_point=pts, weights=w, sigma=sigma, sigma_fit=sigma_fit,
+                       contact_point=out_pts, base_points=None if lift is None else pts,
+                       weights=w, sigma=sigma, sigma_fit=sigma_fit,
                        check_weights=check_w, check_rms=check_rms,
                        check_mean_rms=check_mean, check_long_rms=check_long,
                        run_sigma=run_sigma, run_step=run_step,

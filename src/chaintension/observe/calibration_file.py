@@ -35,16 +35,18 @@ variable                  what
 ========================  =================================================================
 
 with coordinates ``contact_point`` (full-model numbering), ``sensor_point`` (the layout's
-contact points) and ``feature`` (names, e.g. ``d_18``, ``d_18-lag20ms``, ``speed_head``,
-``1``, ``phase_head_cos1``, ``phase_tail_sin2*load``, ``state_pc1``); and the global
-attributes ``title`` (``chaintension calibration``), ``config_key``, ``config`` (the TOML
-it was fitted for), ``rate``, ``plant``, ``base``, ``base_modes`` (-1: nodal),
-``base_state``, ``spread``, ``duration`` (-1: the configured ramp plus 4 s), ``seed``,
-``vary``, ``band``, ``check``, ``runs``, ``phase_harmonics``, ``truth_band_Hz`` (-1: the
-raw truth), ``feature_lags_s``, ``fit_s``, ``created`` and ``chaintension_version``. A
-file without ``phase_harmonics`` (written before the phase features) is read as made
-without them and against the raw truth, as it was; one without ``base_modes`` as nodal,
-one without ``base_state`` as made without state features.
+contact points), ``base_point`` (with a lumped base carried to every link: the lumped
+model's contact points; absent otherwise) and ``feature`` (names, e.g. ``d_18``,
+``d_18-lag20ms``, ``speed_head``, ``1``, ``phase_head_cos1``, ``phase_tail_sin2*load``,
+``state_pc1``); and the global attributes ``title`` (``chaintension calibration``),
+``config_key``, ``config`` (the TOML it was fitted for), ``rate``, ``plant``, ``base``,
+``base_modes`` (-1: nodal), ``base_state``, ``every_link``, ``spread``, ``duration`` (-1:
+the configured ramp plus 4 s), ``seed``, ``vary``, ``band``, ``check``, ``runs``,
+``phase_harmonics``, ``truth_band_Hz`` (-1: the raw truth), ``feature_lags_s``, ``fit_s``,
+``created`` and ``chaintension_version``. A file without ``phase_harmonics`` (written
+before the phase features) is read as made without them and against the raw truth, as it
+was; one without ``base_modes`` as nodal, one without ``base_state`` as made without state
+features, one without ``every_link`` as fitted at the model's own points.
 """
 
 from __future__ import annotations
@@ -125,6 +127,8 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
               "sensor_point": ("sensor", np.asarray(cal.points, dtype=int)),
               "feature": ("feature", feature_names(cal.points, s.phase_harmonics,
                                                    0 if sb is None else sb.size))}
+    if cal.base_points is not None:  # a lumped base carried to every link
+        coords["base_point"] = ("base_point", np.asarray(cal.base_points, dtype=int))
     if cal.check_weights is not None:  # the readings' features: no state
         coords["check_feature"] = ("check_feature",
                                    feature_names(cal.points, s.phase_harmonics))
@@ -132,7 +136,7 @@ def calibration_dataset(cal: Calibration, config_toml: str = "") -> xr.Dataset:
              "rate": float(cal.rate), "plant": s.plant, "spread": float(s.spread),
              "duration": -1.0 if s.duration is None else float(s.duration), "base": s.base,
              "base_modes": -1 if s.base_modes is None else int(s.base_modes),
-             "base_state": int(s.base_state),
+             "base_state": int(s.base_state), "every_link": int(s.every_link),
              "seed": int(s.seed), "vary": ",".join(s.vary), "band": s.band,
              "check": int(s.check), "runs": "\n".join(cal.runs),
              "phase_harmonics": int(s.phase_harmonics),
@@ -199,7 +203,8 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         check=bool(int(a["check"])), base=str(a.get("base", "interpolate")),
         base_modes=None if int(a.get("base_modes", -1)) < 0 else int(a["base_modes"]),
         base_state=int(a.get("base_state", 0)),
-        phase_harmonics=harmonics, truth_band=None if band < 0 else band)
+        phase_harmonics=harmonics, truth_band=None if band < 0 else band,
+        every_link=bool(int(a.get("every_link", 0))))
     has_check = "check_weights" in ds
     return Calibration(
         points=points, rate=float(a["rate"]),
@@ -214,6 +219,8 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         run_sigma=ds["run_sigma"].values if "run_sigma" in ds else None,
         run_step=ds["run_step"].values if "run_sigma" in ds else None,
         step_map=ds["step_map"].values if "run_sigma" in ds else None, state_basis=sb,
+        base_points=(ds["base_point"].values.astype(int) if "base_point" in ds.coords
+                     else None),
         runs=tuple(r for r in str(a["runs"]).split("\n") if r), settings=settings,
         fit_s=float(a["fit_s"]), config_key=str(a["config_key"]),
         created=str(a["created"]), version=str(a["chaintension_version"]))

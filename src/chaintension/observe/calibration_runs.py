@@ -97,6 +97,13 @@ class CalibrationSettings:
         is fitted to them (:mod:`chaintension.simulation.band`): the map, and its band, are
         fitted to what an estimate is judged against, not to the meshing impacts above
         it. ``None``: the raw truth. 20 Hz by default.
+    every_link : bool
+        With a lumped model (``I0 > 1``): the base estimate is carried to every link of the
+        full model on the steady slope (:class:`.resolution.FullResolution`) and the
+        correction is fitted there, so the calibrated estimate has every link's tension
+        and its own band at each (default ``True``). At the retained points the fit is the
+        same as without (least squares column by column on the same features). ``False``:
+        the correction at the lumped model's contact points only.
     """
 
     spread: float = 0.25
@@ -111,6 +118,7 @@ class CalibrationSettings:
     base_state: int = 64
     phase_harmonics: int = 3
     truth_band: float | None = TRUTH_BAND
+    every_link: bool = True
 
     def __post_init__(self):
         if not (np.isfinite(self.spread) and 0 < self.spread < 1):
@@ -153,6 +161,9 @@ class CalibrationSettings:
                                                 and self.truth_band > 0):
             raise ConfigError(f"calibration truth_band = {float(self.truth_band)!r}: expected "
                               "a number of Hz > 0 (or None: the raw truth)")
+        if not isinstance(self.every_link, (bool, np.bool_)):
+            raise ConfigError(f"calibration every_link = {self.every_link!r}: expected "
+                              "true or false")
         if self.band not in BANDS:
             raise ConfigError(f"calibration band = {self.band!r}: expected one of "
                               f"{', '.join(BANDS)}")

@@ -15,18 +15,24 @@ the steady slope plus linear interpolation of the deviation. Both ends of each s
 retained points, so no interpolation crosses a sprocket (where the tension jumps). The
 1-sigma is interpolated linearly (an upper bound when the two errors are positively
 correlated, which neighbours are).
+
+:class:`FullResolution` does it on arrays (the calibrated estimator lifts a reduced base
+estimate to every link before its correction, :mod:`.calibration`);
+:func:`to_full_resolution` on an estimate's dataset.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 import xarray as xr
 
 from ..errors import ModelError
-from ..model.chain import ChainModel
+from ..model.chain import ChainModel, build_model
 
-__all__ = ["interpolation_matrix", "to_full_resolution"]
+__all__ = ["FullResolution", "interpolation_matrix", "to_full_resolution"]
 
 
 def interpolation_matrix(full: ChainModel, retained: np.ndarray) -> sp.csr_array:
@@ -57,6 +63,58 @@ def interpolation_matrix(full: ChainModel, retained: np.ndarray) -> sp.csr_array
     return sp.csr_array((vals, (rows, cols)), shape=(n, retained.size))
 
 
+@dataclass(frozen=True, eq=False)
+class FullResolution:
+    """From a reduced model's contact points to every contact point of the full model.
+
+    Attributes
+    ----------
+    full : ChainModel
+        The full model (``I0 = 1``).
+    retained : ndarray of int, (m,)
+        The reduced model's contact points (full numbering).
+    weights : scipy.sparse.csr_array, (n, m)
+        :func:`interpolation_matrix`: two entries a row.
+    steady : ndarray, (n,), N
+        The full model's steady tension.
+    """
+
+    full: ChainModel
+    retained: np.ndarray
+    weights: sp.csr_array
+    steady: np.ndarray
+
+    @classmethod
+    def of(cls, model: ChainModel, full: ChainModel | None = None) -> FullResolution:
+        """The lift of ``model``'s contact points (``full``: built from its configuration
+        when not given).
+
+        Raises
+        ------
+        ModelError
+            Without ``full`` and without a configuration to build it from.
+        """
+        if full is None:
+            if model.config is None:
+                raise ModelError("carrying an estimate to every link needs the full model "
+                                 "or the configuration (build_model(cfg))")
+            full = build_model(model.config)
+        retained = np.asarray(model.table.contact_origin, dtype=int)
+        return cls(full=full, retained=retained,
+                   weights=interpolation_matrix(full, retained),
+                   steady=full.steady_state().tension)
+
+    def tension(self, values: np.ndarray) -> np.ndarray:
+        """Tension at every link, ``(T, n)`` N, from ``(T, m)`` at the retained points:
+        the steady slope plus the interpolated deviation (module docstring)."""
+        dev = np.asarray(values, dtype=float) - self.steady[self.retained]
+        return self.steady + (self.weights @ dev.T).T
+
+    def std(self, values: np.ndarray) -> np.ndarray:
+        """A 1 sigma at every link, ``(T, n)`` N, interpolated from ``(T, m)``."""
+        return np.asarray((self.weights @ np.asarray(values, dtype=float).T).T)
+
+
 def to_full_resolution(estimate: xr.Dataset, full: ChainModel) -> xr.Dataset:
     """An estimate at every contact point of ``full`` (see the module docstring).
 
@@ -67,10 +125,10 @@ def to_full_resolution(estimate: xr.Dataset, full: ChainModel) -> xr.Dataset:
     if pts.size == n and np.array_equal(pts, np.arange(n)):
         return estimate
     w = interpolation_matrix(full, pts)
-    ss = full.steady_state().tension
-    dev = estimate["tension"].values - ss[pts]
-    tension = ss + (w @ dev.T).T
-    std = (w @ estimate["tension_std"].values.T).T
+    lift = FullResolution(full=full, retained=pts, weights=w,
+                          steady=full.steady_state().tension)
+    tension = lift.tension(estimate["tension"].values)
+    std = lift.std(estimate["tension_std"].values)
     t = full.table
     out = estimate.drop_vars(["tension", "tension_std", "contact_point", "position", "strand"])
     out = out.assign_coords(contact_point=("contact_point", np.arange(n)),

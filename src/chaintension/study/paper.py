@@ -25,8 +25,10 @@ With ``settings.bias`` every row also says on how many of the ``q`` tension sens
 constant bias of that size, added from 1 s after the window's start, is flagged within
 :data:`BIAS_WITHIN` (``bias_found``; the estimate is run again per sensor).
 
-Errors are judged at every original contact point (lumped estimates are interpolated on
-the steady slope, :mod:`chaintension.observe.resolution`) and at the retained ones, over the steady
+Errors are judged at every original contact point (the lumped observers' estimates are
+interpolated on the steady slope, :mod:`chaintension.observe.resolution`; a ``cal-lumped``
+row's correction is fitted at every link, ``CalibrationSettings.every_link``, on the
+lumped estimate carried there the same way) and at the retained ones, over the steady
 window. Beside each observer the table gives the model-free baseline on the same sensors
 (the full model's steady profile plus interpolation between the sensors,
 :mod:`chaintension.observe.baseline`): its RMS, the observer's skill

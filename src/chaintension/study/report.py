@@ -290,7 +290,8 @@ def write_report(result: StudyResult, out: str | Path, *, command: str = "") -> 
         f"{s.window[0]:g}-{s.window[1]:g} s at every original contact point, against the "
         f"truth low-pass filtered at {TRUTH_BAND:g} Hz (zero-phase), for "
         f"I0 = {_i0_list(s.I0s)} (lumped estimates "
-        "interpolated on the steady slope); `rms_retained_N` at the retained points only.",
+        "interpolated on the steady slope; a `cal-lumped` row's correction is fitted at "
+        "every link on top of that); `rms_retained_N` at the retained points only.",
         "",
         *([f"Calibrated rows: the correction fitted on virtual `{s.calibration.plant}` runs "
            f"of the configured conveyor and, one at a time, its "
