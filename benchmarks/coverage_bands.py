@@ -21,13 +21,14 @@ import os
 
 import numpy as np
 
-from chaintension.observe.calibration import _TWO_SIGMA, fit_map, held_out_residuals
 from chaintension.observe.calibration_band import (
     design_steps,
     fit_step_map,
     operating_point_band,
     operating_summary,
 )
+from chaintension.observe.calibration_fit import TWO_SIGMA as _TWO_SIGMA
+from chaintension.observe.calibration_fit import fit_map, held_out_residuals
 
 
 def _q(x, axis=0):

@@ -93,7 +93,7 @@ def test_held_out_residuals_see_what_the_other_runs_do_not():
         held_out_residuals(feats[:1], targets[:1])
     # the bands of the three kinds, closed form: the fit's, the held-out runs' whole
     # residual, and the fit's with the held-out runs' mean error (+-150, 0) in quadrature
-    from chaintension.observe.calibration import _band
+    from chaintension.observe.calibration_fit import band_of_kind as _band
 
     assert _band("fit", feats, targets, in_sample) is in_sample
     np.testing.assert_allclose(_band("held-out", feats, targets, in_sample),

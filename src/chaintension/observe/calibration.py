@@ -138,7 +138,7 @@ from ..errors import DataError
 from ..io.sensors import SensorData, SensorLayout
 from ..model.chain import ChainModel
 from ..simulation.band import truth_in_band
-from .baseline import BASELINES, BaselineResult, loop_interpolation
+from .baseline import BASELINES, BaselineResult
 from .calibration_band import (
     design_steps,
     fit_step_map,
@@ -146,6 +146,13 @@ from .calibration_band import (
     operating_summary,
 )
 from .calibration_base import StateBasis, base_and_state, base_estimate, fit_state_basis
+from .calibration_check import (
+    bias_sensitivity,
+    check_ratio,
+    complete_samples,
+    sensor_flags,
+    sensor_residuals,
+)
 from .calibration_features import (
     FEATURE_LAGS,
     calibration_features,
@@ -155,6 +162,7 @@ from .calibration_features import (
     sensor_positions,
     sensor_profile,
 )
+from .calibration_fit import band_of_kind, fit_map, half_quantile, held_out_residuals
 from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
 from .resolution import FullResolution
@@ -162,8 +170,6 @@ from .sensor_check import (
     FLAG_SIGMA,
     FLAG_WINDOW,
     LONG_WINDOW,
-    check_means,
-    flag_sensors,
     judged_samples,
     moving_mean_rms,
     window_samples,
@@ -172,8 +178,6 @@ from .sensor_check import (
 __all__ = ["Calibration", "base_estimate", "calibrated_estimate", "calibration_features",
            "fit_calibration", "fit_map", "held_out_residuals"]
 
-#: The fraction of a normal variable within 2 sigma.
-_TWO_SIGMA = 0.9545
 
 @dataclass(frozen=True, eq=False)
 class Calibration:
@@ -292,36 +296,23 @@ class Calibration:
     def check_ratio(self, model: ChainModel, data: SensorData,
                     residuals: np.ndarray | None = None) -> float | None:
         """The held-out-sensor check on a record: how much worse than on the virtual runs
-        the calibration predicts a sensor it is not given.
-
-        For each tension sensor ``i`` its reading is predicted from the others (their
-        interpolation plus the held-out map ``check_weights[:, i]``) and compared with
-        the reading, over the samples with every channel present.
+        the calibration predicts a sensor it is not given
+        (:func:`.calibration_check.check_ratio`; ``None`` without check maps or without a
+        complete sample).
 
         ``residuals``: :meth:`sensor_residuals` of ``data`` (or of a record equal to it
         wherever ``data`` is complete), if already at hand.
-
-        Returns
-        -------
-        float or None
-            ``sqrt(sum_i rms_i^2 / sum_i check_rms_i^2)``: about 1 (or less) on a record
-            like the virtual runs, larger where the chain is not like the virtual
-            prototype; ``None`` without check maps or without a complete sample.
         """
-        if self.check_weights is None:
-            return None
-        ok = ~(np.isnan(data.tension).any(axis=1) | np.isnan(data.speed).any(axis=1)
-               | np.isnan(data.torque).any(axis=1))
-        if not ok.any():
+        if self.check_weights is None or not complete_samples(data).any():
             return None
         if residuals is None:
             residuals = self.sensor_residuals(model, data)
-        rec = np.sqrt(np.mean(residuals[ok] ** 2, axis=0))
-        return float(np.sqrt(np.sum(rec**2) / max(np.sum(self.check_rms**2), 1e-30)))
+        return check_ratio(data, residuals, self.check_rms)
 
     def sensor_residuals(self, model: ChainModel, data: SensorData) -> np.ndarray:
         """Each tension sensor's reading minus its prediction from the others (their
-        interpolation plus the held-out map ``check_weights[:, i]``), ``(T, q)`` N.
+        interpolation plus the held-out map ``check_weights[:, i]``), ``(T, q)`` N
+        (:func:`.calibration_check.sensor_residuals`).
 
         Raises
         ------
@@ -331,14 +322,8 @@ class Calibration:
         if self.check_weights is None:
             raise DataError("the calibration has no held-out-sensor maps (one sensor, or "
                             "fitted without the check)")
-        profile = sensor_profile(model, self.points)
-        pos, loop = sensor_positions(model, self.points)
-        phase = phase_spec(model, self.settings)
-        out = np.empty(data.tension.shape)
-        for i in range(len(self.points)):
-            pred, phi = held_out_sensor(data, profile, pos, loop, i, phase)
-            out[:, i] = data.tension[:, i] - pred - phi @ self.check_weights[:, i]
-        return out
+        return sensor_residuals(model, data, self.points, self.check_weights,
+                                phase_spec(model, self.settings))
 
     def faulty_sensors(self, model: ChainModel, data: SensorData,
                        residuals: np.ndarray | None = None, *,
@@ -351,37 +336,19 @@ class Calibration:
         sigmas."""
         if self.check_mean_rms is None or self.check_weights is None:
             return np.full(len(self.points), -1)
-        windows, sigma = [FLAG_WINDOW], [self.check_mean_rms]
+        scales = [(FLAG_WINDOW, self.check_mean_rms)]
         if self.check_long_rms is not None:
-            windows, sigma = [FLAG_WINDOW, LONG_WINDOW], [*sigma, self.check_long_rms]
+            scales.append((LONG_WINDOW, self.check_long_rms))
         if residuals is None:
             residuals = self.sensor_residuals(model, data)
-        mean = check_means(residuals, data, model.config,
-                           [window_samples(w, self.rate) for w in windows])
-        return flag_sensors(mean, np.maximum(sigma, 1e-9), self.bias_sensitivity(model),
-                            threshold=threshold)
+        return sensor_flags(model, data, residuals, scales, self.rate,
+                            self.bias_sensitivity(model), threshold=threshold)
 
     def bias_sensitivity(self, model: ChainModel) -> np.ndarray:
         """``S[i, j]``: how much a constant bias on tension sensor ``j`` moves sensor
-        ``i``'s residual of :meth:`sensor_residuals` (per newton of bias), ``(q, q)``.
-
-        ``S[j, j] = 1`` (a sensor's prediction does not use its own reading); for
-        ``i != j``, ``-(w_ij (1 + W_ii) + W_ji)``: ``w_ij`` the interpolation weight of
-        ``j`` in ``i``'s prediction, ``W`` the held-out map's weights on the sensors'
-        deviations (feature rows ``0..q-1``; the lagged differences of a constant bias
-        vanish, and its small share in the phase features' load term is left out).
-        """
-        q = len(self.points)
-        pos, loop = sensor_positions(model, self.points)
-        out = np.eye(q)
-        for i in range(q):
-            others = np.delete(np.arange(q), i)
-            w = np.zeros(q)
-            w[others] = loop_interpolation(pos[[i]], pos[others], loop)[0].toarray()[0]
-            wi = self.check_weights[:q, i]
-            for j in others:
-                out[i, j] = -(w[j] * (1.0 + wi[i]) + wi[j])
-        return out
+        ``i``'s residual of :meth:`sensor_residuals` (per newton of bias), ``(q, q)``
+        (:func:`.calibration_check.bias_sensitivity`)."""
+        return bias_sensitivity(model, self.points, self.check_weights)
 
     def operating_step(self, model: ChainModel, data: SensorData, phi: np.ndarray,
                        complete: np.ndarray | None = None) -> np.ndarray:
@@ -449,8 +416,7 @@ class Calibration:
         tension = base_t + phi @ self.weights
         ratio = self.check_ratio(model, data, residuals) if self.settings.check else None
         factor = 1.0 if ratio is None else max(1.0, ratio)
-        missing = (np.isnan(data.tension).any(axis=1) | np.isnan(data.speed).any(axis=1)
-                   | np.isnan(data.torque).any(axis=1))
+        missing = ~complete_samples(data)
         sigma, step = self.sigma, None
         if self.settings.band == "operating-point" and self.step_map is not None:
             step = self.operating_step(model, data, phi, ~missing)
@@ -489,80 +455,6 @@ class Calibration:
                         "runs)")
 
 
-def fit_map(phi: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The least-squares map from features to corrections, and its band (pure).
-
-    Parameters
-    ----------
-    phi : ndarray, (S, f)
-        Features of every sample (the last column the constant 1).
-    r : ndarray, (S, n), N
-        The corrections to fit.
-
-    Returns
-    -------
-    weights : ndarray, (f, n)
-        ``argmin ||phi W - r||`` column by column (columns scaled to unit spread first, so
-        that newtons and radians per second weigh alike in the conditioning).
-    sigma : ndarray, (n,), N
-        Half the 95.45 % quantile of the absolute residual in each column.
-    """
-    scale = phi.std(axis=0)
-    # a constant column (a speed held, the constant itself) keeps its own size: its std is
-    # rounding (1e-16 of its value), and divided by it the column would be 1e16 and make
-    # every other column look singular to the least squares
-    level = np.abs(phi).max(axis=0)
-    flat = scale <= 1e-9 * level
-    scale[flat] = np.where(level[flat] > 0, level[flat], 1.0)
-    w, *_ = np.linalg.lstsq(phi / scale, r, rcond=None)
-    w = w / scale[:, None]
-    # The band: half the fit residual's 95.45 % quantile at each point (a normal error's
-    # 2 sigma); the residual is not normal near the sprockets, where its RMS gave 99.4 %.
-    sigma = 0.5 * np.quantile(np.abs(r - phi @ w), _TWO_SIGMA, axis=0)
-    return w, sigma
-
-
-def held_out_residuals(feats: list[np.ndarray], targets: list[np.ndarray]
-                       ) -> list[np.ndarray]:
-    """Each run's residual under the map fitted on the other runs (pure).
-
-    Parameters
-    ----------
-    feats : list of ndarray, each (S_k, f)
-        The features of each run.
-    targets : list of ndarray, each (S_k, n)
-        The corrections of each run.
-
-    Returns
-    -------
-    list of ndarray, each (S_k, n)
-        ``targets[k] - feats[k] @ W_{-k}``, ``W_{-k}`` fitted by :func:`fit_map` without
-        run ``k`` (needs two runs or more).
-    """
-    if len(feats) < 2:
-        raise DataError("a held-out residual needs at least two runs")
-    out = []
-    for k in range(len(feats)):
-        phi = np.vstack([f for j, f in enumerate(feats) if j != k])
-        r = np.vstack([t for j, t in enumerate(targets) if j != k])
-        w, _ = fit_map(phi, r)
-        out.append(targets[k] - feats[k] @ w)
-    return out
-
-
-def _band(kind: str, feats: list[np.ndarray], targets: list[np.ndarray],
-          sigma_fit: np.ndarray) -> np.ndarray:
-    """The 1 sigma of ``settings.band`` (module docstring, step 4), ``(n,)`` N; with one
-    run there is nothing to hold out and the fit's is used."""
-    if kind == "fit" or len(feats) < 2:
-        return sigma_fit
-    held = held_out_residuals(feats, targets)
-    if kind == "held-out":
-        return _half_quantile(held)
-    bias = np.sqrt(np.mean([h.mean(axis=0) ** 2 for h in held], axis=0))
-    return np.hypot(sigma_fit, bias)
-
-
 def _operating_parts(runs, feats, targets, w, settings, ramp, q):
     """The runs' own in-sample bands ``(k, n)``, their steps ``(k, m)`` and the map from a
     record's operating summary to its step ``(4, m)`` (:mod:`.calibration_band`); all
@@ -581,14 +473,9 @@ def _operating_parts(runs, feats, targets, w, settings, ramp, q):
     for f, (_, _, data) in zip(feats, runs, strict=True):
         steady = data.time >= ramp
         summaries.append(operating_summary(f[steady] if steady.any() else f, q))
-    run_sigma = np.array([_half_quantile([t - f @ w]) for f, t in
+    run_sigma = np.array([half_quantile([t - f @ w]) for f, t in
                           zip(feats, targets, strict=True)])
     return run_sigma, steps, fit_step_map(np.array(summaries), steps)
-
-
-def _half_quantile(residuals: list[np.ndarray]) -> np.ndarray:
-    """Half the 95.45 % quantile of the absolute residuals pooled over runs, per column."""
-    return 0.5 * np.quantile(np.abs(np.vstack(residuals)), _TWO_SIGMA, axis=0)
 
 
 def fit_calibration(model: ChainModel, layout: SensorLayout, *,
@@ -667,7 +554,7 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
                                                      float(cfg.drive.ramp_time), q)
     sigma = (operating_point_band(run_sigma, run_step, np.zeros(run_step.shape[1]))
              if settings.band == "operating-point"
-             else _band(settings.band, feats, targets, sigma_fit))
+             else band_of_kind(settings.band, feats, targets, sigma_fit))
     held_out = len(feats) >= 2
     check_w = check_rms = check_mean = check_long = None
     k_mean, k_long = (window_samples(w, layout.rate) for w in (FLAG_WINDOW, LONG_WINDOW))

@@ -1,0 +1,133 @@
+"""The calibrated estimator's checks on a record: each sensor against its prediction.
+
+For each tension sensor ``i`` its reading is predicted from the others: their
+interpolation along the loop plus the held-out map ``check_weights[:, i]`` fitted on the
+virtual runs with that sensor left out (:func:`.calibration.fit_calibration`). What this
+module does with a record, given those maps:
+
+- :func:`sensor_residuals`: each reading minus its prediction, ``(T, q)``;
+- :func:`check_ratio`: their RMS pooled over sensors against the virtual runs' (the band's
+  record check, :meth:`.calibration.Calibration.check_ratio`);
+- :func:`bias_sensitivity`: how a constant bias on one sensor moves every residual;
+- :func:`sensor_flags`: the sensor check's rule (:mod:`.sensor_check`) over the residuals'
+  moving means.
+
+Pure functions of the arrays a :class:`~.calibration.Calibration` keeps (its methods of the
+same names call them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..io.sensors import SensorData
+from ..model.chain import ChainModel
+from .baseline import loop_interpolation
+from .calibration_features import held_out_sensor, sensor_positions, sensor_profile
+from .phase import PhaseSpec
+from .sensor_check import FLAG_SIGMA, check_means, flag_sensors, window_samples
+
+__all__ = ["bias_sensitivity", "check_ratio", "complete_samples", "sensor_flags",
+           "sensor_residuals"]
+
+
+def complete_samples(data: SensorData) -> np.ndarray:
+    """The samples with every channel present, ``(T,)`` bool."""
+    return ~(np.isnan(data.tension).any(axis=1) | np.isnan(data.speed).any(axis=1)
+             | np.isnan(data.torque).any(axis=1))
+
+
+def sensor_residuals(model: ChainModel, data: SensorData, points, check_weights: np.ndarray,
+                     phase: PhaseSpec | None) -> np.ndarray:
+    """Each tension sensor's reading minus its prediction from the others, ``(T, q)`` N.
+
+    Parameters
+    ----------
+    model : ChainModel
+    data : SensorData
+    points : sequence of int, (q,)
+        The sensors' contact points (full numbering).
+    check_weights : ndarray, (f, q)
+        The held-out maps, one column per sensor.
+    phase : PhaseSpec or None
+        The phase features' spec the maps were fitted with.
+    """
+    profile = sensor_profile(model, points)
+    pos, loop = sensor_positions(model, points)
+    out = np.empty(data.tension.shape)
+    for i in range(len(points)):
+        pred, phi = held_out_sensor(data, profile, pos, loop, i, phase)
+        out[:, i] = data.tension[:, i] - pred - phi @ check_weights[:, i]
+    return out
+
+
+def check_ratio(data: SensorData, residuals: np.ndarray, check_rms: np.ndarray
+                ) -> float | None:
+    """``sqrt(sum_i rms_i^2 / sum_i check_rms_i^2)`` over the complete samples: about 1 (or
+    less) on a record like the virtual runs, larger where the chain is not like the virtual
+    prototype; ``None`` without a complete sample.
+
+    Parameters
+    ----------
+    data : SensorData
+    residuals : ndarray, (T, q), N
+        :func:`sensor_residuals` of the record.
+    check_rms : ndarray, (q,), N
+        The same residuals' RMS over the virtual runs, held out by run.
+    """
+    ok = complete_samples(data)
+    if not ok.any():
+        return None
+    rec = np.sqrt(np.mean(residuals[ok] ** 2, axis=0))
+    return float(np.sqrt(np.sum(rec**2) / max(np.sum(check_rms**2), 1e-30)))
+
+
+def bias_sensitivity(model: ChainModel, points, check_weights: np.ndarray) -> np.ndarray:
+    """``S[i, j]``: how much a constant bias on tension sensor ``j`` moves sensor ``i``'s
+    residual of :func:`sensor_residuals` (per newton of bias), ``(q, q)``.
+
+    ``S[j, j] = 1`` (a sensor's prediction does not use its own reading); for ``i != j``,
+    ``-(w_ij (1 + W_ii) + W_ji)``: ``w_ij`` the interpolation weight of ``j`` in ``i``'s
+    prediction, ``W`` the held-out map's weights on the sensors' deviations (feature rows
+    ``0..q-1``; the lagged differences of a constant bias vanish, and its small share in
+    the phase features' load term is left out).
+    """
+    q = len(points)
+    pos, loop = sensor_positions(model, points)
+    out = np.eye(q)
+    for i in range(q):
+        others = np.delete(np.arange(q), i)
+        w = np.zeros(q)
+        w[others] = loop_interpolation(pos[[i]], pos[others], loop)[0].toarray()[0]
+        wi = check_weights[:q, i]
+        for j in others:
+            out[i, j] = -(w[j] * (1.0 + wi[i]) + wi[j])
+    return out
+
+
+def sensor_flags(model: ChainModel, data: SensorData, residuals: np.ndarray,
+                 scales: list[tuple[float, np.ndarray]], rate: float,
+                 sensitivity: np.ndarray, *, threshold: float = FLAG_SIGMA) -> np.ndarray:
+    """The sensor check of :mod:`.sensor_check` on a record: the sample index at which each
+    tension sensor is flagged, ``(q,)`` int, ``-1`` where not.
+
+    Parameters
+    ----------
+    model : ChainModel
+        With its configuration (where the chain runs: :func:`.sensor_check.judged_samples`).
+    data : SensorData
+    residuals : ndarray, (T, q), N
+        :func:`sensor_residuals` of the record.
+    scales : list of (float, ndarray)
+        Each window (s) with the RMS of the residual's moving mean over it on the virtual
+        runs, ``(q,)`` N.
+    rate : float, Hz
+    sensitivity : ndarray, (q, q)
+        :func:`bias_sensitivity`.
+    threshold : float
+        In sigmas.
+    """
+    windows = [window_samples(w, rate) for w, _ in scales]
+    sigma = np.maximum([s for _, s in scales], 1e-9)
+    mean = check_means(residuals, data, model.config, windows)
+    return flag_sensors(mean, sigma, sensitivity, threshold=threshold)
