@@ -181,8 +181,9 @@ def test_the_graph_checker_reads_real_files(tmp_path):
 
 @pytest.mark.parametrize("package", ["chaintension", "chaintension.model", "chaintension.io",
                                      "chaintension.simulation", "chaintension.observe",
-                                     "chaintension.study", "chaintension.simulation.plants",
-                                     "chaintension.live", "chaintension.web"])
+                                     "chaintension.plot", "chaintension.study",
+                                     "chaintension.simulation.plants", "chaintension.live",
+                                     "chaintension.web"])
 def test_each_package_names_its_public_api(package):
     mod = __import__(package, fromlist=["__all__"])
     assert mod.__all__, f"{package} has an empty __all__"
