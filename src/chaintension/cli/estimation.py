@@ -66,7 +66,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
     """Estimate into ``out.partial``; the lines to print once the file is in place."""
     from ..io.ncappend import nc_encoding
-    from ..io.sensors import read_sensor_table
+    from ..io.sensor_table import read_sensor_table
     from ..observe import streaming as estimate_stream
     from ..observe.estimator import estimate
     from ..observe.pipeline import checked_record, design_for_data
@@ -222,8 +222,9 @@ def _calibration_plan(cfg, settings) -> str:
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from ..config import config_to_toml
+    from ..io.layout import layout_from_config
     from ..io.output import AtomicOutput
-    from ..io.sensors import layout_from_config, read_sensor_table
+    from ..io.sensor_table import read_sensor_table
     from ..observe.calibration import fit_calibration
     from ..observe.calibration_file import write_calibration
     from ..observe.calibration_runs import CalibrationSettings
@@ -267,7 +268,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.baseline is not None:
         base = read_result(args.baseline)
     elif args.data is not None:
-        from ..io.sensors import read_sensor_table
+        from ..io.sensor_table import read_sensor_table
 
         data = read_sensor_table(args.data, n_contacts=truth.sizes["contact_point"])
         base = baseline_estimate(est, data)
@@ -319,7 +320,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_observability(args: argparse.Namespace) -> int:
-    from ..io.sensors import equal_interval_layout, layout_from_config
+    from ..io.layout import equal_interval_layout, layout_from_config
     from ..observe.pbh import observability, q_min
 
     cfg, model = _observer_model(args)

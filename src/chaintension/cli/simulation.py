@@ -66,7 +66,9 @@ def _cmd_sensors(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..config import config_from_toml
-    from ..io.sensors import SensorTableWriter, layout_from_config, synthesize_blocks
+    from ..io.layout import layout_from_config
+    from ..io.sensor_table import SensorTableWriter
+    from ..io.sensors import synthesize_blocks
     from ..simulation.run import open_result
 
     # checked, locked and moved aside before the run is read; renamed into place at the end

@@ -5,7 +5,7 @@ pandas reads a short row as missing values at its end (a value dropped in the mi
 row would shift the rest into the wrong columns, silently), reads a last line cut off by
 an interrupted writer as a valid, shorter number, and reads a semicolon-separated file as
 one column. :func:`scan_csv` finds these from the bytes, a block at a time (memory is one
-block whatever the file's size), so that :func:`chaintension.io.sensors.read_sensor_table`
+block whatever the file's size), so that :func:`chaintension.io.sensor_table.read_sensor_table`
 can refuse or say what it did. Written by hand: neither pandas nor the ``csv`` module
 reports field counts per line without parsing every field in Python.
 """

@@ -39,7 +39,7 @@ import numpy as np
 
 from ..config import ConveyorConfig
 from ..errors import DataError, DataWarning
-from .sensors import SPEED_COLUMNS, TORQUE_COLUMNS, SensorData
+from .sensor_table import SPEED_COLUMNS, TORQUE_COLUMNS, SensorData
 
 __all__ = ["ReadingLimits", "reading_limits", "screen_readings", "check_readings",
            "BREAK_FACTOR", "CELL_FACTOR", "BAND_FACTOR", "MIN_ROWS"]

@@ -97,7 +97,7 @@ import math
 import numpy as np
 
 from ..config import ConveyorConfig
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 from ..observe.design import ObserverDesign
 from ..observe.estimator import EstimateResult
 from ..observe.filter import innovation_variance

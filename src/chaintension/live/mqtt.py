@@ -1,7 +1,7 @@
 """MQTT: source ``mqtt://HOST:PORT/TOPIC`` and the published topics (aiomqtt, paho-mqtt 2).
 
 **Source.** Each message on ``TOPIC`` is JSON with the sensor table's columns
-(:mod:`chaintension.io.sensors`): one sample (``{"time": 0.001, "tension_0": 50172.8, ...,
+(:mod:`chaintension.io.sensor_table`): one sample (``{"time": 0.001, "tension_0": 50172.8, ...,
 "torque_tail": 94.85}``) or a compact batch of samples, every column a list of the same
 length (``{"time": [...], "tension_0": [...], ...}``); ``null`` is a missing sample. The
 tension columns are those of the configured sensors; sample times are the message's
@@ -43,7 +43,8 @@ import aiomqtt
 import numpy as np
 
 from ..errors import DataError
-from ..io.sensors import SensorData, layout_from_config
+from ..io.layout import layout_from_config
+from ..io.sensor_table import SensorData
 from .sources import SourceBlock, SourceStats
 
 __all__ = ["MqttOutput", "MqttSecurity", "MqttSource", "open_mqtt", "parse_mqtt_url",

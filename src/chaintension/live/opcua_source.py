@@ -31,7 +31,8 @@ import numpy as np
 from asyncua import Client, ua
 
 from ..errors import DataError
-from ..io.sensors import SensorData, layout_from_config
+from ..io.layout import layout_from_config
+from ..io.sensor_table import SensorData
 from ._opcua import PLC_NAMESPACE, PLC_PREFIX, parse_endpoint, split_node_id, tags, to_wall
 from .opcua_security import OpcUaSecurity, refusal, secure_client
 from .sources import SourceBlock, SourceStats

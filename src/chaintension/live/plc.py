@@ -21,7 +21,9 @@ from asyncua import Server, ua
 
 from ..config import ConveyorConfig
 from ..errors import DataError
-from ..io.sensors import SensorData, layout_from_config, synthesize
+from ..io.layout import layout_from_config
+from ..io.sensor_table import SensorData
+from ..io.sensors import synthesize
 from ..model.chain import build_model
 from ..simulation.run import simulate
 from ._opcua import PLC_NAMESPACE, PLC_PREFIX, split_node_id, tags, to_datetime

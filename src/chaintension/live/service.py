@@ -43,7 +43,7 @@ from threadpoolctl import threadpool_limits
 
 from ..config import ConveyorConfig
 from ..errors import DataError
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel, build_model
 from ..observe.estimator import EstimateResult, Estimator, run_rows
 from ..observe.pipeline import design_for_data

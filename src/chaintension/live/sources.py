@@ -1,14 +1,14 @@
 """Where the live samples come from: sources behind one protocol, chosen by the scheme.
 
 A source yields :class:`SourceBlock`: a few consecutive samples as
-:class:`chaintension.io.sensors.SensorData` (sample times from the source, in s) with the
+:class:`chaintension.io.sensor_table.SensorData` (sample times from the source, in s) with the
 wall-clock time each sample became available (``time.time()`` s), from which the service
 measures the lag from a sample to its estimate. ``--source`` names one as
 ``SCHEME:WHERE`` and :data:`SOURCES` maps the scheme to its opener:
 
 ============  ============================================================================
 ``replay``    ``replay:FILE``: a sensor table (CSV or Parquet,
-              :func:`chaintension.io.sensors.read_sensor_table`) played at its own pace
+              :func:`chaintension.io.sensor_table.read_sensor_table`) played at its own pace
               times ``speed``; a sample is available at its time in the record over
               ``speed`` after the start
 ============  ============================================================================
@@ -29,7 +29,7 @@ from typing import Protocol
 import numpy as np
 
 from ..errors import DataError
-from ..io.sensors import SensorData, read_sensor_table
+from ..io.sensor_table import SensorData, read_sensor_table
 
 __all__ = ["SourceBlock", "Source", "SourceStats", "ReplaySource", "SOURCES", "open_source",
            "register_source", "slice_data"]

@@ -25,7 +25,9 @@ import numpy as np
 
 from ..config import SCHEMA, ConveyorConfig
 from ..errors import SimulationError
-from ..io.sensors import SensorData, SensorLayout, equal_interval_layout, synthesize
+from ..io.layout import SensorLayout, equal_interval_layout
+from ..io.sensor_table import SensorData
+from ..io.sensors import synthesize
 from ..model.chain import ChainModel, build_model
 from ..observe import design_observer
 from ..observe.estimator import estimate

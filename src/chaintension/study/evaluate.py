@@ -30,7 +30,7 @@ import xarray as xr
 
 from ..config import config_from_toml
 from ..errors import DataError
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 from ..model.chain import build_model
 from ..observe.pipeline import estimate_from_data
 from ..simulation.band import TRUTH_BAND, truth_in_band

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 from ..observe.design import ObserverDesign
 from ..observe.estimator import Estimator
 

@@ -47,7 +47,8 @@ import pandas as pd
 import xarray as xr
 
 from ..errors import SimulationError
-from ..io.sensors import equal_interval_layout, synthesize
+from ..io.layout import equal_interval_layout
+from ..io.sensors import synthesize
 from ..model.chain import ChainModel
 from ..observe import ObserverNoise, design_observer
 from ..observe.baseline import interpolate_estimate

@@ -41,7 +41,7 @@ observer the estimator would run for this model: the nodal model up to
 beyond it, whose Riccati equation is small (``2 r + 4`` states) however long the face. The
 estimation model is built once for the union of all candidate and reference points; a
 layout selects rows of its ``H``. Equal-interval layouts
-(:func:`chaintension.io.sensors.equal_interval_points`, unconstrained by ``allowed``) are
+(:func:`chaintension.io.layout.equal_interval_points`, unconstrained by ``allowed``) are
 the reference.
 """
 
@@ -58,7 +58,7 @@ import xarray as xr
 from threadpoolctl import threadpool_limits
 
 from ..errors import ChaintensionError
-from ..io.sensors import SensorLayout, equal_interval_points
+from ..io.layout import SensorLayout, equal_interval_points
 from ..model.chain import ChainModel
 from ..observe.gains import ObserverError
 from ..observe.modal import default_modes, modal_observer_system

@@ -17,7 +17,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from ..io.sensors import SensorLayout, synthesize
+from ..io.layout import SensorLayout
+from ..io.sensors import synthesize
 from ..model.chain import ChainModel
 from ..observe.pipeline import estimate_from_data
 from ..observe.system import ObserverNoise

@@ -17,7 +17,8 @@ from threadpoolctl import threadpool_limits
 
 from ..config import config_from_dict
 from ..errors import ChaintensionError
-from ..io.sensors import SensorLayout, equal_interval_layout, synthesize
+from ..io.layout import SensorLayout, equal_interval_layout
+from ..io.sensors import synthesize
 from ..model.chain import build_model
 from ..observe.pipeline import estimate_from_data
 from ..observe.system import ObserverNoise
