@@ -20,8 +20,8 @@ PACKAGE = Path(chaintension.__file__).parent
 #: Layer of each top-level part of the package, bottom up. A module may import from its own
 #: layer and the layers under it, never from one above.
 LAYERS = {
-    "_constraints": 0, "_monitor_config": 0, "_version": 0, "config": 0, "errors": 0,
-    "memory": 0, "presets": 0,
+    "_constraints": 0, "_monitor_config": 0, "_scenario_config": 0, "_version": 0,
+    "config": 0, "errors": 0, "memory": 0, "presets": 0,
     "model": 1,
     "io": 2,
     "simulation": 3,
