@@ -55,7 +55,8 @@ import xarray as xr
 
 from ..config import config_to_toml
 from ..errors import DataError
-from ..io.sensors import SensorData, SensorLayout
+from ..io.layout import SensorLayout
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from ..model.drives import DRIVES
 from ..model.elements import element_table

@@ -135,7 +135,8 @@ import numpy as np
 
 from .._version import __version__
 from ..errors import DataError
-from ..io.sensors import SensorData, SensorLayout
+from ..io.layout import SensorLayout
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from ..simulation.band import truth_in_band
 from .baseline import BASELINES, BaselineResult

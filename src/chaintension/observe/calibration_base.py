@@ -36,7 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DataError
-from ..io.sensors import SensorData, SensorLayout
+from ..io.layout import SensorLayout
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from .baseline import BaselineResult, interpolate_estimate
 from .design import design_observer

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from .baseline import loop_interpolation
 from .calibration_features import held_out_sensor, sensor_positions, sensor_profile

@@ -11,7 +11,7 @@ import dataclasses
 
 import numpy as np
 
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel, build_model
 from ..model.elements import element_table
 from .baseline import loop_interpolation

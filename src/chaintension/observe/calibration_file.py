@@ -58,7 +58,7 @@ import numpy as np
 import xarray as xr
 
 from ..errors import DataError
-from ..io.sensors import SPEED_COLUMNS, TORQUE_COLUMNS
+from ..io.sensor_table import SPEED_COLUMNS, TORQUE_COLUMNS
 from .calibration import FEATURE_LAGS, Calibration
 from .calibration_base import StateBasis
 from .calibration_runs import CalibrationSettings

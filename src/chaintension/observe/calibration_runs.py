@@ -20,7 +20,9 @@ import numpy as np
 
 from ..config import ConveyorConfig, MonitorSpec, SensorSpec, config_to_dict
 from ..errors import ConfigError, SimulationError
-from ..io.sensors import SensorData, SensorLayout, synthesize
+from ..io.layout import SensorLayout
+from ..io.sensor_table import SensorData
+from ..io.sensors import synthesize
 from ..model.chain import build_model
 from ..model.elements import element_table
 from ..simulation.band import TRUTH_BAND

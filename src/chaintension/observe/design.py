@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-from ..io.sensors import SensorLayout
+from ..io.layout import SensorLayout
 from ..model.chain import ChainModel
 from .cost import SAY_ABOVE_S, describe_seconds, design_seconds
 from .gains import Gain, ObserverError, design_kalman, design_luenberger

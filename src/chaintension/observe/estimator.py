@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 
 from ..config import config_to_toml
 from ..errors import DataError, plain
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 from ..model.drives import DRIVES
 from .availability import REDESIGN_AFTER_S, BoundedCache, SteadyRegimes
 from .contact_tension import TensionStd, bulk_tension, tension_rows

@@ -36,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ModelError
-from ..io.sensors import SensorLayout
+from ..io.layout import SensorLayout
 from ..model.chain import ChainModel
 from ..model.modes import check_count, lowest_modes, static_elongation
 from .system import ObserverNoise, ObserverSystem, _measurement_sigma, assemble, sensor_rows

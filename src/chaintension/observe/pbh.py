@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..io.sensors import SensorLayout, equal_interval_layout
+from ..io.layout import SensorLayout, equal_interval_layout
 from ..model.chain import ChainModel
 from ..model.modes import all_modes
 from .cost import SAY_ABOVE_S, describe_seconds, observability_seconds

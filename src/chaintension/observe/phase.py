@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 
 __all__ = ["PhaseSpec", "phase_feature_names", "phase_features", "pocket_phase",
            "sprocket_angle"]

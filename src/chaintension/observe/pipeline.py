@@ -24,8 +24,9 @@ import dataclasses
 import numpy as np
 
 from ..errors import DataError
+from ..io.layout import SensorLayout
 from ..io.plausibility import check_readings
-from ..io.sensors import SensorData, SensorLayout
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from ..model.elements import element_table
 from .baseline import BASELINES, BaselineResult

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import DataError, plain
 from ..io.ncappend import TimeAppender
-from ..io.sensors import SensorData
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from .design import ObserverDesign
 from .estimator import EstimateResult, Estimator, FaultSettings, _check_data, run_rows

@@ -38,7 +38,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..errors import ModelError, plain
-from ..io.sensors import SensorLayout
+from ..io.layout import SensorLayout
 from ..model.chain import ChainModel
 from ..model.statespace import state_space
 

@@ -41,7 +41,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import DataError
-from ..io.sensors import SensorData, SensorLayout
+from ..io.layout import SensorLayout
+from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from .cost import SAY_ABOVE_S, describe_seconds, design_seconds
 from .design import design_observer
