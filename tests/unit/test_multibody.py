@@ -14,7 +14,9 @@ import pytest
 from chaintension import SimulationError, build_model, load_preset
 from chaintension.simulation.plants import PLANTS, make_plant
 from chaintension.simulation.plants import _multibody_kernel as kern
+from chaintension.simulation.plants._loop import settle_take_up
 from chaintension.simulation.plants.multibody import (
+    SETTLE_STEP,
     hunt_crossley_alpha,
     restitution,
     round_link_inertia,
@@ -98,6 +100,48 @@ def test_registered_ideal_state_and_settling():
     assert np.max(np.abs(dz[3 * n:5 * n])) < 50.0  # near equilibrium (m/s^2)
     with pytest.raises(SimulationError, match="bdf/radau not supported for the multibody"):
         plant.jacobian(0.0, z0)
+
+
+def test_a_settling_that_leaves_the_path_is_retried_at_a_smaller_step():
+    """The paper conveyor at 75 kN pretension: the settling at 0.8 x the stable step
+    blew up while staying finite (link centres 1e5 m away, then every bearing slack: a
+    run of zero tension everywhere). It now halves the step until the chain stays on
+    its path and settles at the pretension; at 50 kN the first step holds and nothing
+    changes."""
+    cfg = _cfg()
+    cfg = cfg.replace(conveyor=dataclasses.replace(cfg.conveyor, pretension=75e3))
+    plant = make_plant("multibody", build_model(cfg))
+    n = plant.n_links
+    par = plant._par.copy()
+    par[kern._LOCK] = 1.0
+    par[kern._MUS] = par[kern._MUC] = par[kern._MUCOAL] = 0.0
+    out = np.empty((2, plant.n_states))
+    z = plant._ideal_state()
+    plant._run(np.array([0.0, 0.06]), z, SETTLE_STEP * plant.stable_step(), out, par)
+    assert not plant._on_path(out[-1])  # what the first step does at this pretension
+    assert plant._on_path(z)
+    t = plant.bearing_tension(plant.initial_state())[0]
+    assert abs(t.mean() - 75e3) < 5e-3 * 75e3 and np.all(t > 0)
+    assert t.size == n
+
+
+def test_take_up_refuses_a_settling_that_lost_the_tension():
+    """The take-up's secant iteration ends with a check: a settling whose mean tension is
+    not the target raises instead of handing a slack chain to the run."""
+    par = np.array([1.0])
+
+    def settle(z, _duration):
+        return z
+
+    with pytest.raises(SimulationError, match="did not reach the pretension: mean static "
+                                              "tension 0 N after settling, target 5e"):
+        settle_take_up(np.zeros(3), par, rest_index=0, stiffness=1e6, target=5e4,
+                       settle=settle, mean_tension=lambda z: 0.0)
+    # a linear chain from 3e4 N: the secant reaches the target
+    par[0] = 1.02
+    z = settle_take_up(np.zeros(3), par, rest_index=0, stiffness=1e6, target=5e4,
+                       settle=settle, mean_tension=lambda z: 1e6 * (1.05 - par[0]))
+    assert abs(1e6 * (1.05 - par[0]) - 5e4) < 1e-4 * 5e4 and z.shape == (3,)
 
 
 def _small(**drive):
