@@ -9,7 +9,13 @@ import pytest
 import xarray as xr
 
 from chaintension.errors import DataError
-from chaintension.io.ncappend import CHUNK_POINTS, COMPRESSIONS, nc_encoding, write_netcdf
+from chaintension.io.ncappend import (
+    BLOSC_MIN_BYTES,
+    CHUNK_POINTS,
+    COMPRESSIONS,
+    nc_encoding,
+    write_netcdf,
+)
 from chaintension.simulation.blocks import ResultWriter, SimulationBlock
 from chaintension.simulation.plants import PlantOutputs
 from chaintension.simulation.run import simulate
@@ -69,3 +75,27 @@ def test_unknown_compression_is_refused(result):
     with pytest.raises(DataError, match=r"compression = 'gzip9': expected one of zlib, lz4, "
                                         "none"):
         nc_encoding(result.to_xarray(), compression="gzip9")
+
+
+def test_lz4_writes_small_and_uncompressible_variables(tmp_path):
+    """The HDF5 Blosc filter fails a write whose chunk it cannot shrink (found on face-300:
+    an estimate whose fault monitor had flagged a channel, its 18-byte ``sensor_fault``).
+    Chunks under :data:`BLOSC_MIN_BYTES` are stored without it and every value reads back;
+    a large time series is still Blosc-compressed."""
+    rng = np.random.default_rng(0)
+    ds = xr.Dataset({
+        "sensor_fault": (("sensor",), np.array([0, 1, 0, 1, 1, 0, 0, 1, 0], np.int8)),
+        "fault_time": (("sensor",), rng.random(9)),
+        "tension": (("time", "contact_point"), rng.random((600, 40))),
+        "measured": (("time", "sensor"), rng.integers(0, 2, (600, 9)).astype(np.int8)),
+    }, coords={"time": np.arange(600) / 1000.0})
+    enc = nc_encoding(ds, compression="lz4")
+    assert "compression" not in enc["sensor_fault"] and "compression" not in enc["fault_time"]
+    assert enc["tension"]["compression"] == "blosc_lz4"
+    p = write_netcdf(ds, tmp_path / "small.nc", compression="lz4")
+    with xr.open_dataset(p) as back:
+        for name in ds.data_vars:
+            np.testing.assert_array_equal(back[name].values, ds[name].values)
+    f, _, _ = _filters(p)
+    assert f.get("blosc") not in (None, False)
+    assert ds["sensor_fault"].nbytes < BLOSC_MIN_BYTES <= enc["tension"]["chunksizes"][0] * 8

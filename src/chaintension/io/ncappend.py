@@ -43,6 +43,13 @@ COMPRESSIONS = {
     "none": {},
 }
 DEFAULT_COMPRESSION = "zlib"
+#: Chunks smaller than this (bytes) are stored without the Blosc filter: the HDF5 Blosc
+#: filter gives its output no room beyond the input, so a chunk it cannot shrink (a short
+#: buffer: blosc leaves under 128 bytes as they are and adds a 16-byte header) fails the
+#: whole write with "Buffer is uncompressible" (found on face-300: an estimate whose fault
+#: monitor had flagged a channel, its 18-byte ``sensor_fault``, crashed with ``lz4``);
+#: nothing is gained by compressing them anyway.
+BLOSC_MIN_BYTES = 4096
 #: Aimed-at bytes of one chunk of a time series (uncompressed). A compressed chunk is read
 #: whole: on 4 s of face-300, 256 KB chunks of 256 points read one link over the run in
 #: 51 ms and the face at one time in 24 ms (p50), against 228 ms and 102 ms with 1 MB
@@ -70,7 +77,8 @@ def nc_encoding(ds: xr.Dataset, *, dtypes: dict | None = None, unlimited: bool =
     -------
     dict
         ``name -> encoding`` for :meth:`xarray.Dataset.to_netcdf` (``engine="netcdf4"``):
-        every numeric variable compressed; a time series
+        every numeric variable compressed (with Blosc, not one whose chunk is under
+        :data:`BLOSC_MIN_BYTES`); a time series
         ``(time, p)`` in chunks of ``min(p, CHUNK_POINTS)`` columns by as many samples as
         make about :data:`CHUNK_BYTES` (``time`` itself 4096 samples a chunk).
 
@@ -97,6 +105,12 @@ def nc_encoding(ds: xr.Dataset, *, dtypes: dict | None = None, unlimited: bool =
             if not unlimited:
                 rows = min(rows, max(n_t, 1))
             e["chunksizes"] = (rows, *cols)
+        chunk = e.get("chunksizes", var.shape)
+        item = np.dtype(e.get("dtype", var.dtype)).itemsize
+        if ("compression" in e and str(e["compression"]).startswith("blosc")
+                and item * int(np.prod(chunk)) < BLOSC_MIN_BYTES):
+            e = {k: v for k, v in e.items() if k not in ("compression", "complevel",
+                                                         "blosc_shuffle")}
         enc[name] = e
     return enc
 

@@ -232,7 +232,8 @@ DIVERGED = 10.0
 #: A virtual run whose every tension stays under this fraction of its conveyor's pretension
 #: has lost the chain's tension (a tensioned loop cannot: found on the multibody plant at
 #: 1.25 x a 60 kN pretension, a run of zero tension everywhere that the sensor check's
-#: scales then took for 9-68 kN of prediction error).
+#: scales then took for 9-68 kN of prediction error; its cause, a settling that blew up
+#: while staying finite, is fixed in the plant, and this check stays as the last guard).
 SLACK = 0.05
 
 
