@@ -79,7 +79,7 @@ def test_unknown_compression_is_refused(result):
 
 def test_lz4_writes_small_and_uncompressible_variables(tmp_path):
     """The HDF5 Blosc filter fails a write whose chunk it cannot shrink (found on face-300:
-    an estimate whose fault monitor had flagged a channel, its 18-byte ``sensor_fault``).
+    every estimate written with ``lz4``, on its 18-byte ``sensor_fault``).
     Chunks under :data:`BLOSC_MIN_BYTES` are stored without it and every value reads back;
     a large time series is still Blosc-compressed."""
     rng = np.random.default_rng(0)

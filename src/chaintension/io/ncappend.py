@@ -46,9 +46,9 @@ DEFAULT_COMPRESSION = "zlib"
 #: Chunks smaller than this (bytes) are stored without the Blosc filter: the HDF5 Blosc
 #: filter gives its output no room beyond the input, so a chunk it cannot shrink (a short
 #: buffer: blosc leaves under 128 bytes as they are and adds a 16-byte header) fails the
-#: whole write with "Buffer is uncompressible" (found on face-300: an estimate whose fault
-#: monitor had flagged a channel, its 18-byte ``sensor_fault``, crashed with ``lz4``);
-#: nothing is gained by compressing them anyway.
+#: whole write with "Buffer is uncompressible" (found on face-300: every estimate written
+#: with ``lz4`` crashed on its 18-byte ``sensor_fault``, even all zeros); nothing is gained
+#: by compressing them anyway.
 BLOSC_MIN_BYTES = 4096
 #: Aimed-at bytes of one chunk of a time series (uncompressed). A compressed chunk is read
 #: whole: on 4 s of face-300, 256 KB chunks of 256 points read one link over the run in
