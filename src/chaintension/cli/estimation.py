@@ -43,6 +43,10 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
     if args.tuning_plot is not None and not args.tune_noise:
         raise ChaintensionError("--tuning-plot needs --tune-noise")
+    if args.calibrate_band and args.observer in BASELINES:
+        raise ChaintensionError(f"--calibrate-band calibrates an observer's band: not the "
+                                f"{args.observer} estimator's (drop it, or use --observer "
+                                "kalman)")
     if args.observer != "calibrated" and (args.calibration is not None
                                           or args.calibration_plant is not None):
         raise ChaintensionError("--calibration and --calibration-plant need --observer "
@@ -107,6 +111,15 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
     n_out = cfg.n_elements
     size = estimate_stream.in_memory_bytes(design, data.time.size, n_out)
     how = ""
+    if args.calibrate_band and size > estimate_stream.STREAM_ABOVE_BYTES:
+        raise ChaintensionError(f"--calibrate-band needs the estimate in memory ({size / 1e9:.1f} "
+                                f"GB here, over {estimate_stream.STREAM_ABOVE_BYTES / 1e9:g} GB "
+                                "it goes block by block): estimate a shorter record")
+    band = None
+    if args.calibrate_band:
+        from ..observe.band_regimes import fit_regime_band
+
+        band = fit_regime_band(design, say=lambda m: print(m, file=sys.stderr))
     if size > estimate_stream.STREAM_ABOVE_BYTES:
         how = f" (block by block: {size / 1e9:.1f} GB would not be kept in memory)"
         res = estimate_stream.estimate_to_file(design, data, out, full=full,
@@ -119,7 +132,19 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
 
         res = estimate(design, data, progress=not args.quiet)
         _check_estimate(res.tension, cfg)
+        if band is not None:
+            brk, wide = band.regime(res), band.widening(res).max(axis=1)
+            res = band.apply(res)
+            how = (f" (band calibrated per regime: {int(brk.sum())} samples in break-away, "
+                   f"{int((~brk).sum())} running; the record's innovations widen it up to "
+                   f"{wide[0]:.3g}x and {wide[1]:.3g}x)")
         ds = res.to_xarray()
+        if band is not None:
+            ds.attrs.update(band.attrs())
+            ds.attrs["band_record_widening_max"] = wide
+            ds["band_regime"] = ("time", brk.astype("int8"),
+                                 {"long_name": "1 in the break-away, 0 running "
+                                               "(chaintension.observe.band_regimes)"})
         if full is not None:
             ds = to_full_resolution(ds, full)
         ds.to_netcdf(out.partial, engine="netcdf4",
@@ -396,6 +421,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--calibration-plant", choices=list(PLANTS), default=None,
                    help="with --observer calibrated and no --calibration: the plant of the "
                         "virtual runs (default prototype)")
+    p.add_argument("--calibrate-band", action="store_true",
+                   help="calibrate the 1 sigma per regime (break-away, running) on a virtual "
+                        "run of the configured conveyor (lumped plant, the record's sensors; "
+                        "its cost is printed); the file's band_* attributes give the factors")
     p.add_argument("--compression", choices=list(COMPRESSIONS), default=DEFAULT_COMPRESSION,
                    help="lossless storage filter of the estimate (see simulate --help)")
     p.add_argument("--no-reading-check", action="store_true",
