@@ -195,9 +195,11 @@ def test_sensor_nis_of_the_fitted_conveyor(paper_band):
     w = band.widening(res)[~brk]
     assert w.mean() < 1.1 and np.median(w) < 1.05
     assert np.isnan(sensor_nis(res, np.zeros(res.time.size, bool))).all()
-    win = windowed_nis(res, 1_000_001)  # a window over the whole record: the mean
-    np.testing.assert_allclose(win[0], sensor_nis(res, np.ones(res.time.size, bool)))
-    np.testing.assert_allclose(win[-1], win[0])
+    win = windowed_nis(res, 1_000_001)  # trailing: the last sample's window is the record
+    np.testing.assert_allclose(win[-1], sensor_nis(res, np.ones(res.time.size, bool)))
+    first = np.ones(res.time.size, bool)
+    first[1:] = False
+    np.testing.assert_allclose(win[0], sensor_nis(res, first))
 
 
 def test_the_calibrated_band_covers_the_record(paper_band):
@@ -208,6 +210,35 @@ def test_the_calibrated_band_covers_the_record(paper_band):
     win = (band.breakaway_s + 0.05, 1.2)
     cover = ct.rms_error(ds, truth, window=win).coverage_points
     assert cover.min() >= 0.9 and cover.max() <= 0.99 + 1e-9
+
+
+def _rows(res, a, b):
+    return dataclasses.replace(res, time=res.time[a:b], tension=res.tension[a:b],
+                               tension_std=res.tension_std[a:b], residual=res.residual[a:b],
+                               measured=res.measured[a:b], speed=res.speed[a:b],
+                               pretension=res.pretension[a:b], resistance=res.resistance[a:b])
+
+
+def test_block_by_block_is_the_whole_record(paper_band, tmp_path):
+    """Cross-check: the band applied to consecutive blocks (a stream, a long record's
+    estimate_to_file) gives the whole record's numbers; the file gets the attributes."""
+    from chaintension.observe.streaming import estimate_to_file
+
+    cfg, design, band, res, truth, _ = paper_band
+    whole = band.apply(res)
+    stream = band.stream()
+    cuts = [0, 7, 40, 333, 900, res.time.size]  # blocks shorter than the 100-sample window too
+    parts = [stream.apply(_rows(res, a, b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    np.testing.assert_allclose(np.vstack([p[0].tension_std for p in parts]),
+                               whole.tension_std, rtol=1e-12)
+    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]), band.regime(res))
+    data = ct.synthesize(truth, ct.layout_from_config(cfg, q=8), rng=np.random.default_rng(7))
+    path = tmp_path / "blocks.nc"
+    estimate_to_file(design, data, path, block=250, band=band)
+    with xr.open_dataset(path) as ds:
+        np.testing.assert_allclose(ds["tension_std"].values, whole.tension_std, rtol=1e-9)
+        np.testing.assert_array_equal(ds["band_regime"].values.astype(bool), band.regime(res))
+        np.testing.assert_allclose(ds.attrs["band_factor_running"], band.factor[1])
 
 
 def test_apply_refuses_another_observer(paper_band):
@@ -225,10 +256,15 @@ def test_fit_needs_a_configuration(paper_band):
         fit_regime_band(dataclasses.replace(design, system=sysm))
 
 
-def test_cli_calibrate_band(tmp_path, capsys):
+def test_cli_calibrate_band(tmp_path, capsys, monkeypatch):
     """``estimate --calibrate-band``: the file's band_* attributes give the factors and the
     band is the steady one times them; without the flag the estimate is as before."""
     from chaintension.cli import main
+    from chaintension.observe import band_regimes
+
+    fit = band_regimes.fit_regime_band  # a shorter virtual run (1.2 s, not 3 s), for time
+    monkeypatch.setattr(band_regimes, "fit_regime_band", lambda design, say=None: fit(
+        design, settings=BandSettings(steady_s=0.2), say=say))
 
     truth, data = tmp_path / "truth.nc", tmp_path / "s.csv"
     assert main(["simulate", "--preset", "paper", "--duration", "1.2", "--plant", "lumped",
@@ -241,7 +277,7 @@ def test_cli_calibrate_band(tmp_path, capsys):
     assert main(["estimate", "--data", str(data), "--preset", "paper", "--out", str(cal),
                  "--quiet", "--calibrate-band"]) == 0
     out, err = capsys.readouterr()
-    assert "band calibration: a 3 s virtual run" in err and "band calibrated" in out
+    assert "band calibration: a 1.2 s virtual run" in err and "band calibrated" in out
     with xr.open_dataset(plain) as p, xr.open_dataset(cal) as c:
         assert not any(k.startswith("band_") for k in p.attrs)
         assert "band_regime" not in p

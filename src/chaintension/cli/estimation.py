@@ -111,10 +111,6 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
     n_out = cfg.n_elements
     size = estimate_stream.in_memory_bytes(design, data.time.size, n_out)
     how = ""
-    if args.calibrate_band and size > estimate_stream.STREAM_ABOVE_BYTES:
-        raise ChaintensionError(f"--calibrate-band needs the estimate in memory ({size / 1e9:.1f} "
-                                f"GB here, over {estimate_stream.STREAM_ABOVE_BYTES / 1e9:g} GB "
-                                "it goes block by block): estimate a shorter record")
     band = None
     if args.calibrate_band:
         from ..observe.band_regimes import fit_regime_band
@@ -124,7 +120,9 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
         how = f" (block by block: {size / 1e9:.1f} GB would not be kept in memory)"
         res = estimate_stream.estimate_to_file(design, data, out, full=full,
                                                progress=not args.quiet,
-                                               compression=args.compression)
+                                               compression=args.compression, band=band)
+        if band is not None:
+            how += " (band calibrated per regime, block by block)"
         samples, run_s, rt, fault = res.samples, res.run_s, res.realtime_factor, \
             res.sensor_fault
     else:
@@ -142,9 +140,7 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
         if band is not None:
             ds.attrs.update(band.attrs())
             ds.attrs["band_record_widening_max"] = wide
-            ds["band_regime"] = ("time", brk.astype("int8"),
-                                 {"long_name": "1 in the break-away, 0 running "
-                                               "(chaintension.observe.band_regimes)"})
+            ds["band_regime"] = ("time", brk.astype("int8"), estimate_stream.BAND_REGIME_ATTRS)
         if full is not None:
             ds = to_full_resolution(ds, full)
         ds.to_netcdf(out.partial, engine="netcdf4",

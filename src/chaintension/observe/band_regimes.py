@@ -58,7 +58,7 @@ from .design import ObserverDesign
 from .estimator import EstimateResult, estimate
 from .filter import innovation_variance
 
-__all__ = ["BandSettings", "REGIMES", "RegimeBand", "TWO_SIGMA", "band_factor",
+__all__ = ["BandSettings", "BandStream", "REGIMES", "RegimeBand", "TWO_SIGMA", "band_factor",
            "breakaway_angle", "breakaway_mask", "fit_regime_band", "loop_smooth",
            "regime_band_from_run", "sensor_nis", "widening", "windowed_nis"]
 
@@ -108,8 +108,8 @@ class BandSettings:
         :meth:`RegimeBand.apply` widens the band where and when the record's innovations
         say the model is worse than on the virtual run (:func:`widening`); default ``True``.
     window_s : float, s
-        The centred window of the innovations' moving mean (:func:`windowed_nis`, ``>= 0``:
-        0 is one sample); 0.1 s.
+        The trailing window of the innovations' moving mean (:func:`windowed_nis`,
+        ``>= 0``: 0 is one sample); 0.1 s.
     """
 
     coverage: float = TWO_SIGMA
@@ -226,6 +226,27 @@ def _turned(time: np.ndarray, speed: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(time))])
 
 
+def _regime_block(time, speed, angle, rest_speed, carry):
+    """:func:`breakaway_mask` of one block of a record and what the next block needs:
+    ``carry = (t, speed, angle turned, angle at the last standstill or NaN)`` at the
+    block's last sample (``None`` before the first block)."""
+    if carry is not None:  # the previous block's last sample leads, for the trapezoid
+        time = np.r_[carry[0], time]
+        speed = np.vstack([carry[1], speed])
+    theta = _turned(time, speed) + (0.0 if carry is None else carry[2])
+    rest = np.abs(speed).mean(axis=1) < rest_speed
+    idx = np.arange(time.size)
+    last = np.maximum.accumulate(np.where(rest, idx, -1))
+    at_rest = np.where(last >= 0, theta[np.maximum(last, 0)],
+                       np.nan if carry is None else carry[3])
+    with np.errstate(invalid="ignore"):
+        mask = np.isfinite(at_rest) & (theta - at_rest < angle)
+    if carry is not None:
+        mask, time, speed, theta, at_rest = mask[1:], time[1:], speed[1:], theta[1:], \
+            at_rest[1:]
+    return mask, (float(time[-1]), speed[-1].copy(), float(theta[-1]), float(at_rest[-1]))
+
+
 def breakaway_mask(time: np.ndarray, speed: np.ndarray, *, angle: float,
                    rest_speed: float) -> np.ndarray:
     """Which samples of a record are in the break-away (pure), ``(T,)`` bool.
@@ -244,7 +265,8 @@ def breakaway_mask(time: np.ndarray, speed: np.ndarray, *, angle: float,
     -------
     ndarray of bool, (T,)
         True from a sample at rest until the sprockets have turned ``angle`` since the last
-        one; False before the record's first standstill.
+        one; False before the record's first standstill. Causal: block by block
+        (:meth:`RegimeBand.stream`) it is the same.
 
     Raises
     ------
@@ -256,11 +278,7 @@ def breakaway_mask(time: np.ndarray, speed: np.ndarray, *, angle: float,
     if speed.shape != (time.size, 2):
         raise DataError(f"breakaway_mask: speed has shape {speed.shape}, expected "
                         f"({time.size}, 2)")
-    theta = _turned(time, speed)
-    rest = np.abs(speed).mean(axis=1) < rest_speed
-    last = np.maximum.accumulate(np.where(rest, np.arange(time.size), -1))
-    since = theta - theta[np.maximum(last, 0)]
-    return (last >= 0) & (since < angle)
+    return _regime_block(time, speed, angle, rest_speed, None)[0]
 
 
 def breakaway_angle(time: np.ndarray, speed: np.ndarray, velocity: np.ndarray, *,
@@ -328,22 +346,36 @@ def sensor_nis(result: EstimateResult, samples: np.ndarray) -> np.ndarray:
         return np.where(n > 0, np.where(used, nis, 0.0).sum(axis=0) / n, np.nan)
 
 
-def windowed_nis(result: EstimateResult, window: int) -> np.ndarray:
-    """Each tension sensor's NIS, centred moving mean over ``window`` samples, ``(T, q)``.
-
-    Only the samples at which the sensor was used count (NaN where none in the window);
-    the window is cut at the record's ends.
-    """
-    nis, used = _nis(result)
-    half = int(window) // 2
+def _window_block(nis, used, window, carry):
+    """Trailing moving mean of one block's NIS and the ``window - 1`` last rows (NIS and
+    use) the next block needs (``carry``; ``None`` before the first block)."""
+    k = 0
+    if carry is not None and carry[0].shape[0]:
+        k = carry[0].shape[0]
+        nis, used = np.vstack([carry[0], nis]), np.vstack([carry[1], used])
     n_t = nis.shape[0]
     c_nis = np.concatenate([np.zeros((1, nis.shape[1])), np.cumsum(nis, axis=0)])
     c_use = np.concatenate([np.zeros((1, nis.shape[1])), np.cumsum(used, axis=0)])
-    lo = np.clip(np.arange(n_t) - half, 0, n_t)
-    hi = np.clip(np.arange(n_t) + half + 1, 0, n_t)
+    hi = np.arange(k, n_t) + 1
+    lo = np.maximum(hi - int(window), 0)
     n = c_use[hi] - c_use[lo]
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, (c_nis[hi] - c_nis[lo]) / n, np.nan)
+        mean = np.where(n > 0, (c_nis[hi] - c_nis[lo]) / n, np.nan)
+    keep = max(int(window) - 1, 0)
+    tail = (nis[n_t - keep:].copy(), used[n_t - keep:].copy()) if keep else \
+        (nis[:0].copy(), used[:0].copy())
+    return mean, tail
+
+
+def windowed_nis(result: EstimateResult, window: int) -> np.ndarray:
+    """Each tension sensor's NIS, trailing moving mean over ``window`` samples, ``(T, q)``.
+
+    Only the samples at which the sensor was used count (NaN where none in the window); at
+    the record's start the window is what there is. Causal, so that a record estimated
+    block by block gets the same numbers (:meth:`RegimeBand.stream`).
+    """
+    nis, used = _nis(result)
+    return _window_block(nis, used, window, None)[0]
 
 
 def widening(record: np.ndarray, reference: np.ndarray, at: np.ndarray,
@@ -450,15 +482,23 @@ class RegimeBand:
         return _widening(result, self.regime(result), self.nis, self.sensor_index,
                          self.settings)
 
+    def stream(self) -> BandStream:
+        """A :class:`BandStream`: this band applied to consecutive blocks of a record."""
+        return BandStream(self)
+
     def apply(self, result: EstimateResult) -> EstimateResult:
         """The estimate with its band calibrated: ``tension_std`` times the factor of each
-        sample's regime at each contact point, and times the record's :meth:`widening`.
+        sample's regime at each contact point, and times the record's :meth:`widening`
+        (:meth:`stream` with the record as one block).
 
         Raises
         ------
         DataError
             An estimate at other contact points or sensors than the band's.
         """
+        return self.stream().apply(result)[0]
+
+    def _check(self, result: EstimateResult) -> None:
         s = result.design.system
         pts = s.model.table.contact_origin.astype(int)
         if not np.array_equal(pts, self.contact_point):
@@ -467,10 +507,6 @@ class RegimeBand:
         if s.n_outputs - 2 != self.sensor_index.size:
             raise DataError(f"the band was fitted with {self.sensor_index.size} tension "
                             f"sensors, the estimate has {s.n_outputs - 2}")
-        brk = self.regime(result)
-        scale = np.where(brk[:, None], self.factor[0], self.factor[1])
-        scale *= self.widening(result)
-        return dataclasses.replace(result, tension_std=result.tension_std * scale)
 
     def attrs(self) -> dict:
         """What an estimate file records of the band (netCDF attributes, ``band_*``)."""
@@ -494,13 +530,53 @@ class RegimeBand:
         return out
 
 
+def _window(settings: BandSettings, dt: float) -> int:
+    return max(1, int(round(settings.window_s / dt)))
+
+
 def _widening(result, brk, nis, at, settings) -> np.ndarray:
     m = result.tension_std.shape[1]
     if not settings.widen or result.design.time_varying:
         return np.ones((result.time.size, m))
-    window = max(1, int(round(settings.window_s / result.design.system.dt)))
     ref = np.where(brk[:, None], nis[0], nis[1])
-    return widening(windowed_nis(result, window), ref, at, m)
+    return widening(windowed_nis(result, _window(settings, result.design.system.dt)), ref,
+                    at, m)
+
+
+class BandStream:
+    """A :class:`RegimeBand` applied to an estimate block by block (a long record's
+    :func:`chaintension.observe.streaming.estimate_to_file`, or a live stream): the regime
+    and the widening are causal, so consecutive blocks get what the whole record would.
+
+    Made by :meth:`RegimeBand.stream`; :meth:`apply` takes the blocks in order.
+    """
+
+    def __init__(self, band: RegimeBand) -> None:
+        self.band = band
+        self._regime = None
+        self._nis = None
+
+    def apply(self, result: EstimateResult) -> tuple[EstimateResult, np.ndarray]:
+        """The next block with its band calibrated, and its break-away samples ``(T,)``.
+
+        Raises
+        ------
+        DataError
+            An estimate at other contact points or sensors than the band's.
+        """
+        b = self.band
+        b._check(result)
+        brk, self._regime = _regime_block(result.time, result.speed, b.angle, b.rest_speed,
+                                          self._regime)
+        scale = np.where(brk[:, None], b.factor[0], b.factor[1])
+        if b.settings.widen and not result.design.time_varying:
+            nis, used = _nis(result)
+            mean, self._nis = _window_block(nis, used, _window(b.settings,
+                                                               result.design.system.dt),
+                                            self._nis)
+            ref = np.where(brk[:, None], b.nis[0], b.nis[1])
+            scale *= widening(mean, ref, b.sensor_index, b.contact_point.size)
+        return dataclasses.replace(result, tension_std=result.tension_std * scale), brk
 
 
 def regime_band_from_run(result: EstimateResult, truth, *,

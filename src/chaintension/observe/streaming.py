@@ -32,11 +32,16 @@ from .design import ObserverDesign
 from .estimator import EstimateResult, Estimator, FaultSettings, _check_data, run_rows
 
 __all__ = ["estimate_blocks", "estimate_to_file", "EstimateSummary", "block_rows",
-           "STREAM_ABOVE_BYTES", "in_memory_bytes"]
+           "STREAM_ABOVE_BYTES", "BAND_REGIME_ATTRS", "in_memory_bytes"]
 
 #: Estimates larger than this in memory (tension and 1-sigma) are made block by block by
 #: the command line.
 STREAM_ABOVE_BYTES = 1_000_000_000
+
+
+#: The ``band_regime`` variable's attributes (an estimate with a calibrated band).
+BAND_REGIME_ATTRS = {"long_name": "1 in the break-away, 0 running "
+                                  "(chaintension.observe.band_regimes)"}
 
 
 def in_memory_bytes(design: ObserverDesign, samples: int, n_out: int) -> int:
@@ -129,7 +134,7 @@ class EstimateSummary:
 def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path, *,
                      faults: FaultSettings | None = None, block: int | None = None,
                      full: ChainModel | None = None, progress: bool = False,
-                     inputs=(), compression: str = "zlib") -> EstimateSummary:
+                     inputs=(), compression: str = "zlib", band=None) -> EstimateSummary:
     """Estimate block by block straight into a netCDF estimate file.
 
     Parameters
@@ -144,6 +149,11 @@ def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path,
         Files the caller read (the sensor table), refused as ``path``.
     compression : str
         A key of :data:`chaintension.io.ncappend.COMPRESSIONS`.
+    band : RegimeBand, optional
+        Calibrate each block's 1 sigma with this band
+        (:meth:`chaintension.observe.band_regimes.RegimeBand.stream`: the same numbers as
+        the whole record at once); the file gets its ``band_*`` attributes and
+        ``band_regime`` (1 in the break-away) per sample.
 
     Returns
     -------
@@ -160,9 +170,15 @@ def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path,
     blocks = estimate_blocks(design, data, faults=faults, block=block, progress=progress)
     out = TimeAppender(path, inputs=inputs, compression=compression)
     last = None
+    stream = None if band is None else band.stream()
     try:
         for res in blocks:
+            brk = None
+            if stream is not None:
+                res, brk = stream.apply(res)
             ds = res.to_xarray()
+            if brk is not None:
+                ds["band_regime"] = ("time", brk.astype(np.int8), BAND_REGIME_ATTRS)
             out.append(ds if full is None else to_full_resolution(ds, full))
             last = res
     except BaseException:
@@ -173,7 +189,8 @@ def estimate_to_file(design: ObserverDesign, data: SensorData, path: str | Path,
     rt = span / max(run_s, 1e-12)
     p = out.close(final={"sensor_fault": last.sensor_fault.astype(np.int8),
                          "fault_time": last.fault_time},
-                  attrs={"run_s": float(run_s), "realtime_factor": float(rt)})
+                  attrs={"run_s": float(run_s), "realtime_factor": float(rt),
+                         **({} if band is None else band.attrs())})
     n_points = full.n if full is not None else design.system.model.n
     return EstimateSummary(path=p, samples=out.samples, n_contact_points=n_points,
                            run_s=run_s, realtime_factor=rt,
