@@ -122,7 +122,7 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
                                                progress=not args.quiet,
                                                compression=args.compression, band=band)
         if band is not None:
-            how += " (band calibrated per regime, block by block)"
+            how = how[:-1] + "; the band calibrated per regime, block by block)"
         samples, run_s, rt, fault = res.samples, res.run_s, res.realtime_factor, \
             res.sensor_fault
     else:

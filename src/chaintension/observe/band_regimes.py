@@ -38,6 +38,21 @@ set speed) until the sprockets have turned through the break-away angle since it
 angle they had turned in the virtual run when its last link reached ``moving`` times the
 regularisation speed (:func:`breakaway_angle`; 0.30 rad on face-300). A record that starts
 moving has no break-away until it stops.
+
+A record off the configured conveyor has other errors than the virtual run; its
+innovations show it. With ``widen`` (default) the band is also multiplied by
+:func:`widening`: at each tension sensor ``sqrt(max(1, NIS / NIS_0))``, the record's
+normalised innovation squared (a trailing 0.1 s mean, :func:`windowed_nis`) over the
+virtual run's in the same regime, linear between neighbouring sensors round the loop; the
+factors are fitted on top of the virtual run's own widening. Regime and widening are
+causal, so :meth:`RegimeBand.stream` applies the band block by block with the whole
+record's numbers (:func:`chaintension.observe.streaming.estimate_to_file`).
+
+Measured (``benchmarks/band_regimes.py``; coverage overall [worst, best point]): face-300
+start-up 94.0 [80.6, 100] % before, 95.5 [93.5, 97.5] % after; steady 99.9 [94.2, 100] %
+before, 95.4 [93.2, 97.9] % after; the paper conveyor's 95.6 [93.3, 97.3] and 95.5
+[94.1, 96.7] %. Held out (0.7 x coal, 0.8 x pretension) the bar of 90-99 % at every point
+is met in some windows only: the table and why in MODEL.md section 8b.
 """
 
 from __future__ import annotations
