@@ -1,5 +1,5 @@
-"""The regime band (observe/band_regimes.py): closed forms, invariants, error paths, and a
-short virtual run of the paper conveyor end to end."""
+"""The regime band (observe/band_regimes.py, band_widening.py): closed forms, invariants,
+error paths, and a short virtual run of the paper conveyor end to end."""
 
 from __future__ import annotations
 
@@ -20,10 +20,8 @@ from chaintension.observe.band_regimes import (
     breakaway_mask,
     fit_regime_band,
     loop_smooth,
-    sensor_nis,
-    widening,
-    windowed_nis,
 )
+from chaintension.observe.band_widening import sensor_nis, trailing_mean, widening, windowed_nis
 from chaintension.observe.pipeline import design_for_data
 
 
@@ -107,6 +105,22 @@ def test_breakaway_angle_closed_form():
     assert angle == pytest.approx(when**2 / 2, rel=1e-2)
     with pytest.raises(DataError, match="ends in break-away"):
         breakaway_angle(t, speed, np.zeros_like(vel), moving_speed=0.03)
+
+
+def test_trailing_mean_in_blocks_is_the_whole():
+    rng = np.random.default_rng(6)
+    nis = rng.chisquare(1, size=(50, 3))
+    used = rng.uniform(size=(50, 3)) > 0.2
+    nis = np.where(used, nis, 0.0)  # as nis_series gives it
+    whole, _ = trailing_mean(nis, used, 10)
+    k = 4
+    np.testing.assert_allclose(whole[k], nis[:k + 1].sum(0) / used[:k + 1].sum(0))
+    np.testing.assert_allclose(whole[-1], nis[-10:].sum(0) / used[-10:].sum(0))
+    carry, parts = None, []
+    for a, b in ((0, 3), (3, 20), (20, 50)):
+        m, carry = trailing_mean(nis[a:b], used[a:b], 10, carry)
+        parts.append(m)
+    np.testing.assert_allclose(np.vstack(parts), whole)
 
 
 def test_widening_closed_form():

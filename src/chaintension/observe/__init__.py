@@ -26,6 +26,7 @@ name             what
                  virtual-prototype runs made from the configuration (:mod:`.calibration`)
 ===============  ===========================================================================
 """
+from .band_regimes import BandSettings, RegimeBand, fit_regime_band
 from .baseline import BASELINES, BaselineResult, interpolate_estimate
 from .calibration import Calibration, calibrated_estimate, fit_calibration
 from .calibration_file import read_calibration, write_calibration
@@ -49,12 +50,12 @@ from .streaming import estimate_blocks, estimate_to_file
 from .system import ObserverNoise, ObserverSystem
 from .tuning import NoiseTuning, tune_force_noise
 
-__all__ = ["AUTO_MODAL_STATES", "BASELINES", "BaselineResult", "Calibration", "CalibrationSettings",
-           "ESTIMATORS", "EstimateResult", "EstimateSample", "Estimator", "FaultMonitor",
-           "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS", "ObservabilityReport",
-           "ObserverDesign", "ObserverError", "ObserverNoise", "ObserverSystem",
-           "READING_CHECKS", "auto_modes", "calibrated_estimate", "calibration_configs",
-           "checked_record", "design_for_data", "design_observer", "estimate",
-           "estimate_blocks", "estimate_from_data", "estimate_to_file", "fit_calibration",
-           "interpolate_estimate", "observability", "q_min", "read_calibration",
-           "to_full_resolution", "tune_force_noise", "write_calibration"]
+__all__ = ["AUTO_MODAL_STATES", "BASELINES", "BandSettings", "BaselineResult", "Calibration",
+           "CalibrationSettings", "ESTIMATORS", "EstimateResult", "EstimateSample", "Estimator",
+           "FaultMonitor", "FaultSettings", "Gain", "NoiseTuning", "OBSERVERS",
+           "ObservabilityReport", "ObserverDesign", "ObserverError", "ObserverNoise",
+           "ObserverSystem", "READING_CHECKS", "RegimeBand", "auto_modes", "calibrated_estimate",
+           "calibration_configs", "checked_record", "design_for_data", "design_observer",
+           "estimate", "estimate_blocks", "estimate_from_data", "estimate_to_file",
+           "fit_calibration", "fit_regime_band", "interpolate_estimate", "observability", "q_min",
+           "read_calibration", "to_full_resolution", "tune_force_noise", "write_calibration"]
