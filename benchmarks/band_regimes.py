@@ -21,8 +21,8 @@ and after: the factor profile alone (``widen=False``) and with the record's wide
 within 90-99 %.
 
 Run ``python benchmarks/band_regimes.py [--presets face-300,paper] [--work DIR]`` (truths are
-kept in ``DIR``, ``out/band_regimes`` by default, and reused; about 6 min on one core with
-the face-300 truths made, 10 min without).
+kept in ``DIR``, ``out/band_regimes`` by default, and reused; about 5 min on two shared
+cores with the truths kept, 10 min without).
 """
 
 from __future__ import annotations
