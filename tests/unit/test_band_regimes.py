@@ -304,6 +304,13 @@ def test_cli_calibrate_band(tmp_path, capsys, monkeypatch):
         base = np.where(regime[:, None], f[0], f[1])
         assert (ratio >= base * (1 - 1e-12)).all()  # the factor, times a widening >= 1
         assert np.median(ratio / base) < 1.05
+        # the record's largest widening, one per regime, is what the band was widened by
+        peak = np.atleast_1d(c.attrs["band_record_widening_max"])
+        assert peak.shape == (2,) and (peak >= 1).all()
+        wide = ratio / base
+        np.testing.assert_allclose(peak, [wide[regime].max(), wide[~regime].max()],
+                                   rtol=1e-9)
+    assert f"widen it up to {peak[0]:.3g}x in the break-away and {peak[1]:.3g}x running" in out
 
 
 def test_cli_calibrate_band_refuses_a_baseline(tmp_path, capsys):

@@ -130,17 +130,15 @@ def _estimate_into(args: argparse.Namespace, out) -> tuple[str, list[str]]:
 
         res = estimate(design, data, progress=not args.quiet)
         _check_estimate(res.tension, cfg)
-        if band is not None:
-            brk, wide = band.regime(res), band.widening(res).max(axis=1)
-            res = band.apply(res)
-            how = (f" (band calibrated per regime: {int(brk.sum())} samples in break-away, "
-                   f"{int((~brk).sum())} running; the record's innovations widen it up to "
-                   f"{wide[0]:.3g}x and {wide[1]:.3g}x)")
-        ds = res.to_xarray()
-        if band is not None:
-            ds.attrs.update(band.attrs())
-            ds.attrs["band_record_widening_max"] = wide
-            ds["band_regime"] = ("time", brk.astype("int8"), estimate_stream.BAND_REGIME_ATTRS)
+        if band is None:
+            ds = res.to_xarray()
+        else:
+            ds = band.calibrated_dataset(res)
+            brk = int(ds["band_regime"].sum())
+            wide = ds.attrs["band_record_widening_max"]
+            how = (f" (band calibrated per regime: {brk} samples in break-away, "
+                   f"{res.time.size - brk} running; the record's innovations widen it up to "
+                   f"{wide[0]:.3g}x in the break-away and {wide[1]:.3g}x running)")
         if full is not None:
             ds = to_full_resolution(ds, full)
         ds.to_netcdf(out.partial, engine="netcdf4",

@@ -73,15 +73,19 @@ from .band_widening import nis_series, sensor_nis, trailing_mean, widening, wind
 from .design import ObserverDesign
 from .estimator import EstimateResult, estimate
 
-__all__ = ["BandSettings", "BandStream", "REGIMES", "RegimeBand", "TWO_SIGMA", "band_factor",
-           "breakaway_angle", "breakaway_mask", "fit_regime_band", "loop_smooth",
-           "regime_band_from_run"]
+__all__ = ["BAND_REGIME_ATTRS", "BandSettings", "BandStream", "REGIMES", "RegimeBand",
+           "TWO_SIGMA", "band_factor", "breakaway_angle", "breakaway_mask", "fit_regime_band",
+           "loop_smooth", "regime_band_from_run"]
 
 #: The share of a Gaussian within +-2 sigma: what a calibrated 2-sigma band holds.
 TWO_SIGMA = 0.9545
 
 #: The regimes a band is calibrated in, in the order of :attr:`RegimeBand.factor`'s rows.
 REGIMES = ("break-away", "running")
+
+#: The ``band_regime`` variable's attributes (an estimate with a calibrated band).
+BAND_REGIME_ATTRS = {"long_name": "1 in the break-away, 0 running "
+                                  "(chaintension.observe.band_regimes)"}
 
 
 def _whole(value) -> bool:
@@ -397,6 +401,27 @@ class RegimeBand:
             An estimate at other contact points or sensors than the band's.
         """
         return self.stream().apply(result)[0]
+
+    def calibrated_dataset(self, result: EstimateResult):
+        """The estimate with its band calibrated (:meth:`apply`) as an
+        :class:`xarray.Dataset` (``result.to_xarray()``'s layout), with the band's
+        attributes (:meth:`attrs`), ``band_record_widening_max`` (``(2,)``: the record's
+        largest widening in the break-away and running, 1 where it has no such sample) and
+        ``band_regime`` (1 in the break-away) per sample.
+
+        Raises
+        ------
+        DataError
+            As :meth:`apply`.
+        """
+        brk = self.regime(result)
+        wide = self.widening(result)
+        peak = np.array([float(wide[m].max()) if m.any() else 1.0 for m in (brk, ~brk)])
+        ds = self.apply(result).to_xarray()
+        ds.attrs.update(self.attrs())
+        ds.attrs["band_record_widening_max"] = peak
+        ds["band_regime"] = ("time", brk.astype(np.int8), BAND_REGIME_ATTRS)
+        return ds
 
     def _check(self, result: EstimateResult) -> None:
         s = result.design.system

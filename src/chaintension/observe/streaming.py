@@ -28,20 +28,16 @@ from ..errors import DataError, plain
 from ..io.ncappend import TimeAppender
 from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
+from .band_regimes import BAND_REGIME_ATTRS
 from .design import ObserverDesign
 from .estimator import EstimateResult, Estimator, FaultSettings, _check_data, run_rows
 
 __all__ = ["estimate_blocks", "estimate_to_file", "EstimateSummary", "block_rows",
-           "STREAM_ABOVE_BYTES", "BAND_REGIME_ATTRS", "in_memory_bytes"]
+           "STREAM_ABOVE_BYTES", "in_memory_bytes"]
 
 #: Estimates larger than this in memory (tension and 1-sigma) are made block by block by
 #: the command line.
 STREAM_ABOVE_BYTES = 1_000_000_000
-
-
-#: The ``band_regime`` variable's attributes (an estimate with a calibrated band).
-BAND_REGIME_ATTRS = {"long_name": "1 in the break-away, 0 running "
-                                  "(chaintension.observe.band_regimes)"}
 
 
 def in_memory_bytes(design: ObserverDesign, samples: int, n_out: int) -> int:
