@@ -16,12 +16,11 @@ from chaintension.observe.band_regimes import (
     TWO_SIGMA,
     BandSettings,
     band_factor,
-    breakaway_angle,
-    breakaway_mask,
     fit_regime_band,
     loop_smooth,
 )
 from chaintension.observe.band_widening import sensor_nis, trailing_mean, widening, windowed_nis
+from chaintension.observe.breakaway import breakaway_angle, breakaway_mask
 from chaintension.observe.pipeline import design_for_data
 
 

@@ -32,12 +32,12 @@ deviation ``k sigma`` it is ``k``), smoothed by a moving mean of ``smooth`` cont
 points along each strand (:func:`loop_smooth`). The calibrated band is
 ``sigma'_j(t) = f_{r(t), j} sigma_j(t)``.
 
-Which regime a sample is in is read from the record (:func:`breakaway_mask`): the
+Which regime a sample is in is read from the record (:func:`.breakaway.breakaway_mask`): the
 break-away lasts from a standstill (the estimated sprocket speed under ``rest`` times the
 set speed) until the sprockets have turned through the break-away angle since it, the
 angle they had turned in the virtual run when its last link reached ``moving`` times the
-regularisation speed (:func:`breakaway_angle`; 0.30 rad on face-300). A record that starts
-moving has no break-away until it stops.
+regularisation speed (:func:`.breakaway.breakaway_angle`; 0.30 rad on face-300). A
+record that starts moving has no break-away until it stops.
 
 A record off the configured conveyor has other errors than the virtual run; its
 innovations show it. With ``widen`` (default) the band is also multiplied by
@@ -70,12 +70,13 @@ from ..simulation.band import TRUTH_BAND, truth_in_band
 from ..simulation.plants import PLANTS
 from ..simulation.run import simulate
 from .band_widening import nis_series, sensor_nis, trailing_mean, widening, windowed_nis
+from .breakaway import breakaway_angle, breakaway_mask, regime_block
 from .design import ObserverDesign
 from .estimator import EstimateResult, estimate
 
 __all__ = ["BAND_REGIME_ATTRS", "BandSettings", "BandStream", "REGIMES", "RegimeBand",
-           "TWO_SIGMA", "band_factor", "breakaway_angle", "breakaway_mask", "fit_regime_band",
-           "loop_smooth", "regime_band_from_run"]
+           "TWO_SIGMA", "band_factor", "fit_regime_band", "loop_smooth",
+           "regime_band_from_run"]
 
 #: The share of a Gaussian within +-2 sigma: what a calibrated 2-sigma band holds.
 TWO_SIGMA = 0.9545
@@ -238,100 +239,6 @@ def loop_smooth(values: np.ndarray, width: int, strand=None) -> np.ndarray:
     return out
 
 
-def _turned(time: np.ndarray, speed: np.ndarray) -> np.ndarray:
-    """Sprocket angle turned since the first sample (trapezoid of the mean |speed|), rad."""
-    w = np.abs(np.asarray(speed, dtype=float)).mean(axis=1)
-    w = np.where(np.isfinite(w), w, 0.0)
-    return np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(time))])
-
-
-def _regime_block(time, speed, angle, rest_speed, carry):
-    """:func:`breakaway_mask` of one block of a record and what the next block needs:
-    ``carry = (t, speed, angle turned, angle at the last standstill or NaN)`` at the
-    block's last sample (``None`` before the first block)."""
-    if carry is not None:  # the previous block's last sample leads, for the trapezoid
-        time = np.r_[carry[0], time]
-        speed = np.vstack([carry[1], speed])
-    theta = _turned(time, speed) + (0.0 if carry is None else carry[2])
-    rest = np.abs(speed).mean(axis=1) < rest_speed
-    idx = np.arange(time.size)
-    last = np.maximum.accumulate(np.where(rest, idx, -1))
-    at_rest = np.where(last >= 0, theta[np.maximum(last, 0)],
-                       np.nan if carry is None else carry[3])
-    with np.errstate(invalid="ignore"):
-        mask = np.isfinite(at_rest) & (theta - at_rest < angle)
-    if carry is not None:
-        mask, time, speed, theta, at_rest = mask[1:], time[1:], speed[1:], theta[1:], \
-            at_rest[1:]
-    return mask, (float(time[-1]), speed[-1].copy(), float(theta[-1]), float(at_rest[-1]))
-
-
-def breakaway_mask(time: np.ndarray, speed: np.ndarray, *, angle: float,
-                   rest_speed: float) -> np.ndarray:
-    """Which samples of a record are in the break-away (pure), ``(T,)`` bool.
-
-    Parameters
-    ----------
-    time : ndarray, (T,), s
-    speed : ndarray, (T, 2), rad/s
-        The sprockets' speeds (an estimate's ``speed``).
-    angle : float, rad
-        The break-away angle (:func:`breakaway_angle`).
-    rest_speed : float, rad/s
-        Under this mean speed the sprockets are at rest.
-
-    Returns
-    -------
-    ndarray of bool, (T,)
-        True from a sample at rest until the sprockets have turned ``angle`` since the last
-        one; False before the record's first standstill. Causal: block by block
-        (:meth:`RegimeBand.stream`) it is the same.
-
-    Raises
-    ------
-    DataError
-        On mismatched shapes.
-    """
-    time = np.asarray(time, dtype=float)
-    speed = np.asarray(speed, dtype=float)
-    if speed.shape != (time.size, 2):
-        raise DataError(f"breakaway_mask: speed has shape {speed.shape}, expected "
-                        f"({time.size}, 2)")
-    return _regime_block(time, speed, angle, rest_speed, None)[0]
-
-
-def breakaway_angle(time: np.ndarray, speed: np.ndarray, velocity: np.ndarray, *,
-                    moving_speed: float) -> tuple[float, float]:
-    """When a run from rest has every link moving, and the angle turned by then (pure).
-
-    Parameters
-    ----------
-    time : ndarray, (T,), s
-    speed : ndarray, (T, 2), rad/s
-        The sprockets' speeds.
-    velocity : ndarray, (T, n), m/s
-        Every link's velocity (a truth's ``velocity``) at ``time``.
-    moving_speed : float, m/s
-
-    Returns
-    -------
-    (time, angle) : (float s, float rad)
-        The first sample after the last one at which some link is slower than
-        ``moving_speed``, and the angle the sprockets had turned from the first sample.
-
-    Raises
-    ------
-    DataError
-        When some link is still slower at the last sample (the run ends in break-away).
-    """
-    slow = (np.abs(np.asarray(velocity)) < moving_speed).any(axis=1)
-    if slow[-1]:
-        raise DataError(f"the virtual run ends in break-away (a link under {moving_speed:g} "
-                        f"m/s at {time[-1]:g} s): run it longer (BandSettings.steady_s)")
-    k = int(np.flatnonzero(slow)[-1]) + 1 if slow.any() else 0
-    return float(time[k]), float(_turned(time, speed)[k])
-
-
 @dataclass(frozen=True, eq=False)
 class RegimeBand:
     """A band calibration per regime: factors on the observer's 1 sigma.
@@ -375,7 +282,8 @@ class RegimeBand:
     settings: BandSettings
 
     def regime(self, result: EstimateResult) -> np.ndarray:
-        """The break-away samples of an estimate, ``(T,)`` bool (:func:`breakaway_mask`)."""
+        """The break-away samples of an estimate, ``(T,)`` bool
+        (:func:`.breakaway.breakaway_mask`)."""
         return breakaway_mask(result.time, result.speed, angle=self.angle,
                               rest_speed=self.rest_speed)
 
@@ -491,7 +399,7 @@ class BandStream:
         """
         b = self.band
         b._check(result)
-        brk, self._regime = _regime_block(result.time, result.speed, b.angle, b.rest_speed,
+        brk, self._regime = regime_block(result.time, result.speed, b.angle, b.rest_speed,
                                           self._regime)
         scale = np.where(brk[:, None], b.factor[0], b.factor[1])
         if b.settings.widen and not result.design.time_varying:
