@@ -680,6 +680,36 @@ def test_cli_calibrate_on_a_modal_observer_with_its_state(tmp_path, capsys):
                                                                  range(1, 6)]
 
 
+def test_cli_a_lumped_calibration_estimates_every_link(tmp_path, capsys):
+    """``calibrate --I0 2 --base kalman`` then ``estimate --observer calibrated --I0 2
+    --calibration``: the file has every link of the full model (the correction fitted at
+    every link), says the base's I0, and keeps the lumped model's points."""
+    cfg = load_preset("paper")
+    cfg = _with(cfg, "conveyor", centre_distance=40 * cfg.chain.pitch)
+    toml = _short_config(tmp_path, cfg)
+    origin = build_model(cfg, I0=2).table.contact_origin
+    pts = ",".join(str(int(origin[i])) for i in (0, 10, 21, 31))
+    truth, data, calpath, est = (tmp_path / n for n in ("t.nc", "s.csv", "cal.nc", "e.nc"))
+    assert main(["simulate", str(toml), "--duration", "0.4", "--plant", "linear",
+                 "--out", str(truth), "--quiet"]) == 0
+    assert main(["sensors", str(truth), "--points", pts, "--out", str(data)]) == 0
+    rc = main(["calibrate", str(toml), "--data", str(data), "--I0", "2", "--base", "kalman",
+               "--plant", "linear", "--duration", "0.3", "--vary", "speed", "--out",
+               str(calpath), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    cal = read_calibration(calpath)
+    assert cal.contact_point.size == build_model(cfg).n == 82
+    assert np.array_equal(cal.base_points, origin)
+    capsys.readouterr()
+    rc = main(["estimate", str(toml), "--data", str(data), "--observer", "calibrated",
+               "--I0", "2", "--calibration", str(calpath), "--out", str(est), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    with xr.open_dataset(est) as ds:
+        assert ds.sizes["contact_point"] == 82 and ds.attrs["calibration_base_I0"] == 2
+        assert np.isfinite(ds["tension"].values).all()
+        assert (ds["tension_std"].values > 0).all()
+
+
 @pytest.mark.parametrize(("argv", "match"), [
     (["--spread", "1.5"], "calibration spread = 1.5"),
     (["--vary", "coal,length"], "calibration vary = 'length'"),
