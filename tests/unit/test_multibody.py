@@ -14,7 +14,7 @@ import pytest
 from chaintension import SimulationError, build_model, load_preset
 from chaintension.simulation.plants import PLANTS, make_plant
 from chaintension.simulation.plants import _multibody_kernel as kern
-from chaintension.simulation.plants._loop import settle_take_up
+from chaintension.simulation.plants._loop import on_path, settle_take_up
 from chaintension.simulation.plants.multibody import (
     SETTLE_STEP,
     hunt_crossley_alpha,
@@ -118,8 +118,9 @@ def test_a_settling_that_leaves_the_path_is_retried_at_a_smaller_step():
     out = np.empty((2, plant.n_states))
     z = plant._ideal_state()
     plant._run(np.array([0.0, 0.06]), z, SETTLE_STEP * plant.stable_step(), out, par)
-    assert not plant._on_path(out[-1])  # what the first step does at this pretension
-    assert plant._on_path(z)
+    box, reach = plant._path_box(), plant._reach
+    assert not on_path(out[-1], n, box, reach)  # what the first step does at this pretension
+    assert on_path(z, n, box, reach)
     t = plant.bearing_tension(plant.initial_state())[0]
     assert abs(t.mean() - 75e3) < 5e-3 * 75e3 and np.all(t > 0)
     assert t.size == n

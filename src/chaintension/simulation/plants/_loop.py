@@ -69,6 +69,59 @@ def settle_take_up(z: np.ndarray, par: np.ndarray, *, rest_index: int, stiffness
     return z
 
 
+#: Halvings of a settling's step tried when the settling leaves the chain off its path (a
+#: blow-up that stays finite). The multibody plant's paper conveyor at 70-75 kN pretension
+#: blew up at 0.8 x the stable step and settled at 0.4 x (the contacts' Hunt-Crossley
+#: damping grows with the wrap's floor reaction, which the ideal path's interpenetration
+#: at the start of the settling makes larger than the spectrum bound's ``T_max sin(pi/z)``).
+SETTLE_HALVINGS = 3
+#: A settled link centre (or joint) farther than this many pitches outside the ideal path's
+#: bounding box means the settling blew up.
+SETTLE_REACH_PITCHES = 10.0
+
+
+def path_box(z: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The bounding box ``(lo (2,), hi (2,))`` m of the ``n`` positions of a state whose
+    first ``2 n`` entries are ``x (n), y (n)`` (both sprocket-loop plants' layout)."""
+    xy = np.asarray(z[:2 * n], dtype=float).reshape(2, n)
+    return xy.min(axis=1), xy.max(axis=1)
+
+
+def on_path(z: np.ndarray, n: int, box: tuple[np.ndarray, np.ndarray], reach: float
+            ) -> bool:
+    """Whether the ``n`` positions of ``z`` are finite and within ``reach`` (m) of ``box``."""
+    lo, hi = box
+    xy = np.asarray(z[:2 * n], dtype=float).reshape(2, n)
+    return bool(np.isfinite(xy).all() and (xy >= lo[:, None] - reach).all()
+                and (xy <= hi[:, None] + reach).all())
+
+
+def settle_on_path(run: Callable[[float], np.ndarray | None], step: float, *, n: int,
+                   box: tuple[np.ndarray, np.ndarray], reach: float, name: str
+                   ) -> np.ndarray:
+    """A settling run at ``step`` (s), retried at half the step up to
+    :data:`SETTLE_HALVINGS` times while it leaves the path: its final state, where every
+    one of the ``n`` positions is finite and within ``reach`` (m) of ``box``
+    (:func:`on_path`; ``box`` the :func:`path_box` of the ideal path).
+
+    ``run(h)`` settles at step ``h`` and returns the final state, or ``None`` when the
+    state became non-finite.
+
+    Raises
+    ------
+    SimulationError
+        When the settling left the path at every step tried.
+    """
+    h = step
+    for _ in range(SETTLE_HALVINGS + 1):
+        z = run(h)
+        if z is not None and on_path(z, n, box, reach):
+            return z
+        h /= 2
+    raise SimulationError(f"{name}: the settling blew up (the chain left its path at every "
+                          f"step down to {2 * h:.3g} s)")
+
+
 def rk4_step_for(lam: np.ndarray) -> float:
     """Largest stable RK4 step (s) for the eigenvalue estimates ``lam`` (1/s)."""
     lam = lam[np.abs(lam) > 0]

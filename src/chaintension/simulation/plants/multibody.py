@@ -73,7 +73,15 @@ from ...model.chain import ChainModel
 from ...model.elements import STANDARD_GRAVITY
 from . import _multibody_kernel as _kern
 from ._drive import DriveForces
-from ._loop import loop_config, rk4_step_for, sampled_schedule, settle_take_up
+from ._loop import (
+    SETTLE_REACH_PITCHES,
+    loop_config,
+    path_box,
+    rk4_step_for,
+    sampled_schedule,
+    settle_on_path,
+    settle_take_up,
+)
 from ._multibody_kernel import (
     _A,
     _AH,
@@ -143,15 +151,6 @@ __all__ = ["MultibodyPlant", "hunt_crossley_alpha", "restitution", "round_link_i
 
 #: The settling's RK4 step, as a fraction of :meth:`MultibodyPlant.stable_step`.
 SETTLE_STEP = 0.8
-#: Halvings of the settling's step tried when a settling leaves the chain off its path
-#: (a blow-up that stays finite). The paper conveyor at 70-75 kN pretension blew up at
-#: 0.8 x the stable step and settled at 0.4 x (the contacts' Hunt-Crossley damping grows
-#: with the wrap's floor reaction, which the ideal path's interpenetration at the start of
-#: the settling makes larger than the spectrum bound's ``T_max sin(pi / z)``).
-SETTLE_HALVINGS = 3
-#: A settled link centre farther than this many pitches outside the ideal path's bounding
-#: box means the settling blew up.
-SETTLE_REACH_PITCHES = 10.0
 #: Steps per period of a link on a wheel contact, ``2 pi sqrt(m_min / 2 k_c)``: the RK4
 #: step is capped there so that a meshing impact is resolved (measured on a 54-link loop:
 #: 8 steps per period missed the mean torque by 14 %, 10, 12, 16 and 32 agree to 1e-4).
@@ -338,7 +337,8 @@ class MultibodyPlant:
         self._st = np.zeros(2)
         self._sm = np.zeros((2, 2))
         self._z0: np.ndarray | None = None
-        self._path_box: tuple[np.ndarray, np.ndarray] | None = None
+        self._box: tuple[np.ndarray, np.ndarray] | None = None
+        self._reach = SETTLE_REACH_PITCHES * p
 
     # ------------------------------------------------------------------ protocol
     @property
@@ -413,16 +413,12 @@ class MultibodyPlant:
         par[_MUS] = par[_MUC] = par[_MUCOAL] = 0.0  # frictionless: one tension at rest
         out = np.empty((2, z.size))
         nl = self.n_links
-        h = SETTLE_STEP * self.stable_step()
-        for _ in range(SETTLE_HALVINGS + 1):
-            if (self._run(np.array([0.0, duration]), z, h, out, par)
-                    and self._on_path(out[-1])):
-                break
-            h /= 2
-        else:
-            raise SimulationError(f"multibody: the settling blew up (the chain left its path "
-                                  f"at every step down to {h * 2:.3g} s)")
-        zs = out[-1].copy()
+
+        def run(h):
+            return out[-1] if self._run(np.array([0.0, duration]), z, h, out, par) else None
+
+        zs = settle_on_path(run, SETTLE_STEP * self.stable_step(), n=nl,
+                            box=self._path_box(), reach=self._reach, name="multibody").copy()
         zs[3 * nl:6 * nl] = 0.0
         zs[6 * nl + 2:] = 0.0
         zs[6 * nl + 4 + _NENERGY:] = zs[6 * nl:6 * nl + 2]  # the servo reference at t = 0
@@ -431,19 +427,11 @@ class MultibodyPlant:
     def _mean_static_tension(self, z: np.ndarray) -> float:
         return float(np.mean(_bearing_tensions(z, self._par, self.n_links)))
 
-    def _on_path(self, z: np.ndarray) -> bool:
-        """Whether every link centre of ``z`` is finite and within
-        :data:`SETTLE_REACH_PITCHES` of the ideal path's bounding box."""
-        nl = self.n_links
-        xy = z[:2 * nl].reshape(2, nl)
-        if not np.isfinite(xy).all():
-            return False
-        if self._path_box is None:
-            ideal = self._ideal_state()[:2 * nl].reshape(2, nl)
-            self._path_box = (ideal.min(axis=1), ideal.max(axis=1))
-        lo, hi = self._path_box
-        reach = SETTLE_REACH_PITCHES * float(self.model.config.chain.pitch)
-        return bool((xy >= lo[:, None] - reach).all() and (xy <= hi[:, None] + reach).all())
+    def _path_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ideal path's bounding box of the link centres (cached)."""
+        if self._box is None:
+            self._box = path_box(self._ideal_state(), self.n_links)
+        return self._box
 
     def initial_state(self) -> np.ndarray:
         """The chain wrapped on both sprockets at the pretension, settled at rest (drives

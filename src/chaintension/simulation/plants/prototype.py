@@ -95,7 +95,15 @@ from ...model.chain import ChainModel
 from ...model.elements import STANDARD_GRAVITY
 from . import _prototype_kernel as _kern  # contact and drive constants
 from ._drive import DriveForces
-from ._loop import loop_config, rk4_step_for, sampled_schedule, settle_take_up
+from ._loop import (
+    SETTLE_REACH_PITCHES,
+    loop_config,
+    path_box,
+    rk4_step_for,
+    sampled_schedule,
+    settle_on_path,
+    settle_take_up,
+)
 from ._prototype_events import _ScenarioParameters
 from ._prototype_kernel import (  # the parameter layout and the kernels
     _A,
@@ -264,6 +272,7 @@ class PrototypePlant(_ScenarioParameters):
         self._st = np.zeros(2)
         self._sm = np.zeros((2, 2))
         self._z0: np.ndarray | None = None
+        self._box: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ protocol
     @property
@@ -314,11 +323,17 @@ class PrototypePlant(_ScenarioParameters):
         par[_LOCK] = 1.0
         times = np.array([0.0, duration])
         out = np.empty((2, z.size))
-        h = 0.8 * self.stable_step()
-        _rk4_run(times, z, h, out, par, self.joint_dry_mass, self._cx, self._cm, self._st,
-                 self._sm)
-        zs = out[-1].copy()
         nj = self.n_joints
+
+        def run(h):
+            ok = _rk4_run(times, z, h, out, par, self.joint_dry_mass, self._cx, self._cm,
+                          self._st, self._sm)
+            return out[-1] if ok else None
+
+        if self._box is None:
+            self._box = path_box(self._ideal_state(), nj)
+        zs = settle_on_path(run, 0.8 * self.stable_step(), n=nj, box=self._box,
+                            reach=SETTLE_REACH_PITCHES * self.pitch, name="prototype").copy()
         zs[2 * nj:4 * nj] = 0.0
         zs[4 * nj + 2:] = 0.0
         zs[4 * nj + 4 + N_ENERGY:] = zs[4 * nj:4 * nj + 2]  # the servo reference at t = 0
