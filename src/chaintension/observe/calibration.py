@@ -140,12 +140,7 @@ from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from ..simulation.band import truth_in_band
 from .baseline import BASELINES, BaselineResult
-from .calibration_band import (
-    design_steps,
-    fit_step_map,
-    operating_point_band,
-    operating_summary,
-)
+from .calibration_band import fit_operating_band, operating_point_band, operating_summary
 from .calibration_base import StateBasis, base_and_state, base_estimate, fit_state_basis
 from .calibration_check import (
     bias_sensitivity,
@@ -163,7 +158,7 @@ from .calibration_features import (
     sensor_positions,
     sensor_profile,
 )
-from .calibration_fit import band_of_kind, fit_map, half_quantile, held_out_residuals
+from .calibration_fit import band_of_kind, fit_map, held_out_residuals
 from .calibration_runs import CalibrationSettings, calibration_key, virtual_runs
 from .design import design_observer
 from .resolution import FullResolution
@@ -456,29 +451,6 @@ class Calibration:
                         "runs)")
 
 
-def _operating_parts(runs, feats, targets, w, settings, ramp, q):
-    """The runs' own in-sample bands ``(k, n)``, their steps ``(k, m)`` and the map from a
-    record's operating summary to its step ``(4, m)`` (:mod:`.calibration_band`); all
-    ``None`` for runs not named as :func:`.calibration_runs.calibration_configs` names
-    them, unless ``settings.band`` is ``"operating-point"``, which then raises."""
-    try:
-        steps = design_steps([n for n, _, _ in runs], settings.vary, settings.spread)
-        if not (~steps.any(axis=1)).any():
-            raise DataError("the operating-point band needs the configured run among the "
-                            "calibration runs")
-    except DataError:
-        if settings.band == "operating-point":
-            raise
-        return None, None, None
-    summaries = []
-    for f, (_, _, data) in zip(feats, runs, strict=True):
-        steady = data.time >= ramp
-        summaries.append(operating_summary(f[steady] if steady.any() else f, q))
-    run_sigma = np.array([half_quantile([t - f @ w]) for f, t in
-                          zip(feats, targets, strict=True)])
-    return run_sigma, steps, fit_step_map(np.array(summaries), steps)
-
-
 def fit_calibration(model: ChainModel, layout: SensorLayout, *,
                     settings: CalibrationSettings | None = None, say=None,
                     runs: list | None = None) -> Calibration:
@@ -551,8 +523,8 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
         raise DataError(f"the calibration runs have {phi.shape[0]} samples for "
                         f"{phi.shape[1]} features: make them longer")
     w, sigma_fit = fit_map(phi, r)
-    run_sigma, run_step, step_map = _operating_parts(runs, feats, targets, w, settings,
-                                                     float(cfg.drive.ramp_time), q)
+    run_sigma, run_step, step_map = fit_operating_band(runs, feats, targets, w, settings,
+                                                       float(cfg.drive.ramp_time), q)
     sigma = (operating_point_band(run_sigma, run_step, np.zeros(run_step.shape[1]))
              if settings.band == "operating-point"
              else band_of_kind(settings.band, feats, targets, sigma_fit))

@@ -36,8 +36,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DataError
+from .calibration_fit import half_quantile
 
-__all__ = ["design_steps", "fit_step_map", "operating_point_band", "operating_summary"]
+__all__ = ["design_steps", "fit_operating_band", "fit_step_map", "operating_point_band",
+           "operating_summary"]
 
 
 def operating_summary(phi: np.ndarray, q: int) -> np.ndarray:
@@ -135,3 +137,34 @@ def operating_point_band(run_sigma: np.ndarray, run_step: np.ndarray,
         i = side[np.argmax(np.abs(col[side]))]
         out += abs(u) / abs(col[i]) * np.maximum(run_sigma[i] - s0, 0.0)
     return out
+
+
+def fit_operating_band(runs, feats: list[np.ndarray], targets: list[np.ndarray],
+                       w: np.ndarray, settings, ramp: float, q: int):
+    """The operating-point band's parts from the virtual runs: their own in-sample bands
+    ``(k, n)`` N under the map ``w`` ``(f, n)``, their steps ``(k, m)`` and the map from a
+    record's operating summary to its step ``(4, m)``.
+
+    ``runs`` are :func:`.calibration_runs.virtual_runs`' ``(name, truth, data)``,
+    ``feats`` and ``targets`` each run's features ``(S_k, f)`` and corrections
+    ``(S_k, n)``, ``settings`` the :class:`.calibration_runs.CalibrationSettings`, ``ramp``
+    the drive ramp (s: the summary is taken after it), ``q`` the tension sensors. All
+    ``None`` for runs not named as :func:`.calibration_runs.calibration_configs` names
+    them, unless ``settings.band`` is ``"operating-point"``, which then raises
+    :class:`DataError`."""
+    try:
+        steps = design_steps([n for n, _, _ in runs], settings.vary, settings.spread)
+        if not (~steps.any(axis=1)).any():
+            raise DataError("the operating-point band needs the configured run among the "
+                            "calibration runs")
+    except DataError:
+        if settings.band == "operating-point":
+            raise
+        return None, None, None
+    summaries = []
+    for f, (_, _, data) in zip(feats, runs, strict=True):
+        steady = data.time >= ramp
+        summaries.append(operating_summary(f[steady] if steady.any() else f, q))
+    run_sigma = np.array([half_quantile([t - f @ w]) for f, t in
+                          zip(feats, targets, strict=True)])
+    return run_sigma, steps, fit_step_map(np.array(summaries), steps)
