@@ -116,3 +116,73 @@ def test_a_misspelt_angle_column_is_named(tmp_path):
                                                                          index=False)
     with pytest.raises(DataError, match="did you mean 'angle_tail'"):
         read_sensor_table(tmp_path / "x.csv")
+
+
+def _blocks(data, sizes):
+    """``data`` cut into consecutive blocks of the given sizes (cycled)."""
+    import dataclasses
+    out, i, k = [], 0, 0
+    while i < data.time.size:
+        n = sizes[k % len(sizes)]
+        sl = slice(i, i + n)
+        out.append(dataclasses.replace(
+            data, time=data.time[sl], tension=data.tension[sl], speed=data.speed[sl],
+            torque=data.torque[sl], angle=None if data.angle is None else data.angle[sl]))
+        i, k = i + n, k + 1
+    return out
+
+
+@pytest.mark.parametrize("angle", [False, True])
+def test_a_stream_s_phase_is_the_same_in_blocks_of_any_size(angle):
+    from chaintension.observe.phase import StreamPhase
+
+    data, _ = _record(angle=angle, offset=(0.3, -1.1))
+    whole = StreamPhase(Z, 2.5, ramp_time=0.2, settle_samples=300).advance(data)
+    for sizes in ([1, 7, 250], [999], [3]):
+        s = StreamPhase(Z, 2.5, ramp_time=0.2, settle_samples=300)
+        got = np.vstack([s.advance(b) for b in _blocks(data, sizes)])
+        np.testing.assert_allclose(got, whole, rtol=0, atol=1e-9)
+
+
+def test_a_stream_s_phase_is_unknown_until_settled_then_the_record_s():
+    """Before the ramp's end and the settling samples: NaN; then within a small angle of
+    the whole record's phase, and closer as the reference grows; the encoder's zero
+    does not matter."""
+    from chaintension.observe.phase import StreamPhase
+
+    data, theta = _record(n=6000)
+    psi = StreamPhase(Z, 2.5, ramp_time=0.5, settle_samples=400).advance(data)
+    # 500 samples of ramp, then the 400th sample of the reference (index 899) is known
+    assert np.isnan(psi[:899]).all()
+    assert np.isfinite(psi[899:]).all()
+    ref = pocket_phase(data, Z)
+    err = np.abs(np.angle(np.exp(1j * (psi - ref))))
+    assert err[900:1500].max() < 0.2 and err[-1000:].max() < 0.02
+    # the ripple peaks at z theta = 0.7: the phase is 0 there, whatever the encoder
+    np.testing.assert_allclose(np.angle(np.exp(1j * (psi[-1] - (np.asarray(Z) * theta[-1]
+                                                                 - 0.7)))), 0, atol=0.02)
+    shifted, _ = _record(n=6000, angle=True, offset=(1.0, 2.0))
+    psi2 = StreamPhase(Z, 2.5, ramp_time=0.5, settle_samples=400).advance(shifted)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (psi2[-1000:] - psi[-1000:]))), 0,
+                               atol=1e-6)
+
+
+def test_a_stream_at_rest_has_no_phase():
+    import dataclasses
+
+    from chaintension.observe.phase import StreamPhase
+
+    data, _ = _record(n=500)
+    rest = dataclasses.replace(data, speed=np.zeros_like(data.speed))
+    assert np.isnan(StreamPhase(Z, 2.5, settle_samples=10).advance(rest)).all()
+    empty = dataclasses.replace(data, time=data.time[:0], tension=data.tension[:0],
+                                speed=data.speed[:0], torque=data.torque[:0])
+    assert StreamPhase(Z, 2.5).advance(empty).shape == (0, 2)
+
+
+def test_phase_features_of_an_unknown_phase_are_zero():
+    data, _ = _record(n=20)
+    spec = PhaseSpec(pockets=Z, harmonics=2, pretension=5e4, speed=2.5)
+    psi = np.full((20, 2), np.nan)
+    f = phase_features(data, spec, np.zeros((20, 2)), psi=psi)
+    assert f.shape == (20, 24) and (f == 0).all()

@@ -160,3 +160,44 @@ def test_a_flagged_bias_is_not_taken_again_for_a_far_sensor():
     e[1500:, 4] += 20.0
     flag = flag_sensors(moving_mean(e, 10), np.ones(q), s)
     assert flag[0] >= 500 and 1500 <= flag[4] < 1510 and (flag[1:4] == -1).all()
+
+
+@pytest.mark.parametrize("cut", [1, 499, 500, 1000, 1499, 1999])
+def test_a_record_in_two_blocks_is_flagged_as_the_whole(cut):
+    """The second block given the sensors the first flagged (``already``) flags what the
+    whole record flags, at the same samples (the live service's check, block by block)."""
+    q = 8
+    z = _residuals(q=q)
+    s = _ring(q)
+    step = np.arange(2000)[:, None]
+    biased = (z + np.where(step >= 500, 10.0 * s[:, 1], 0.0)
+              + np.where(step >= 1500, -10.0 * s[:, 5], 0.0))
+    whole = flag_sensors(biased, np.ones(q), s)
+    first = flag_sensors(biased[:cut], np.ones(q), s)
+    second = flag_sensors(biased[cut:], np.ones(q), s, already=first >= 0)
+    got = np.where(first >= 0, first, np.where(second >= 0, second + cut, -1))
+    np.testing.assert_array_equal(got, whole)
+
+
+def test_judged_samples_of_a_later_block_count_from_the_stream_s_start():
+    from chaintension.config import load_preset
+    from chaintension.io.sensors import SensorData
+    from chaintension.observe.sensor_check import judged_samples
+
+    cfg = load_preset("paper")  # ramp 1 s
+    t = np.arange(3000) * 1e-3
+    w = np.full(3000, 2.56)
+    data = SensorData(time=t, points=np.array([0]), tension=np.zeros((3000, 1)),
+                      speed=np.column_stack([w, w]), torque=np.zeros((3000, 2)))
+    whole = judged_samples(data, cfg, 100)
+    for cut in (50, 999, 1000, 2500):
+        import dataclasses
+        part = dataclasses.replace(data, time=t[cut:], tension=data.tension[cut:],
+                                   speed=data.speed[cut:], torque=data.torque[cut:])
+        np.testing.assert_array_equal(
+            judged_samples(part, cfg, 100, offset=cut, first_time=0.0), whole[cut:])
+    free = judged_samples(data, None, 100)
+    np.testing.assert_array_equal(
+        judged_samples(dataclasses.replace(data, time=t[50:], tension=data.tension[50:],
+                                           speed=data.speed[50:], torque=data.torque[50:]),
+                       None, 100, offset=50), free[50:])

@@ -61,7 +61,8 @@ from ..model.chain import ChainModel
 from ..model.drives import DRIVES
 from ..model.elements import element_table
 
-__all__ = ["BASELINES", "BaselineResult", "interpolate_estimate", "loop_interpolation"]
+__all__ = ["BASELINES", "BaselineResult", "GapSpread", "interpolate_estimate",
+           "loop_interpolation"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -244,8 +245,54 @@ def _full_table(model: ChainModel):
     return element_table(model.config)
 
 
+class GapSpread:
+    """The readings' spread a stream's interpolation band needs, carried over its blocks.
+
+    :func:`interpolate_estimate`'s band between two sensors uses ``Var(d_b - d_a)`` of the
+    record's deviations, and with one sensor left their spread across sensors. A stream
+    estimated block by block gives each block these over all the samples so far
+    (:meth:`update`, then :meth:`gap_variance` and :meth:`spread`): the last block's are
+    the whole record's (tested), and a 20 ms block does not see only its own 20 ms of a
+    strand's slow ripple.
+
+    Parameters
+    ----------
+    q : int
+        The tension sensors.
+    """
+
+    def __init__(self, q: int) -> None:
+        self._d2 = np.zeros((q, q))  # sum over samples of (d_j - d_i)^2 where both are
+        self._n2 = np.zeros((q, q))
+        self._s2 = 0.0  # sum of d^2 over finite deviations
+        self._n = 0
+
+    def update(self, dev: np.ndarray) -> None:
+        """Add a block's deviations ``(T, q)`` N (NaN: missing)."""
+        ok = ~np.isnan(dev)
+        d = np.where(ok, dev, 0.0)
+        both = ok[:, :, None] & ok[:, None, :]
+        diff = d[:, None, :] - d[:, :, None]  # [t, a, b] = d_b - d_a
+        self._d2 += np.einsum("tab,tab->ab", np.where(both, diff, 0.0), diff)
+        self._n2 += both.sum(axis=0)
+        self._s2 += float(np.sum(d**2))
+        self._n += int(ok.sum())
+
+    def gap_variance(self, sig: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``_gap_variance`` over the samples so far, (n,) N^2."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = np.where(self._n2[a, b] > 0, self._d2[a, b] / np.maximum(self._n2[a, b], 1),
+                         np.nan)
+        v = np.where(np.isnan(m), 0.0, m - sig[a] ** 2 - sig[b] ** 2)
+        return np.where(a == b, 0.0, np.maximum(v, 0.0))
+
+    def spread(self, sig: np.ndarray) -> float:
+        """``_spread`` over the samples so far, N."""
+        return float(np.sqrt(self._s2 / self._n)) if self._n else float(np.max(sig))
+
+
 def interpolate_estimate(model: ChainModel, data: SensorData, layout: SensorLayout,
-                         **_ignored) -> BaselineResult:
+                         gaps: GapSpread | None = None, **_ignored) -> BaselineResult:
     """The interpolation baseline over a record (see the module docstring).
 
     Parameters
@@ -256,6 +303,9 @@ def interpolate_estimate(model: ChainModel, data: SensorData, layout: SensorLayo
     data : SensorData
     layout : SensorLayout
         The record's sensors and noise levels (:func:`chaintension.observe.record_layout`).
+    gaps : GapSpread, optional
+        A stream's: the band's spreads over the samples so far (updated with this
+        record's), instead of this record's alone.
 
     Returns
     -------
@@ -282,6 +332,9 @@ def interpolate_estimate(model: ChainModel, data: SensorData, layout: SensorLayo
     sig = np.maximum(layout.tension_noise * np.abs(ss_sensor), 1e-6 * tab.pretension)
     dev = data.tension - ss_sensor  # (T, q)
     avail = ~np.isnan(dev)
+    if gaps is not None:
+        gaps.update(dev)
+    spread = _spread(dev, sig) if gaps is None else gaps.spread(sig)
     n_t, q = dev.shape
     tension = np.empty((n_t, tab.n))
     std = np.empty((n_t, tab.n))
@@ -292,16 +345,16 @@ def interpolate_estimate(model: ChainModel, data: SensorData, layout: SensorLayo
         cols = np.flatnonzero(pat)
         if cols.size == 0:  # nothing measured: the profile, with the spread of the readings
             tension[rows] = ss_model
-            std[rows] = _spread(dev, sig)
+            std[rows] = spread
             continue
         w, behind, ahead, f = loop_interpolation(tab.contact_position, sx[cols],
                                                  full.loop_length)
         tension[rows] = ss_model + (w @ dev[np.ix_(rows, cols)].T).T
         a, b = cols[behind], cols[ahead]
-        v = _gap_variance(dev, sig, a, b)
+        v = _gap_variance(dev, sig, a, b) if gaps is None else gaps.gap_variance(sig, a, b)
         var = f * (1 - f) * v + (1 - f) ** 2 * sig[a] ** 2 + f**2 * sig[b] ** 2
         if cols.size == 1:
-            var = var + _spread(dev, sig) ** 2
+            var = var + spread**2
         std[rows] = np.sqrt(var)
     residual = np.hstack([np.where(avail, dev, 0.0), np.zeros((n_t, 2))])
     measured = np.hstack([avail, ~np.isnan(data.speed)])

@@ -22,8 +22,12 @@ import numpy as np
 
 from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
-from .baseline import loop_interpolation
-from .calibration_features import held_out_sensor, sensor_positions, sensor_profile
+from .calibration_features import (
+    held_out_sensor,
+    held_out_weights,
+    sensor_positions,
+    sensor_profile,
+)
 from .phase import PhaseSpec
 from .sensor_check import FLAG_SIGMA, check_means, flag_sensors, window_samples
 
@@ -38,8 +42,10 @@ def complete_samples(data: SensorData) -> np.ndarray:
 
 
 def sensor_residuals(model: ChainModel, data: SensorData, points, check_weights: np.ndarray,
-                     phase: PhaseSpec | None) -> np.ndarray:
-    """Each tension sensor's reading minus its prediction from the others, ``(T, q)`` N.
+                     phase: PhaseSpec | None, psi: np.ndarray | None = None,
+                     start: int = 0, weights: np.ndarray | None = None) -> np.ndarray:
+    """Each tension sensor's reading minus its prediction from the others, ``(T - start,
+    q)`` N.
 
     Parameters
     ----------
@@ -51,13 +57,22 @@ def sensor_residuals(model: ChainModel, data: SensorData, points, check_weights:
         The held-out maps, one column per sensor.
     phase : PhaseSpec or None
         The phase features' spec the maps were fitted with.
+    psi : ndarray, (T, 2), rad, optional
+        The pocket phase (a stream's); default the record's own
+        (:func:`.calibration_features.calibration_features`).
+    start : int
+        The residuals of rows ``start ..`` only (the rows before: the features' history).
+    weights : ndarray, (q, q), optional
+        :func:`.calibration_features.held_out_weights` of the sensors, if at hand.
     """
     profile = sensor_profile(model, points)
     pos, loop = sensor_positions(model, points)
-    out = np.empty(data.tension.shape)
+    weights = held_out_weights(pos, loop) if weights is None else weights
+    out = np.empty((data.tension.shape[0] - start, len(points)))
     for i in range(len(points)):
-        pred, phi = held_out_sensor(data, profile, pos, loop, i, phase)
-        out[:, i] = data.tension[:, i] - pred - phi @ check_weights[:, i]
+        pred, phi = held_out_sensor(data, profile, pos, loop, i, phase, psi=psi, start=start,
+                                    weights=weights[i])
+        out[:, i] = data.tension[start:, i] - pred - phi @ check_weights[:, i]
     return out
 
 
@@ -94,14 +109,12 @@ def bias_sensitivity(model: ChainModel, points, check_weights: np.ndarray) -> np
     """
     q = len(points)
     pos, loop = sensor_positions(model, points)
+    interp = held_out_weights(pos, loop)
     out = np.eye(q)
     for i in range(q):
-        others = np.delete(np.arange(q), i)
-        w = np.zeros(q)
-        w[others] = loop_interpolation(pos[[i]], pos[others], loop)[0].toarray()[0]
         wi = check_weights[:q, i]
-        for j in others:
-            out[i, j] = -(w[j] * (1.0 + wi[i]) + wi[j])
+        for j in np.delete(np.arange(q), i):
+            out[i, j] = -(interp[i, j] * (1.0 + wi[i]) + wi[j])
     return out
 
 

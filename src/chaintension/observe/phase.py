@@ -36,8 +36,8 @@ import numpy as np
 
 from ..io.sensor_table import SensorData
 
-__all__ = ["PhaseSpec", "phase_feature_names", "phase_features", "pocket_phase",
-           "sprocket_angle"]
+__all__ = ["PhaseSpec", "StreamPhase", "phase_feature_names", "phase_features",
+           "pocket_phase", "sprocket_angle"]
 
 #: A sample counts for the phase reference where the wheel turns at least this share of
 #: the record's high speed (its 95th percentile).
@@ -80,20 +80,31 @@ def sprocket_angle(data: SensorData) -> np.ndarray:
     sample) the speed integrated by the trapezoid rule from the previous angle, a missing
     speed taken as the last one seen (0 before the first).
     """
-    t = np.asarray(data.time, dtype=float)
-    w = np.array(data.speed, dtype=float)
-    for j in range(2):  # hold a missing speed at the last one seen
+    w = _held_speed(np.array(data.speed, dtype=float), np.zeros(2))
+    angle = getattr(data, "angle", None)
+    return _integrate_angle(np.asarray(data.time, dtype=float), w,
+                            None if angle is None else np.asarray(angle, dtype=float))
+
+
+def _held_speed(w: np.ndarray, before: np.ndarray) -> np.ndarray:
+    """``w`` ``(T, 2)`` with a missing speed taken as the last one seen, ``before`` (2,)
+    before the first (modified in place and returned)."""
+    for j in range(2):
         bad = np.isnan(w[:, j])
         if bad.any():
             idx = np.where(~bad, np.arange(w.shape[0]), 0)
             np.maximum.accumulate(idx, out=idx)
-            w[:, j] = np.where(bad & (idx == 0) & np.isnan(w[0, j]), 0.0, w[idx, j])
+            w[:, j] = np.where(bad & (idx == 0) & np.isnan(w[0, j]), before[j], w[idx, j])
+    return w
+
+
+def _integrate_angle(t: np.ndarray, w: np.ndarray, a: np.ndarray | None) -> np.ndarray:
+    """The angle ``(T, 2)`` rad: ``a`` where given (not NaN), else the trapezoid integral
+    of ``w`` from the last given sample (from 0 at the first sample if none)."""
     step = 0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None]
     integral = np.vstack([np.zeros((1, 2)), np.cumsum(step, axis=0)])
-    angle = getattr(data, "angle", None)
-    if angle is None:
+    if a is None:
         return integral
-    a = np.asarray(angle, dtype=float)
     n = np.arange(a.shape[0])
     out = np.empty_like(integral)
     for j in range(2):
@@ -139,8 +150,90 @@ def pocket_phase(data: SensorData, pockets: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def phase_features(data: SensorData, spec: PhaseSpec, deviation: np.ndarray
-                   ) -> np.ndarray:
+class StreamPhase:
+    """The pocket phase of a stream, block by block and causal: :func:`pocket_phase` with
+    its reference taken over the samples seen so far.
+
+    :func:`pocket_phase` refers ``z theta`` to the torque ripple of the whole record, which
+    a live stream does not have yet. Here the reference at each sample is the same mean
+    over the samples up to it where the chain runs: from the configured drive ramp's end
+    after the stream's first sample, at half the nominal speed or more (the record's 95th
+    percentile is not known before its end, and the ramp's rising torque, which the whole
+    record's mean averages out, would swamp a running mean's reference in the first
+    seconds). The angle is carried from block to block (the angle columns, or the speed
+    integrated from the last sample of the previous block). So the phase of a sample
+    depends on the samples before it only, blocks of any size give the same numbers
+    (tested), and over steady running the reference approaches the record's (tested
+    against :func:`pocket_phase` of the whole record).
+
+    Parameters
+    ----------
+    pockets : tuple of int
+        ``(z_head, z_tail)``.
+    speed : float, rad/s
+        The nominal sprocket speed.
+    ramp_time : float, s
+        The configured drive ramp: samples before its end (from the stream's first) are
+        not in the reference.
+    settle_samples : int
+        A wheel's phase is NaN (not known yet) until its reference holds this many
+        samples. Measured on the paper conveyor's prototype truths (1 kHz, 30 % less coal
+        and 20 % less pretension than configured), the reference's angle against the
+        whole record's: within 0.26-0.95 rad after one pocket period (0.35 s) of running,
+        0.06-0.13 rad after two, 0.03-0.05 rad from the third second on.
+    """
+
+    def __init__(self, pockets: tuple[int, int], speed: float, ramp_time: float = 0.0,
+                 settle_samples: int = 2) -> None:
+        self.pockets = (int(pockets[0]), int(pockets[1]))
+        self.speed = float(speed)
+        self.ramp_time = float(ramp_time)
+        self.settle_samples = max(2, int(settle_samples))
+        self._z = np.asarray(self.pockets, dtype=float)
+        self._t_first: float | None = None
+        self._last = None  # (time, held speed (2,), angle (2,)) of the last sample
+        self._speed_seen = np.zeros(2)  # the last finite speed (a missing one holds it)
+        self._sums = np.zeros((3, 2), dtype=complex)  # sum m e, sum e, sum m over use
+        self._count = np.zeros(2)
+
+    def advance(self, data: SensorData) -> np.ndarray:
+        """The pocket phase of the next block's samples, ``(T, 2)`` rad."""
+        t = np.asarray(data.time, dtype=float)
+        if t.size == 0:
+            return np.empty((0, 2))
+        if self._t_first is None:
+            self._t_first = float(t[0])
+        w = _held_speed(np.array(data.speed, dtype=float), self._speed_seen)
+        angle = getattr(data, "angle", None)
+        a = None if angle is None else np.asarray(angle, dtype=float)
+        if self._last is not None:  # the previous sample as a given angle in front
+            t0, w0, th0 = self._last
+            a = np.vstack([th0, a if a is not None else np.full((t.size, 2), np.nan)])
+            theta = _integrate_angle(np.concatenate([[t0], t]), np.vstack([w0, w]), a)[1:]
+        else:
+            theta = _integrate_angle(t, w, a)
+        self._last = (float(t[-1]), w[-1].copy(), theta[-1].copy())
+        self._speed_seen = w[-1].copy()
+        ph = self._z * theta
+        spd = np.abs(np.nan_to_num(np.asarray(data.speed, dtype=float)))
+        m = np.asarray(data.torque, dtype=float)
+        use = ((spd >= _RUNNING_SHARE * self.speed) & np.isfinite(m)
+               & (t >= self._t_first + self.ramp_time)[:, None])
+        e = np.where(use, np.exp(-1j * ph), 0.0)
+        mm = np.where(use, m, 0.0)
+        s1 = self._sums[0] + np.cumsum(mm * e, axis=0)
+        s0 = self._sums[1] + np.cumsum(e, axis=0)
+        sm = self._sums[2] + np.cumsum(mm, axis=0)
+        n = self._count + np.cumsum(use, axis=0)
+        self._sums = np.array([s1[-1], s0[-1], sm[-1]])
+        self._count = n[-1].copy()
+        ref = s1 - sm / np.maximum(n, 1) * s0
+        ok = (n >= self.settle_samples) & (np.abs(ref) > 0)
+        return np.where(ok, ph + np.angle(ref), np.nan)
+
+
+def phase_features(data: SensorData, spec: PhaseSpec, deviation: np.ndarray,
+                   psi: np.ndarray | None = None) -> np.ndarray:
     """The phase features of a record, ``(T, 12 K)``.
 
     For each sprocket and harmonic ``k = 1..K``: ``cos k psi``, ``sin k psi`` (``psi`` of
@@ -155,13 +248,18 @@ def phase_features(data: SensorData, spec: PhaseSpec, deviation: np.ndarray
     spec : PhaseSpec
     deviation : ndarray, (T, q), N
         The readings' deviation from the configured steady profile (0 where missing).
+    psi : ndarray, (T, 2), rad, optional
+        The pocket phase (a stream's, :class:`StreamPhase`); default
+        :func:`pocket_phase` of the record. Where it is NaN (a stream's phase not known
+        yet) the features are 0: the correction's mean over the phase.
     """
-    psi = pocket_phase(data, spec.pockets)
+    if psi is None:
+        psi = pocket_phase(data, spec.pockets)
     cols = []
     for j in range(2):
         for k in range(1, spec.harmonics + 1):
             cols += [np.cos(k * psi[:, j]), np.sin(k * psi[:, j])]
-    plain = np.stack(cols, axis=1)
+    plain = np.nan_to_num(np.stack(cols, axis=1))
     load = deviation.mean(axis=1, keepdims=True) / spec.pretension
     w = np.nan_to_num(np.asarray(data.speed, dtype=float), nan=spec.speed)
     speed = w.mean(axis=1, keepdims=True) / spec.speed - 1.0

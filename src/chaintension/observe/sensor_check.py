@@ -196,7 +196,8 @@ def check_means(residuals: np.ndarray, data, cfg, windows) -> np.ndarray:
     return np.array(out)
 
 
-def judged_samples(data, cfg, window: int) -> np.ndarray:
+def judged_samples(data, cfg, window: int, *, offset: int = 0,
+                   first_time: float | None = None) -> np.ndarray:
     """Where the sensor check judges a record, ``(T,)`` bool (see the module docstring).
 
     Parameters
@@ -207,11 +208,17 @@ def judged_samples(data, cfg, window: int) -> np.ndarray:
         after the first window.
     window : int
         The moving mean's window, samples.
+    offset : int
+        The samples before ``data`` (a stream's earlier blocks): the first window counts
+        from the stream's first sample.
+    first_time : float, s, optional
+        The stream's first sample's time (default ``data``'s first).
     """
     t = np.asarray(data.time, dtype=float)
-    ok = np.arange(t.size) >= window
-    if cfg is not None:
-        ok &= t >= t[0] + float(cfg.drive.ramp_time)
+    ok = offset + np.arange(t.size) >= window
+    if cfg is not None and t.size:
+        t0 = float(t[0]) if first_time is None else float(first_time)
+        ok &= t >= t0 + float(cfg.drive.ramp_time)
         with np.errstate(invalid="ignore"):
             speed = np.nanmean(np.abs(np.asarray(data.speed, dtype=float)), axis=1)
         ok &= np.nan_to_num(speed) >= 0.5 * float(cfg.drive.speed)
@@ -219,7 +226,8 @@ def judged_samples(data, cfg, window: int) -> np.ndarray:
 
 
 def flag_sensors(mean: np.ndarray, sigma: np.ndarray, sensitivity: np.ndarray | None = None,
-                 *, threshold: float = FLAG_SIGMA) -> np.ndarray:
+                 *, threshold: float = FLAG_SIGMA, already: np.ndarray | None = None
+                 ) -> np.ndarray:
     """The first sample at which each sensor is flagged, by the rule of the module
     docstring (pure).
 
@@ -235,13 +243,18 @@ def flag_sensors(mean: np.ndarray, sigma: np.ndarray, sensitivity: np.ndarray | 
         (``S[j, j] = 1``); the identity (each sensor judged alone) by default.
     threshold : float
         In sigmas.
+    already : ndarray of bool, (q,), optional
+        Sensors flagged before these samples (a stream's earlier blocks): not candidates,
+        not judged, their neighbours blind and their signatures projected out, as if
+        flagged at the first sample. So a record in blocks, each given the sensors the
+        blocks before it flagged, is flagged as the whole record is.
 
     Returns
     -------
     ndarray of int, (q,)
-        The sample index of each sensor's flag, ``-1`` where not flagged: the first
-        sample where the largest ``g_j`` over the candidates and the windows exceeds
-        ``threshold**2``.
+        The sample index of each sensor's flag, ``-1`` where not flagged (and for the
+        ``already`` flagged): the first sample where the largest ``g_j`` over the
+        candidates and the windows exceeds ``threshold**2``.
 
     Raises
     ------
@@ -262,17 +275,20 @@ def flag_sensors(mean: np.ndarray, sigma: np.ndarray, sensitivity: np.ndarray | 
     sens = np.eye(q) if sensitivity is None else np.asarray(sensitivity, dtype=float)
     s = sens[None] / sig[:, :, None]  # a bias's signature in each window, scaled
     flag = np.full(q, -1)
-    judged = np.ones(q, bool)  # sensors whose residual is still judged
+    flagged = np.zeros(q, bool) if already is None else np.asarray(already, bool).copy()
+    judged = ~flagged  # sensors whose residual is still judged
+    for j in np.flatnonzero(flagged):
+        judged &= ~((np.abs(sens[:, j]) > 0.2) & (np.arange(q) != j))
     start = 0
     while start < n and judged.any():
         zz = np.where(np.isfinite(z[:, start:]) & judged, z[:, start:], 0.0)
         sj = np.where(judged[None, :, None], s, 0.0)
-        done = np.flatnonzero(flag >= 0)
+        done = np.flatnonzero(flagged)
         if done.size:  # the flagged sensors' biases as unknowns: their signatures out
             f = sj[:, :, done]
             sj = sj - f @ (np.linalg.pinv(f) @ sj)
         norm = np.einsum("wij,wij->wj", sj, sj)
-        cand = judged & (flag < 0) & (norm > 1e-12 * np.einsum("wij,wij->wj", s, s)).all(axis=0)
+        cand = judged & ~flagged & (norm > 1e-12 * np.einsum("wij,wij->wj", s, s)).all(axis=0)
         if not cand.any():
             break
         g = np.einsum("wti,wij->wtj", zz, sj) ** 2 / np.where(norm > 0, norm, 1.0)[:, None]
@@ -283,6 +299,7 @@ def flag_sensors(mean: np.ndarray, sigma: np.ndarray, sensitivity: np.ndarray | 
         t = start + int(over[0])
         j = int(np.argmax(g[over[0]]))
         flag[j] = t
+        flagged[j] = True
         judged[j] = False
         judged &= ~((np.abs(sens[:, j]) > 0.2) & (np.arange(q) != j))
         start = t

@@ -1,0 +1,158 @@
+"""The calibrated estimator over a stream (observe.calibration_stream): block by block it is
+the batch (Calibration.apply) wherever the batch reads nothing of the record's future
+(without the pocket phase: the same tension at every sample, the last block's band, the
+sensor check's flag at the same sample), blocks of any size give the same numbers, and
+its errors are the batch's."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from chaintension.config import load_preset
+from chaintension.errors import DataError
+from chaintension.io.sensors import layout_from_config, synthesize
+from chaintension.model.chain import build_model
+from chaintension.observe import CalibrationSettings, fit_calibration
+from chaintension.observe.calibration_runs import virtual_runs
+from chaintension.observe.calibration_stream import CalibratedStream
+from chaintension.observe.pipeline import record_layout
+from chaintension.simulation.run import simulate
+
+
+def _with(cfg, section, **kw):
+    return cfg.replace(**{section: dataclasses.replace(getattr(cfg, section), **kw)})
+
+
+def _blocks(data, sizes):
+    out, i, k = [], 0, 0
+    while i < data.time.size:
+        sl = slice(i, i + sizes[k % len(sizes)])
+        out.append(dataclasses.replace(
+            data, time=data.time[sl], tension=data.tension[sl], speed=data.speed[sl],
+            torque=data.torque[sl], angle=None if data.angle is None else data.angle[sl]))
+        i, k = i + sizes[k % len(sizes)], k + 1
+    return out
+
+
+def _stream(cal, model, layout, data, sizes):
+    s = CalibratedStream(cal, model, layout)
+    outs = [s.step(b) for b in _blocks(data, sizes)]
+    return (np.vstack([o.tension for o in outs]), np.vstack([o.tension_std for o in outs]),
+            outs[-1], s)
+
+
+@pytest.fixture(scope="module")
+def short():
+    """The 40-pitch paper conveyor of test_calibration, a truth at 0.85 x the pretension,
+    and its virtual runs over the pretension (1.6 s)."""
+    cfg = load_preset("paper")
+    cfg = _with(cfg, "conveyor", centre_distance=40 * cfg.chain.pitch)
+    truth_cfg = _with(cfg, "conveyor", pretension=0.85 * cfg.conveyor.pretension)
+    truth = simulate(build_model(truth_cfg), duration=1.6, plant="prototype").to_xarray()
+    model = build_model(cfg)
+    data = synthesize(truth, layout_from_config(cfg, q=4), rng=np.random.default_rng(1))
+    layout = record_layout(model, data)
+    st = CalibrationSettings(duration=1.6, vary=("pretension",), phase_harmonics=0)
+    runs = virtual_runs(cfg, layout, st)
+    return cfg, model, data, layout, st, runs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("base", ["interpolate", "kalman"])
+def test_without_the_phase_the_stream_is_the_batch(short, base):
+    cfg, model, data, layout, st, runs = short
+    cal = fit_calibration(model, layout, runs=runs, settings=dataclasses.replace(st, base=base))
+    batch = cal.apply(model, data, layout)
+    ten, std, last, _ = _stream(cal, model, layout, data, [20])
+    np.testing.assert_allclose(ten, batch.tension, rtol=0, atol=1e-6)
+    # the band of the last block is read at the whole record's operating point
+    np.testing.assert_allclose(std[-1], batch.tension_std[-1], rtol=1e-9)
+    assert last.attrs["calibration_operating_step"] == batch.attrs["calibration_operating_step"]
+    np.testing.assert_allclose(last.attrs["calibration_check_ratio"],
+                               batch.attrs["calibration_check_ratio"], rtol=1e-9)
+    assert last.attrs["calibration_flagged"] == batch.attrs["calibration_flagged"] == "none"
+    assert last.name == "calibrated"
+    assert last.tension.shape == ((data.time.size - 1) % 20 + 1, model.table.n)
+
+
+@pytest.mark.slow
+def test_the_stream_flags_a_biased_sensor_at_the_batch_s_sample(short):
+    cfg, model, data, layout, st, runs = short
+    cal = fit_calibration(model, layout, runs=runs, settings=st)
+    tension = data.tension.copy()
+    tension[data.time >= 1.05, 1] += 2e3
+    bad = dataclasses.replace(data, tension=tension)
+    batch = cal.apply(model, bad, layout)
+    assert batch.sensor_fault[1] and batch.sensor_fault.sum() == 1
+    for sizes in ([20], [333, 1]):
+        ten, _, last, s = _stream(cal, model, layout, bad, sizes)
+        np.testing.assert_array_equal(last.fault, batch.fault)
+        np.testing.assert_array_equal(last.fault_at, batch.fault_at)
+        assert s.flagged[1] and s.fault_time[1] == batch.fault_time[1]
+        # from the flag on the biased readings are not used, as in the batch
+        np.testing.assert_allclose(ten, batch.tension, rtol=0, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_with_the_phase_blocks_of_any_size_give_the_same_numbers(short, monkeypatch):
+    """With the pocket phase (known here after half a pocket period of running: the 1.6 s
+    record is shorter than the ramp and the default two periods), and the band's switch
+    from the base's while it is not known."""
+    from chaintension.observe import calibration_stream
+
+    monkeypatch.setattr(calibration_stream, "PHASE_SETTLE_PERIODS", 0.5)
+    cfg, model, data, layout, st, runs = short
+    cal = fit_calibration(model, layout, runs=runs,
+                          settings=dataclasses.replace(st, phase_harmonics=1))
+    ten, std, last, _ = _stream(cal, model, layout, data, [data.time.size])
+    ramp = float(cfg.drive.ramp_time)
+    period = 2 * np.pi / (min(cfg.sprocket_head.pockets, cfg.sprocket_tail.pockets)
+                          * cfg.drive.speed)
+    known = data.time >= ramp + 0.5 * period + 0.002
+    assert known.sum() > 300
+    for sizes in ([20], [1, 37, 250]):
+        t2, s2, l2, _ = _stream(cal, model, layout, data, sizes)
+        np.testing.assert_allclose(t2, ten, rtol=0, atol=1e-6)
+        # the band is read at the operating point and the check's ratio so far, at each
+        # block's end: the last block's is the whole stream's
+        np.testing.assert_allclose(s2[-1], std[-1], rtol=1e-9)
+        assert l2.attrs["calibration_operating_step"] == last.attrs["calibration_operating_step"]
+    batch = cal.apply(model, data, layout)
+    early = (data.time >= ramp) & ~known
+    assert np.all(std[early].mean(axis=1) > 1.5 * batch.tension_std[early].mean(axis=1))
+
+
+@pytest.mark.slow
+def test_stream_errors(short):
+    cfg, model, data, layout, st, runs = short
+    cal = fit_calibration(model, layout, runs=runs, settings=st)
+    s = CalibratedStream(cal, model, layout)
+    with pytest.raises(ValueError, match="empty block"):
+        s.step(_blocks(data, [10])[0].__class__(
+            time=data.time[:0], points=data.points, tension=data.tension[:0],
+            speed=data.speed[:0], torque=data.torque[:0]))
+    other = record_layout(model, dataclasses.replace(data, points=data.points + 1))
+    with pytest.raises(DataError, match="fitted for sensors at"):
+        CalibratedStream(cal, model, other)
+
+
+def test_gap_spread_over_blocks_is_the_record_s():
+    """The interpolation band's spreads carried over blocks (GapSpread) against the
+    whole record's (two methods; NaN gaps included)."""
+    from chaintension.observe.baseline import GapSpread, _gap_variance, _spread
+
+    rng = np.random.default_rng(3)
+    dev = rng.normal(0, [100.0, 300.0, 50.0, 800.0], (997, 4)).cumsum(axis=0) / 30
+    dev[rng.random(dev.shape) < 0.05] = np.nan
+    sig = np.array([10.0, 20.0, 5.0, 40.0])
+    a, b = np.array([0, 1, 2, 3, 2]), np.array([1, 2, 3, 0, 2])
+    g = GapSpread(4)
+    for i in range(0, 997, 100):
+        g.update(dev[i:i + 100])
+    np.testing.assert_allclose(g.gap_variance(sig, a, b), _gap_variance(dev, sig, a, b),
+                               rtol=1e-9)
+    np.testing.assert_allclose(g.spread(sig), _spread(dev, sig), rtol=1e-12)
+    assert GapSpread(4).spread(sig) == 40.0  # nothing seen: the largest noise
