@@ -68,8 +68,13 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         host, port = parse_bind(args.http)
         outputs.append(WebOutput(host, port))
         _say(f"page on http://{host}:{port}/")
+    calibration = None
+    if args.calibration:
+        from ..observe.calibration_file import read_calibration
+
+        calibration = read_calibration(args.calibration)
     monitor = Monitor(cfg, source, history=args.history, users=users, outputs=outputs,
-                      duration=args.duration, say=_say)
+                      duration=args.duration, say=_say, calibration=calibration)
     report = asyncio.run(_run(monitor, args.status_every))
     print(f"monitor: {report.line()}")
     for a in monitor.alarms.states.values():
@@ -188,6 +193,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--http", default=None, metavar="HOST:PORT",
                    help="serve the live page (face view, trends, alarms, history) there, "
                         "e.g. 127.0.0.1:8000 (localhost unless told otherwise)")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="estimate with the calibrated estimator of this calibration "
+                        "(chaintension calibrate), over the stream: the tension, its band "
+                        "and the alarms from it")
     p.add_argument("--hash-password", action="store_true",
                    help="read a password and print its hash for the [monitor] users_file")
     p.set_defaults(handler=_cmd_monitor)

@@ -16,6 +16,14 @@ flagged or die, the steady Kalman design of the remaining ones (seconds of Ricca
 order) is made in a worker process while the stream goes on with the current design
 (:mod:`chaintension.observe.availability`): the lag does not jump by the design time.
 
+With a calibration (``Monitor(..., calibration=)``, ``monitor --calibration FILE``) the
+tension and its band are the calibrated estimator's over the stream
+(:class:`chaintension.observe.calibration_stream.CalibratedStream`, the same correction as
+``estimate --observer calibrated``, with what reads the whole record taken over the
+samples so far): the alarms, the history, the snapshot and the page show it; the Kalman
+observer still gives the pretension, the resistance and its fault monitor, and a sensor
+either check flags is flagged.
+
 The queue between the source and the estimator holds ``queue_blocks`` blocks; when it is
 full the source waits (a replay slows down, a live source buffers in its client), so no
 sample is dropped. The lag from each sample's availability (:attr:`SourceBlock.wall`) to
@@ -32,6 +40,7 @@ What a page, an OPC UA server or an MQTT publisher needs is :meth:`Monitor.snaps
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import time as _time
 from concurrent.futures import ThreadPoolExecutor
@@ -46,7 +55,7 @@ from ..errors import DataError
 from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel, build_model
 from ..observe.estimator import EstimateResult, Estimator, run_rows
-from ..observe.pipeline import design_for_data
+from ..observe.pipeline import design_for_data, record_layout
 from .auth import Users
 from .book import AlarmBook
 from .conditions import Conditions, alarm_specs
@@ -220,12 +229,16 @@ class Monitor:
         Design the filter of a new sensor set in a worker process (default); ``False``:
         in the estimator's loop, which then stalls for the design time (the baseline of
         ``benchmarks/live_redesign_stall.py``).
+    calibration : Calibration, optional
+        The tension and its band from the calibrated estimator over the stream (see the
+        module docstring); checked against the conveyor, the model and the stream's
+        sensors before the stream starts (a :class:`DataError` says what differs).
     """
 
     def __init__(self, cfg: ConveyorConfig, source: Source, *, history=None, outputs=(),
                  users: Users | None = None, model: ChainModel | None = None,
                  duration: float | None = None, say=None,
-                 background_designs: bool = True) -> None:
+                 background_designs: bool = True, calibration=None) -> None:
         self.cfg = cfg
         self.source = source
         self.model = model if model is not None else build_model(cfg)
@@ -245,6 +258,8 @@ class Monitor:
         self._snap: Snapshot | None = None
         self._stop = asyncio.Event()
         self._estimator: Estimator | None = None
+        self.calibration = calibration
+        self._calibrated = None
         self._conditions: Conditions | None = None
         self._lag_warned = 0.0
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="estimator")
@@ -356,6 +371,14 @@ class Monitor:
         design, _ = design_for_data(self.model, probe, sensors=self.cfg.sensors,
                                     method=self.cfg.monitor.observer)
         self.design = design
+        if self.calibration is not None:
+            from ..observe.calibration_stream import CalibratedStream
+
+            self._calibrated = CalibratedStream(self.calibration, self.model,
+                                                record_layout(self.model, probe))
+            st = self.calibration.settings
+            self._say(f"calibrated: a correction fitted on virtual {st.plant} runs "
+                      f"({', '.join(self.calibration.runs)}), base {st.base}, band {st.band}")
         # new sensor sets (a sensor flagged or dead) are designed off the stream's path
         self._estimator = Estimator(design, background_designs=self.background_designs)
         self._conditions = Conditions(self.cfg, design)
@@ -384,6 +407,8 @@ class Monitor:
         if self.report.blocks == 0:
             self.report.stream_start = float(data.time[0])
         res = run_rows(self._estimator, data, 0, n)
+        if self._calibrated is not None:
+            res = self._corrected(res, self._calibrated.step(data))
         values = self._conditions.evaluate(res, data)
         self.alarms.update(res.time, values)
         if self.history is not None:
@@ -402,6 +427,17 @@ class Monitor:
                       f"{r.stream_end:.3f} s, {self.queue.qsize()} blocks queued")
         self._snap = self._make_snapshot(res, data, done, lag)
         return self._snap
+
+    @staticmethod
+    def _corrected(res: EstimateResult, cal) -> EstimateResult:
+        """The Kalman block ``res`` with the calibrated block's tension and band, and the
+        sensors either check flagged (the earlier flag's time)."""
+        fault = res.sensor_fault | cal.sensor_fault
+        when = np.where(res.sensor_fault & cal.sensor_fault,
+                        np.minimum(res.fault_time, cal.fault_time),
+                        np.where(res.sensor_fault, res.fault_time, cal.fault_time))
+        return dataclasses.replace(res, tension=cal.tension, tension_std=cal.tension_std,
+                                   sensor_fault=fault, fault_time=np.where(fault, when, -1.0))
 
     def _make_snapshot(self, res: EstimateResult, data, wall: float, lag: float) -> Snapshot:
         t = res.tension[-1]
