@@ -72,6 +72,8 @@ def test_the_monitor_shows_the_calibrated_estimate(calibrated, tmp_path):
     live = xr.open_dataset(history_files(tmp_path)[0])
     np.testing.assert_allclose(live["tension"].values, ten, atol=1e-6, rtol=0)
     np.testing.assert_allclose(live["tension_std"].values, std, rtol=1e-9)
+    assert live.attrs["tension_estimator"] == "calibrated"
+    assert live.attrs["calibration_plant"] == "prototype"
     live.close()
     snap = mon.snapshot()
     np.testing.assert_allclose(snap.tension, ten[-1], atol=1e-6)

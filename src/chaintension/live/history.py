@@ -105,6 +105,9 @@ class RollingHistory:
         self.closed: list[Path] = []
         self._final: dict = {}
         self.every = int(every)
+        #: attributes every new file carries beside the estimate's (the live service's
+        #: calibrated estimator says so here)
+        self.attrs: dict = {}
         self._pending: EstimateResult | None = None  # the samples of an open group
 
     @property
@@ -143,6 +146,7 @@ class RollingHistory:
             self._out = TimeAppender(self.directory / f"estimate-{stamp}-{self._seq:04d}.nc")
             ds = res.to_xarray()
             ds.attrs["history_samples_per_row"] = self.every
+            ds.attrs.update(self.attrs)
             self._out.append(ds)
             self._t_first = float(res.time[0])
             self._row_bytes = sum(np.asarray(v[:1]).nbytes for v in _values(res).values())

@@ -379,6 +379,11 @@ class Monitor:
             st = self.calibration.settings
             self._say(f"calibrated: a correction fitted on virtual {st.plant} runs "
                       f"({', '.join(self.calibration.runs)}), base {st.base}, band {st.band}")
+            if self.history is not None:  # the files say whose tension they hold
+                self.history.attrs = {
+                    "tension_estimator": "calibrated", "calibration_plant": st.plant,
+                    "calibration_base": st.base, "calibration_band": st.band,
+                    "calibration_runs": ", ".join(self.calibration.runs)}
         # new sensor sets (a sensor flagged or dead) are designed off the stream's path
         self._estimator = Estimator(design, background_designs=self.background_designs)
         self._conditions = Conditions(self.cfg, design)
