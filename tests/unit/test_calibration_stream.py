@@ -97,22 +97,13 @@ def test_the_stream_flags_a_biased_sensor_at_the_batch_s_sample(short):
 
 
 @pytest.mark.slow
-def test_with_the_phase_blocks_of_any_size_give_the_same_numbers(short, monkeypatch):
-    """With the pocket phase (known here after half a pocket period of running: the 1.6 s
-    record is shorter than the ramp and the default two periods), and the band's switch
-    from the base's while it is not known."""
-    from chaintension.observe import calibration_stream
-
-    monkeypatch.setattr(calibration_stream, "PHASE_SETTLE_PERIODS", 0.5)
+def test_with_the_phase_blocks_of_any_size_give_the_same_numbers(short):
+    """With the pocket phase (known 1.2 s into the 1.6 s record: two pocket periods after
+    the wheels pass half their speed), and the base's band while it is not known."""
     cfg, model, data, layout, st, runs = short
     cal = fit_calibration(model, layout, runs=runs,
                           settings=dataclasses.replace(st, phase_harmonics=1))
     ten, std, last, _ = _stream(cal, model, layout, data, [data.time.size])
-    ramp = float(cfg.drive.ramp_time)
-    period = 2 * np.pi / (min(cfg.sprocket_head.pockets, cfg.sprocket_tail.pockets)
-                          * cfg.drive.speed)
-    known = data.time >= ramp + 0.5 * period + 0.002
-    assert known.sum() > 300
     for sizes in ([20], [1, 37, 250]):
         t2, s2, l2, _ = _stream(cal, model, layout, data, sizes)
         np.testing.assert_allclose(t2, ten, rtol=0, atol=1e-6)
@@ -120,9 +111,11 @@ def test_with_the_phase_blocks_of_any_size_give_the_same_numbers(short, monkeypa
         # block's end: the last block's is the whole stream's
         np.testing.assert_allclose(s2[-1], std[-1], rtol=1e-9)
         assert l2.attrs["calibration_operating_step"] == last.attrs["calibration_operating_step"]
+    # before the wheels reach half their speed there is no reference: the base's band
     batch = cal.apply(model, data, layout)
-    early = (data.time >= ramp) & ~known
-    assert np.all(std[early].mean(axis=1) > 1.5 * batch.tension_std[early].mean(axis=1))
+    slow = (data.speed.min(axis=1) < 0.5 * cfg.drive.speed) & (data.time > 0.05)
+    assert slow.sum() > 100
+    assert np.all(std[slow].mean(axis=1) > 1.5 * batch.tension_std[slow].mean(axis=1))
 
 
 @pytest.mark.slow
@@ -156,3 +149,43 @@ def test_gap_spread_over_blocks_is_the_record_s():
                                rtol=1e-9)
     np.testing.assert_allclose(g.spread(sig), _spread(dev, sig), rtol=1e-12)
     assert GapSpread(4).spread(sig) == 40.0  # nothing seen: the largest noise
+
+
+@pytest.mark.parametrize("harmonics,start", [(0, 0), (2, 0), (2, 137)])
+def test_held_out_residuals_in_one_pass_are_the_loop_over_sensors(harmonics, start):
+    """sensor_residuals (one feature matrix, the held-out column's changes added) against
+    the features of each sensor held out in turn (held_out_sensor, what the fit uses):
+    random maps, missing readings, the pocket phase, a stream's start row."""
+    from chaintension.io.sensors import SensorData
+    from chaintension.observe.calibration_check import sensor_residuals
+    from chaintension.observe.calibration_features import (
+        held_out_sensor,
+        phase_spec,
+        sensor_positions,
+        sensor_profile,
+    )
+
+    cfg = load_preset("paper")
+    model = build_model(cfg)
+    points = np.array([0, 18, 36, 54, 73, 91, 109, 127])
+    q, n = points.size, 600
+    rng = np.random.default_rng(11)
+    t = np.arange(n) * 1e-3
+    profile = sensor_profile(model, points)
+    tension = profile + rng.normal(0, 800, (n, q)).cumsum(axis=0) / 20
+    tension[rng.random((n, q)) < 0.03] = np.nan
+    w = np.column_stack([np.full(n, 2.5), np.full(n, 2.4)]) + rng.normal(0, 0.01, (n, 2))
+    torque = 3000 + 300 * np.cos(7 * np.cumsum(w, axis=0) * 1e-3) + rng.normal(0, 10, (n, 2))
+    data = SensorData(time=t, points=points, tension=tension, speed=w, torque=torque)
+    phase = phase_spec(model, CalibrationSettings(phase_harmonics=harmonics)) \
+        if harmonics else None
+    f = 8 * q + 5 + 12 * harmonics
+    cw = rng.normal(0, 0.05, (f, q))
+    got = sensor_residuals(model, data, points, cw, phase, start=start)
+    pos, loop = sensor_positions(model, points)
+    want = np.empty((n - start, q))
+    for i in range(q):
+        pred, phi = held_out_sensor(data, profile, pos, loop, i, phase, start=start)
+        want[:, i] = data.tension[start:, i] - pred - phi @ cw[:, i]
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-6)
+    assert np.isnan(got).any()  # a missing reading has no residual

@@ -23,7 +23,8 @@ import numpy as np
 from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
 from .calibration_features import (
-    held_out_sensor,
+    FEATURE_LAGS,
+    calibration_features,
     held_out_weights,
     sensor_positions,
     sensor_profile,
@@ -68,12 +69,33 @@ def sensor_residuals(model: ChainModel, data: SensorData, points, check_weights:
     profile = sensor_profile(model, points)
     pos, loop = sensor_positions(model, points)
     weights = held_out_weights(pos, loop) if weights is None else weights
-    out = np.empty((data.tension.shape[0] - start, len(points)))
-    for i in range(len(points)):
-        pred, phi = held_out_sensor(data, profile, pos, loop, i, phase, psi=psi, start=start,
-                                    weights=weights[i])
-        out[:, i] = data.tension[start:, i] - pred - phi @ check_weights[:, i]
-    return out
+    # Each sensor's held-out features (:func:`.calibration_features.held_out_sensor`, whose
+    # loop over the sensors this replaces: tested against it) are the record's own features
+    # but in what the held-out column changes: its deviation becomes its neighbours'
+    # interpolation, d'_i = d_i + delta_i, which moves that column's deviation and lagged
+    # differences and the phase features' load term (the mean deviation, by delta_i / q);
+    # the map being linear, one feature matrix and those few columns give every residual.
+    q = len(points)
+    y = np.asarray(data.tension, dtype=float)
+    d = np.nan_to_num(y - profile)
+    interp = d @ weights.T  # (T, q): sensor i's prediction from the others, less profile_i
+    delta = interp - d
+    phi = calibration_features(data, profile, phase=phase, psi=psi, start=start)
+    w = np.asarray(check_weights, dtype=float)
+    own = np.arange(q)
+    out = y[start:] - profile - interp[start:] - phi @ w
+    rows = np.arange(start, y.shape[0])
+    dt = data.dt if y.shape[0] > 1 else 1.0
+    corr = delta[start:] * w[own, own]
+    for lag_no, lag in enumerate(FEATURE_LAGS, start=1):
+        k = max(1, int(round(lag / dt)))
+        corr += (delta[start:] - delta[np.maximum(rows - k, 0)]) * w[lag_no * q + own, own]
+    if phase is not None and phase.harmonics > 0:
+        first, width = (1 + len(FEATURE_LAGS)) * q + 5, 4 * phase.harmonics
+        plain = phi[:, first:first + width]
+        corr += (plain @ w[first + width:first + 2 * width]) * delta[start:] / (
+            q * phase.pretension)
+    return out - corr
 
 
 def check_ratio(data: SensorData, residuals: np.ndarray, check_rms: np.ndarray

@@ -23,8 +23,9 @@ and the sensor check carries the sensors it flagged (``already`` of
 - without the phase features the stream is the batch (tested): the same tension at
   every sample, the sensor check's flag at the same sample, the last block's band;
 - with them, the phase is not known until its reference holds
-  :data:`PHASE_SETTLE_PERIODS` pocket periods of running after the ramp: the phase
-  features are 0 there and the band the base's, as at a missing reading. After it the
+  :data:`PHASE_SETTLE_PERIODS` pocket periods of samples at half the nominal speed or
+  more (0.7 s on the paper conveyor, known 1.2 s into its 1 s ramp): the phase features
+  are 0 there and the band the base's, as at a missing reading. After it the
   tension differs from the batch's by the references' difference (measured on the paper
   conveyor: ``benchmarks/calibrated_stream.py``).
 
@@ -73,8 +74,9 @@ from .sensor_check import (
 __all__ = ["PHASE_SETTLE_PERIODS", "CalibratedStream"]
 
 #: The stream's pocket phase is taken as known once its reference holds this many pocket
-#: periods of running (:class:`.phase.StreamPhase`); before, the phase features are 0 and
-#: the sensor check does not judge (its held-out maps were fitted with the phase).
+#: periods of samples at half the nominal speed or more (:class:`.phase.StreamPhase`);
+#: before, the phase features are 0 and the sensor check does not judge (its held-out
+#: maps were fitted with the phase).
 PHASE_SETTLE_PERIODS = 2
 
 
@@ -154,14 +156,13 @@ class CalibratedStream:
         self._sens = bias_sensitivity(model, cal.points, cal.check_weights) \
             if self._scales else None
         phased = self._phase is not None and self._phase.harmonics > 0
-        ramp = float(model.config.drive.ramp_time) if model.config is not None else 0.0
         self._phase_est = self._phase_chk = None
         if phased:
             z = min(self._phase.pockets)
             settle = int(np.ceil(PHASE_SETTLE_PERIODS * rate * 2 * np.pi
                                  / (z * abs(self._phase.speed))))
             self._phase_est, self._phase_chk = (
-                StreamPhase(self._phase.pockets, self._phase.speed, ramp, settle)
+                StreamPhase(self._phase.pockets, self._phase.speed, 0.0, settle)
                 for _ in range(2))
         # carried from block to block
         self._gaps = GapSpread(q)

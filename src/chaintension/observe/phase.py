@@ -156,15 +156,20 @@ class StreamPhase:
 
     :func:`pocket_phase` refers ``z theta`` to the torque ripple of the whole record, which
     a live stream does not have yet. Here the reference at each sample is the same mean
-    over the samples up to it where the chain runs: from the configured drive ramp's end
-    after the stream's first sample, at half the nominal speed or more (the record's 95th
-    percentile is not known before its end, and the ramp's rising torque, which the whole
-    record's mean averages out, would swamp a running mean's reference in the first
-    seconds). The angle is carried from block to block (the angle columns, or the speed
-    integrated from the last sample of the previous block). So the phase of a sample
-    depends on the samples before it only, blocks of any size give the same numbers
-    (tested), and over steady running the reference approaches the record's (tested
-    against :func:`pocket_phase` of the whole record).
+    over the samples up to it where the wheel turns at half the nominal speed or more
+    (the whole record's threshold is half its 95th percentile, not known before its end;
+    on a record that runs at the nominal speed they are the same samples, and as the sums
+    are exact, the reference at the end of such a record is the whole record's). The
+    angle is carried from block to block (the angle columns, or the speed integrated from
+    the last sample of the previous block). So the phase of a sample depends on the
+    samples before it only, and blocks of any size give the same numbers (tested).
+
+    Why the same samples as the whole record, the ramp's included: the calibration's maps
+    were fitted on features referred that way. Measured on the paper conveyor's prototype
+    truth with 30 % less coal (``benchmarks/calibrated_stream.py``), a reference that left
+    out the ramp settled 0.03-0.05 rad off the record's and left the calibrated stream's
+    worst point 0.08 points of coverage under the batch's (0.836 against 0.914 at point
+    1); with the ramp's samples it is 0.01 under.
 
     Parameters
     ----------
@@ -173,14 +178,15 @@ class StreamPhase:
     speed : float, rad/s
         The nominal sprocket speed.
     ramp_time : float, s
-        The configured drive ramp: samples before its end (from the stream's first) are
-        not in the reference.
+        Samples before this long after the stream's first are left out of the reference
+        (default 0: none).
     settle_samples : int
         A wheel's phase is NaN (not known yet) until its reference holds this many
         samples. Measured on the paper conveyor's prototype truths (1 kHz, 30 % less coal
-        and 20 % less pretension than configured), the reference's angle against the
-        whole record's: within 0.26-0.95 rad after one pocket period (0.35 s) of running,
-        0.06-0.13 rad after two, 0.03-0.05 rad from the third second on.
+        and 20 % less pretension than configured, the 1 s ramp), the reference's angle
+        against the whole record's: 0.3-0.6 rad 0.2-0.35 s after the wheel passes half
+        its speed, 0.06-0.13 rad after 0.7 s (two pocket periods), 0.02-0.04 rad from the
+        third second on.
     """
 
     def __init__(self, pockets: tuple[int, int], speed: float, ramp_time: float = 0.0,
