@@ -11,7 +11,10 @@ of 5 s, 30 % less coal and 20 % less pretension than configured (as
   of ``--block`` s (the live service's 20 ms), judged over the steady window (after the
   1 s ramp) and over the part of it where the stream's pocket phase is known (after two
   pocket periods of running: 1.7 s on the paper conveyor);
-- the stream's compute time per block, p50 / p99 / max (ms), and the real-time factor.
+- the stream's compute time per block, p50 / p99 / max (ms), and the real-time factor;
+- ``monitor``: the live service itself (:class:`chaintension.live.Monitor` replaying the
+  record as fast as it goes, its history files judged), without and with the calibration
+  (``monitor --calibration``), its sensor flags and raised alarms.
 
 Errors are judged as ``evaluate`` judges them (the truth low-pass filtered at 20 Hz); RMS
 and worst point in % of the mean tension, the 2-sigma coverage overall and its range over
@@ -25,13 +28,17 @@ Run ``python benchmarks/calibrated_stream.py [--plant prototype] [--cache runs.p
 from __future__ import annotations
 
 import argparse
+import asyncio
 import dataclasses
+import tempfile
 import time
 
 import numpy as np
+import xarray as xr
 from calibrated_reduced import _runs_and_truths  # run from benchmarks/
 
 from chaintension import build_model, layout_from_config, load_preset
+from chaintension.live import Monitor, ReplaySource, history_files
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import CalibrationSettings, fit_calibration
 from chaintension.observe.calibration_stream import PHASE_SETTLE_PERIODS, CalibratedStream
@@ -47,8 +54,19 @@ def _blocks(data, n):
                                   angle=None if data.angle is None else data.angle[sl])
 
 
+def _monitor(cfg, model, data, cal):
+    """The live service over the record (as fast as it goes): its history and itself."""
+    with tempfile.TemporaryDirectory() as tmp:
+        mon = Monitor(cfg, ReplaySource(data, speed=1e6, block=cfg.monitor.block),
+                      model=model, history=tmp, calibration=cal)
+        asyncio.run(mon.run())
+        with xr.open_dataset(history_files(tmp)[0]) as ds:
+            return ds.load(), mon
+
+
 def _row(label, res, truth, window):
-    e = rms_error(res.to_xarray(), truth, window=window)
+    e = rms_error(res if isinstance(res, xr.Dataset) else res.to_xarray(), truth,
+                  window=window)
     cp = e.coverage_points
     return (f"| {label} | {window[0]:.2f}-{window[1]:.2f} | {100 * e.rms_relative:.3f} | "
             f"{100 * e.max_rms / e.mean_tension:.3f} | {e.coverage_2sigma:.3f} "
@@ -95,6 +113,13 @@ def main() -> None:
         print(_row(f"{name}: stream", live, truth, (ramp, end)))
         print(_row(f"{name}: batch", batch, truth, (known, end)))
         print(_row(f"{name}: stream", live, truth, (known, end)))
+        for label, c_ in (("monitor, Kalman", None), ("monitor, calibrated", cal)):
+            hist, mon = _monitor(cfg, model, data, c_)
+            print(_row(f"{name}: {label}", hist, truth, (known, end)))
+            raised = [a.name for a in mon.alarms.states.values() if a.state != "NORMAL"]
+            print(f"#   {name}, {label}: sensors flagged "
+                  f"{int((~mon.snapshot().sensor_ok).sum())}, alarms raised "
+                  f"{', '.join(raised) or 'none'}", flush=True)
         c = np.array(cost) * 1e3
         print(f"#   {name}: the stream's compute per {args.block * 1e3:g} ms block p50 "
               f"{np.percentile(c, 50):.2f} ms, p99 {np.percentile(c, 99):.2f} ms, max "

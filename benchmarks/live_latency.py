@@ -11,6 +11,11 @@ service runs it); the table gives the live throughput headroom against it.
 
     python benchmarks/live_latency.py                       # paper and face-300, 20 s each
     python benchmarks/live_latency.py --presets paper --seconds 10 --history /tmp/h
+    python benchmarks/live_latency.py --presets paper --calibration CAL.nc
+
+With ``--calibration`` (a calibration of the preset's conveyor, ``chaintension calibrate``)
+each preset runs twice in the same process, without it and with it (``monitor
+--calibration``: the calibrated estimator over the stream beside the Kalman observer).
 """
 
 from __future__ import annotations
@@ -32,7 +37,8 @@ from chaintension.observe.estimator import Estimator, run_rows
 from chaintension.simulation.run import simulate
 
 
-def case(preset: str, seconds: float, speed: float, history: str | None) -> dict:
+def case(preset: str, seconds: float, speed: float, history: str | None,
+         calibration=None) -> dict:
     cfg = load_preset(preset)
     model = build_model(cfg)
     t0 = time.perf_counter()
@@ -41,7 +47,7 @@ def case(preset: str, seconds: float, speed: float, history: str | None) -> dict
     sim_s = time.perf_counter() - t0
     data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(0))
     src = ReplaySource(data, speed=speed, block=cfg.monitor.block)
-    mon = Monitor(cfg, src, model=model, history=history)
+    mon = Monitor(cfg, src, model=model, history=history, calibration=calibration)
     t0 = time.perf_counter()
     report = asyncio.run(mon.run())
     live_s = time.perf_counter() - t0
@@ -57,7 +63,8 @@ def case(preset: str, seconds: float, speed: float, history: str | None) -> dict
         batch_s = time.perf_counter() - t0
     per_sample_batch = batch_s / data.time.size
     return {"preset": preset, "points": model.n, "states": mon.design.system.n_states,
-            "observer": f"{mon.design.name}/{mon.design.system.kind}",
+            "observer": f"{mon.design.name}/{mon.design.system.kind}"
+                        + ("" if calibration is None else " + calibrated"),
             "samples": report.samples, "sim_s": sim_s, "live_s": live_s,
             "p50_ms": 1e3 * report.lag_p50, "p99_ms": 1e3 * report.lag_p99,
             "max_ms": 1e3 * report.lag_max, "queue_max": report.queue_max,
@@ -71,14 +78,22 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--history", default=None, help="directory for history files")
+    p.add_argument("--calibration", default=None, metavar="CAL.nc",
+                   help="also run each preset with this calibration (its conveyor's)")
     args = p.parse_args()
+    cal = None
+    if args.calibration:
+        from chaintension.observe.calibration_file import read_calibration
+
+        cal = read_calibration(args.calibration)
     avoid_hugepage_stalls()
     rows = []
-    for preset in args.presets:
+    for preset, calibration in [(p_, c) for p_ in args.presets
+                                for c in ([None] if cal is None else [None, cal])]:
         hist = args.history
         with tempfile.TemporaryDirectory() as tmp:
             r = case(preset, args.seconds, args.speed, None if hist is None else
-                     f"{hist}/{preset}" if hist != "tmp" else tmp)
+                     f"{hist}/{preset}" if hist != "tmp" else tmp, calibration)
         rows.append(r)
         print(f"{r['preset']}: {r['points']} points, {r['states']} states "
               f"({r['observer']}), {r['samples']} samples at {args.speed:g}x real time: "
