@@ -127,6 +127,8 @@ def test_stream_errors(short):
         s.step(_blocks(data, [10])[0].__class__(
             time=data.time[:0], points=data.points, tension=data.tension[:0],
             speed=data.speed[:0], torque=data.torque[:0]))
+    with pytest.raises(DataError, match="a block measures contact points"):
+        s.step(dataclasses.replace(_blocks(data, [10])[0], points=data.points + 1))
     other = record_layout(model, dataclasses.replace(data, points=data.points + 1))
     with pytest.raises(DataError, match="fitted for sensors at"):
         CalibratedStream(cal, model, other)

@@ -41,6 +41,7 @@ import time as _time
 
 import numpy as np
 
+from ..errors import DataError
 from ..io.layout import SensorLayout
 from ..io.sensor_table import SensorData
 from ..model.chain import ChainModel
@@ -238,11 +239,22 @@ class CalibratedStream:
             As :meth:`.calibration.Calibration.apply`'s, over the block: ``fault`` and
             ``fault_at`` say every sensor the check has flagged so far and when; ``attrs``
             the operating step, the check's ratio and the band's factor so far.
+
+        Raises
+        ------
+        ValueError
+            An empty block.
+        DataError
+            A block of other sensors than the calibration's.
         """
         cal, st = self.calibration, self.calibration.settings
         n = block.time.size
         if n == 0:
             raise ValueError("an empty block")
+        if tuple(int(p) for p in block.points) != cal.points:
+            raise DataError(f"a block measures contact points "
+                            f"{[int(p) for p in block.points]}, the calibration's sensors "
+                            f"are at {list(cal.points)}")
         t0 = _time.perf_counter()
         if self._t_first is None:
             self._t_first = float(block.time[0])
