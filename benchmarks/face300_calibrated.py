@@ -37,7 +37,12 @@ import xarray as xr
 from chaintension import build_model, layout_from_config, load_preset, simulate, synthesize
 from chaintension.memory import avoid_hugepage_stalls
 from chaintension.observe import CalibrationSettings, estimate_from_data, fit_calibration
-from chaintension.observe.calibration_runs import calibration_configs, check_run, sample_runs
+from chaintension.observe.calibration_runs import (
+    TRUTH_VARIABLES,
+    calibration_configs,
+    check_run,
+    sample_runs,
+)
 from chaintension.observe.calibration_stream import CalibratedStream
 from chaintension.observe.pipeline import record_layout
 from chaintension.study.evaluate import rms_error
@@ -62,7 +67,8 @@ def _simulated(path, cfg, duration, plant, say):
         truth.to_netcdf(path + ".partial")
         os.replace(path + ".partial", path)
         say(f"{os.path.basename(path)}: {time.perf_counter() - t0:.0f} s wall")
-    return xr.open_dataset(path).load()
+    with xr.open_dataset(path) as ds:  # what a calibration and its judge read of a truth
+        return ds[list(TRUTH_VARIABLES)].load()
 
 
 def _sprocket_points(model):

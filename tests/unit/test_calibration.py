@@ -67,6 +67,30 @@ def test_fit_map_recovers_a_linear_map_and_its_band():
     np.testing.assert_allclose(sigma, [10.0, 50.0, 200.0], rtol=0.08)  # normal: quantile/2
 
 
+@pytest.mark.parametrize("chunk", [1, 7, 256])
+def test_fit_map_in_chunks_of_runs_is_the_whole_least_squares(chunk):
+    """The SVD applied chunk by chunk to a list of runs' corrections against numpy's
+    lstsq on the stacked matrix (the same scaling), a nearly collinear column included
+    (rows that do not match are refused)."""
+    rng = np.random.default_rng(8)
+    phi = np.hstack([rng.normal(size=(900, 4)) * [1e4, 1.0, 3e3, 0.1], np.ones((900, 1))])
+    phi = np.hstack([phi, phi[:, :1] * 2e-4 + rng.normal(size=(900, 1)) * 1e-3])
+    r = rng.normal(size=(900, 23)) * 100 + phi[:, :1] * 0.3
+    runs = [r[:300], r[300:650], r[650:]]
+    w, sigma = fit_map(phi, runs, chunk=chunk)
+    scale = phi.std(axis=0)
+    scale[-2] = 1.0  # the constant column keeps its own size, as fit_map scales it
+    want, *_ = np.linalg.lstsq(phi / scale, r, rcond=None)
+    want /= scale[:, None]
+    np.testing.assert_allclose(phi @ w, phi @ want, rtol=0, atol=1e-8 * np.abs(r).max())
+    np.testing.assert_allclose(sigma, 0.5 * np.quantile(np.abs(r - phi @ want), 0.9545,
+                                                        axis=0), rtol=1e-9)
+    w2, sigma2 = fit_map(phi, r, chunk=chunk)
+    np.testing.assert_allclose(w2, w, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="900 feature rows, 650 correction rows"):
+        fit_map(phi, runs[:2])
+
+
 def test_fit_map_band_holds_the_two_sigma_share_of_a_skewed_residual():
     rng = np.random.default_rng(4)
     phi = np.hstack([rng.normal(size=(5000, 2)), np.ones((5000, 1))])

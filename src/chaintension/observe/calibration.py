@@ -518,11 +518,10 @@ def fit_calibration(model: ChainModel, layout: SensorLayout, *,
                  zip(feats, states, strict=True)]
     del states
     phi = np.vstack(feats)
-    r = np.vstack(targets)
     if phi.shape[0] <= phi.shape[1]:
         raise DataError(f"the calibration runs have {phi.shape[0]} samples for "
                         f"{phi.shape[1]} features: make them longer")
-    w, sigma_fit = fit_map(phi, r)
+    w, sigma_fit = fit_map(phi, targets)  # the runs' corrections not stacked whole
     run_sigma, run_step, step_map = fit_operating_band(runs, feats, targets, w, settings,
                                                        float(cfg.drive.ramp_time), q)
     sigma = (operating_point_band(run_sigma, run_step, np.zeros(run_step.shape[1]))

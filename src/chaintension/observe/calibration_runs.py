@@ -30,8 +30,8 @@ from ..simulation.plants import PLANTS
 from ..simulation.run import simulate
 from .design import OBSERVERS
 
-__all__ = ["BANDS", "VARIED", "CalibrationSettings", "calibration_configs", "calibration_key",
-           "sample_runs", "virtual_runs", "virtual_truths"]
+__all__ = ["BANDS", "TRUTH_VARIABLES", "VARIED", "CalibrationSettings", "calibration_configs",
+           "calibration_key", "sample_runs", "virtual_runs", "virtual_truths"]
 
 #: What a calibration's virtual runs may move away from the configuration: name ->
 #: (section, field) of :class:`chaintension.config.ConveyorConfig`.
@@ -291,6 +291,13 @@ def virtual_runs(cfg: ConveyorConfig, layout: SensorLayout,
     return sample_runs(virtual_truths(cfg, layout.rate, settings, say=say), layout, settings)
 
 
+#: What a calibration reads of a virtual run's truth (its sensors are sampled from it and
+#: its tension is the target); the rest of a plant's result (the link velocities, a
+#: sprocket plant's joints and contact forces) is dropped as each run ends: on face-300
+#: a run's whole result is 1.7 GB, these 0.29 GB.
+TRUTH_VARIABLES = ("tension", "speed", "torque")
+
+
 def virtual_truths(cfg: ConveyorConfig, rate: float,
                    settings: CalibrationSettings | None = None, say=None
                    ) -> list[tuple[str, object]]:
@@ -300,6 +307,7 @@ def virtual_truths(cfg: ConveyorConfig, rate: float,
     Returns
     -------
     list of (name, truth)
+        Each truth with :data:`TRUTH_VARIABLES` only.
     """
     settings = settings or CalibrationSettings()
     element_table(cfg)  # validates the conveyor before the runs
@@ -309,7 +317,7 @@ def virtual_truths(cfg: ConveyorConfig, rate: float,
     for k, (name, c) in enumerate(configs.items()):
         t1 = _time.perf_counter()
         truth = simulate(build_model(c), duration=duration, plant=settings.plant,
-                         solver="rk4", sample_rate=rate).to_xarray()
+                         solver="rk4", sample_rate=rate).to_xarray()[list(TRUTH_VARIABLES)]
         check_run(name, truth, c, settings.plant)
         out.append((name, truth))
         if say is not None:
