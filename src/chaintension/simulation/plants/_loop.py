@@ -1,6 +1,8 @@
 """What the sprocket-loop truth plants (``prototype``, ``multibody``) share: the model they
 accept, the take-up that settles the chain at the pretension, the RK4 step from a spectrum
-bound, and a torque schedule sampled for the compiled kernels."""
+bound, a torque schedule sampled for the compiled kernels, the speed drives' servo torque,
+the outputs sampled along the loop, and the plant methods that are the same for both
+(:class:`LoopPlant`)."""
 
 from __future__ import annotations
 
@@ -134,3 +136,90 @@ def sampled_schedule(schedule, times: np.ndarray) -> tuple[np.ndarray, np.ndarra
     st = np.asarray(times, dtype=float).copy()
     sm = np.array([np.asarray(schedule(float(t)), dtype=float) for t in st]).reshape(-1, 2)
     return st, sm
+
+
+def servo_torque(drive, times: np.ndarray, angle: np.ndarray, omega: np.ndarray,
+                 angle0: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
+    """The prescribed-speed drives' servo reaction per strand, N m, ``(T, 2)``: PD on the
+    sprocket angle and speed against the ramped reference, ``driven (kp (angle0 + a(t) -
+    angle) + kd (w(t) - omega))`` with ``w(t)`` the speed ramped over ``ramp_time`` and
+    ``a(t)`` its integral.
+
+    Parameters
+    ----------
+    drive : DriveModel
+        ``ramp_time`` (s), ``speed`` (rad/s), ``driven`` (which sprockets drive).
+    times : ndarray, (T,), s
+    angle, omega : ndarray, (T, 2)
+        The sprockets' angles (rad) and speeds (rad/s).
+    angle0 : ndarray, (T, 2), rad
+        The servo's reference angle at ``t = 0`` (carried in the state).
+    kp, kd : ndarray, (2,)
+        The gains, N m/rad and N m s/rad.
+    """
+    rt = drive.ramp_time
+    t = np.asarray(times, dtype=float)
+    if rt <= 0:
+        frac, ang = np.ones_like(t), t
+    else:
+        frac = np.clip(t / rt, 0.0, 1.0)
+        ang = np.where(t < rt, t**2 / (2 * rt), t - rt / 2)
+    return drive.driven * (kp * (angle0 + (ang * drive.speed)[:, None] - angle)
+                           + kd * ((frac * drive.speed)[:, None] - omega))
+
+
+def on_contact_points(model: ChainModel, loop: float, s_tension: np.ndarray,
+                      tension: np.ndarray, s_speed: np.ndarray, speed: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """A loop plant's tensions and tangential speeds, known at its own positions along the
+    loop, interpolated (periodic) at the model's contact and element positions, each
+    ``(T, n)``.
+
+    ``loop`` is the plant's loop length (m; the model's positions are scaled to it),
+    ``s_tension`` and ``tension`` ``(T, m)`` where and what the tension is, ``s_speed`` and
+    ``speed`` ``(T, k)`` the same of the tangential speed.
+    """
+    t = model.table
+    scale = loop / t.loop_length
+    cp, ep = t.contact_position * scale, t.element_position * scale
+    n_t = s_tension.shape[0]
+    out_t = np.empty((n_t, t.n))
+    out_v = np.empty((n_t, t.n))
+    for r in range(n_t):
+        out_t[r] = np.interp(cp, s_tension[r], tension[r], period=loop)
+        out_v[r] = np.interp(ep, s_speed[r], speed[r], period=loop)
+    return out_t, out_v
+
+
+class LoopPlant:
+    """The methods of a sprocket-loop plant that do not depend on how it models the chain
+    (a base of ``PrototypePlant`` and ``MultibodyPlant``). A subclass has ``n_states``,
+    ``initial_state()``, ``spectrum_bound()``, ``_z0`` (the settled state, or None) and
+    ``_schedule`` (a prescribed torque schedule, or None) with the kernels' ``_st``,
+    ``_sm``."""
+
+    def _ensure_settled(self) -> None:
+        if self._z0 is None:
+            self.initial_state()
+
+    def stable_step(self) -> float:
+        """Largest stable RK4 step (s) from :meth:`spectrum_bound`."""
+        return rk4_step_for(self.spectrum_bound())
+
+    def linear_form(self) -> None:
+        return None
+
+    def _prepare_schedule(self, times: np.ndarray) -> None:
+        if self._schedule is None:
+            return
+        self._st, self._sm = sampled_schedule(self._schedule, times)
+
+    def _run_arguments(self, times, z0, step) -> tuple[np.ndarray, np.ndarray]:
+        """``times`` and ``z0`` as the kernels take them, checked (:meth:`rk4_native`)."""
+        times = np.ascontiguousarray(times, dtype=float)
+        z0 = np.ascontiguousarray(z0, dtype=float)
+        if z0.shape != (self.n_states,):
+            raise SimulationError(f"z0 has shape {z0.shape}, expected ({self.n_states},)")
+        if not (np.isfinite(step) and step > 0):
+            raise SimulationError(f"step = {step!r}: expected a number > 0")
+        return times, z0

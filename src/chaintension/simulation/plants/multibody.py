@@ -75,10 +75,11 @@ from . import _multibody_kernel as _kern
 from ._drive import DriveForces
 from ._loop import (
     SETTLE_REACH_PITCHES,
+    LoopPlant,
     loop_config,
+    on_contact_points,
     path_box,
-    rk4_step_for,
-    sampled_schedule,
+    servo_torque,
     settle_on_path,
     settle_take_up,
 )
@@ -145,6 +146,13 @@ from ._multibody_kernel import (
 )
 from ._prototype_kernel import _loop_coordinate
 from .base import PlantOutputs, TorqueSchedule, register_plant
+from .round_link import (
+    hunt_crossley_alpha,
+    ideal_path_state,
+    restitution,
+    round_link_inertia,
+    seat_angles,
+)
 
 __all__ = ["MultibodyPlant", "hunt_crossley_alpha", "restitution", "round_link_inertia",
            "seat_angles"]
@@ -157,82 +165,13 @@ SETTLE_STEP = 0.8
 STEPS_PER_CONTACT = 12
 
 
-def restitution(alpha_v: float) -> float:
-    """Coefficient of restitution of a normal impact on the linear Hunt-Crossley contact
-    ``F = k pen (1 + alpha pen')`` at impact speed ``v``, as a function of ``alpha v``
-    (dimensionless; mass and stiffness drop out): the rebound speed of
-    ``x'' = -x (1 + alpha_v x')``, ``x(0) = 0``, ``x'(0) = 1``, at separation, the force
-    never pulling. About ``1 - 2 alpha v / 3`` for ``alpha v << 1``."""
-    from scipy.integrate import solve_ivp
-
-    def f(_, y):
-        return [y[1], -y[0] * max(1.0 + alpha_v * y[1], 0.0)]
-
-    def out(_, y):
-        return y[0]
-
-    out.terminal, out.direction = True, -1
-    sol = solve_ivp(f, (0.0, 20.0), [0.0, 1.0], events=out, rtol=1e-10, atol=1e-12,
-                    first_step=1e-6)
-    if not sol.t_events[0].size:
-        raise SimulationError(f"alpha v = {float(alpha_v)}: the contact does not separate")
-    return float(-sol.y_events[0][0][1])
-
-
-def hunt_crossley_alpha(e: float, speed: float) -> float:
-    """The Hunt-Crossley damping factor ``alpha`` (s/m) that gives restitution ``e`` at the
-    impact speed ``speed`` (m/s): :func:`restitution` inverted by bisection."""
-    from scipy.optimize import brentq
-
-    if not (0.0 < e < 1.0 and speed > 0):
-        raise SimulationError(f"restitution {float(e)} at {float(speed)} m/s: expected "
-                              f"0 < e < 1 and a speed > 0")
-    return float(brentq(lambda a: restitution(a) - e, 0.0, 20.0, xtol=1e-10)) / speed
-
-
-def round_link_inertia(mass: float, pitch: float, wire: float, inner_width: float, *,
-                       in_plane: bool) -> float:
-    """Rotary inertia (kg m^2) of a round link about the drive-plane normal through its
-    centre: its mass spread evenly along the wire's centre-line, a stadium of straight
-    legs ``pitch - inner_width`` and end arcs of radius ``(inner_width + wire) / 2``.
-
-    ``in_plane``: the link lies in the drive plane (vertical link; polar moment), or
-    across it (horizontal link; only the spread along the link counts).
-    """
-    s = pitch - inner_width
-    r = (inner_width + wire) / 2
-    length = 2 * s + 2 * np.pi * r
-    lam = mass / length
-    along = lam * (2 * s**3 / 12 + 2 * r * (np.pi * s**2 / 4 + 2 * s * r + np.pi * r**2 / 2))
-    across = lam * (2 * s * r**2 + np.pi * r**3)
-    return float(along + across if in_plane else along)
-
-
-def seat_angles(pitch: float, wire: float, pockets: int) -> tuple[float, float]:
-    """Half the angular spans ``(psi, chi)`` (rad) of a seated horizontal and of a vertical
-    link round a wheel of ``pockets`` pockets: the end wires (centres ``p + d`` apart along
-    a horizontal link, ``p - d`` across a vertical one) on one circle, ``psi + chi = pi /
-    z``. The pocket floor is the horizontal link's chord; the wheel is made for the chain."""
-    ratio = (pitch - wire) / (pitch + wire)
-    target = np.pi / pockets
-    lo, hi = 0.0, target
-    for _ in range(80):  # bisection: psi + asin(ratio sin psi) increases with psi
-        mid = (lo + hi) / 2
-        if mid + np.arcsin(ratio * np.sin(mid)) < target:
-            lo = mid
-        else:
-            hi = mid
-    psi = (lo + hi) / 2
-    return float(psi), float(target - psi)
-
-
 @functools.cache
 def _hunt_crossley_default() -> float:
     return hunt_crossley_alpha(_kern.RESTITUTION, _kern.RESTITUTION_SPEED)
 
 
 @register_plant("multibody")
-class MultibodyPlant:
+class MultibodyPlant(LoopPlant):
     """Planar chain of rigid links on toothed sprockets (MODEL.md §7.4); see the module
     docstring.
 
@@ -352,56 +291,11 @@ class MultibodyPlant:
         self._ensure_settled()
         return float(self._par[_L0])
 
-    def _ensure_settled(self) -> None:
-        if self._z0 is None:
-            self.initial_state()
-
     def _ideal_state(self) -> np.ndarray:
-        """Links on the ideal path: round each wheel the horizontal links seated in the
-        pockets and the vertical ones straight between them (the end wires on the circle of
-        radius ``R_q``), the strands' end wires on the decks, the links' chords (``p + d``
-        and ``p - d``) scaled by one factor per strand to fit; the bearings at their
-        rest length to that factor, the sprockets phased so that their pockets hold the
-        horizontal links.
-        Link ``Ns - 1`` is centred under the tail, ``2 Ns + z - 1`` over the head."""
-        ns, zp, L, nl = self.links_per_strand, self.pockets, self.length, self.n_links
-        psi, chi = self.seat_angles
-        rq = self.polygon_radius
-        half = np.where(np.arange(nl) % 2 == 0, psi, chi)  # half the span of link i
-        chord = np.where(np.arange(nl) % 2 == 0, 2 * rq * np.sin(psi), 2 * rq * np.sin(chi))
-        q = np.zeros((nl, 2))  # end wire centre of bearing i (front of link i)
-        sprocket_phase = []
-        for first, cx0, a0 in ((ns - 1, L, -np.pi / 2), (2 * ns + zp - 1, 0.0, np.pi / 2)):
-            ang = a0 - half[first]  # back of the link centred under (over) the wheel
-            q[(first - 1) % nl] = cx0 + rq * np.cos(ang), rq * np.sin(ang)
-            h = first if first % 2 == 0 else first + 1  # a horizontal link on the wrap
-            for i in range(first, first + zp + 1):
-                ang += 2 * half[i % nl]
-                q[i % nl] = cx0 + rq * np.cos(ang), rq * np.sin(ang)
-            sprocket_phase.append(a0 + (h - first) * np.pi / zp)
-        # the strands: the end wires on the decks (y = -r_f, +r_f) between the wraps, each
-        # link its chord times one factor per strand (the take-up absorbs it)
-        for a, b, level in ((nl - 1, ns - 2, -self._par[_RF]),
-                            (ns + zp - 1, 2 * ns + zp - 2, self._par[_RF])):
-            idx = np.arange(a + 1, b + 1 + (nl if b < a else 0)) % nl  # links a+1 .. b
-            ys = np.concatenate([[q[a, 1]], np.full(idx.size - 1, level), [q[b, 1]]])
-            dy = np.diff(ys)
-            span = abs(q[b, 0] - q[a, 0])
-            c = chord[idx]
-            f = 1.0
-            for _ in range(50):  # Newton on the common factor f
-                dx = np.sqrt((c * f) ** 2 - dy**2)
-                f -= (dx.sum() - span) / np.sum(c**2 * f / dx)
-            xs = q[a, 0] + np.sign(q[b, 0] - q[a, 0]) * np.cumsum(
-                np.sqrt((c * f) ** 2 - dy**2))
-            q[idx[:-1], 0], q[idx[:-1], 1] = xs[:-1], ys[1:-1]
-        back = np.roll(q, 1, 0)
-        centre = (back + q) / 2
-        theta = np.unwrap(np.arctan2(q[:, 1] - back[:, 1], q[:, 0] - back[:, 0]))
-        z = np.zeros(self.n_states)
-        z[:nl], z[nl:2 * nl], z[2 * nl:3 * nl] = centre[:, 0], centre[:, 1], theta
-        z[6 * nl], z[6 * nl + 1] = sprocket_phase[1], sprocket_phase[0]
-        return z
+        """The links on the ideal path (:func:`.round_link.ideal_path_state`)."""
+        return ideal_path_state(self.links_per_strand, self.pockets, self.length,
+                                self.seat_angles, self.polygon_radius, self._par[_RF],
+                                self.n_states)
 
     def _run(self, times, z, h, out, par) -> bool:
         return _rk4_run(times, z, h, out, par, self.link_dry_mass, self.link_inertia,
@@ -515,18 +409,6 @@ class MultibodyPlant:
         m = float(self.link_dry_mass.min())
         return 2 * np.pi * np.sqrt(m / (2 * self._par[_KC])) / STEPS_PER_CONTACT
 
-    def stable_step(self) -> float:
-        """Largest stable RK4 step (s) from :meth:`spectrum_bound`."""
-        return rk4_step_for(self.spectrum_bound())
-
-    def linear_form(self) -> None:
-        return None
-
-    def _prepare_schedule(self, times: np.ndarray) -> None:
-        if self._schedule is None:
-            return
-        self._st, self._sm = sampled_schedule(self._schedule, times)
-
     def rk4_native(self, times: np.ndarray, *, z0: np.ndarray, step: float,
                    progress: bool = False) -> np.ndarray:
         """Fixed-step RK4 in numba from ``z0``; the states at ``times``, shape (T, n_states).
@@ -540,12 +422,7 @@ class MultibodyPlant:
         SimulationError
             On a wrong ``z0`` or ``step``, or if the state becomes non-finite.
         """
-        times = np.ascontiguousarray(times, dtype=float)
-        z0 = np.ascontiguousarray(z0, dtype=float)
-        if z0.shape != (self.n_states,):
-            raise SimulationError(f"z0 has shape {z0.shape}, expected ({self.n_states},)")
-        if not (np.isfinite(step) and step > 0):
-            raise SimulationError(f"step = {step!r}: expected a number > 0")
+        times, z0 = self._run_arguments(times, z0, step)
         self._ensure_settled()
         self._prepare_schedule(times)
         out = np.empty((times.size, z0.size))
@@ -604,7 +481,6 @@ class MultibodyPlant:
         """Bearing tension interpolated along the loop at the model's contact points,
         tangential link speed at its element positions (sprocket elements: ``R omega``),
         sprocket speeds and drive torques."""
-        t = self.model.table
         loop = 2 * self.length + 2 * np.pi * self.radius
         x, y, _, vx, vy, _ = self.links(states)
         tb = self.bearing_tension(states)
@@ -613,14 +489,7 @@ class MultibodyPlant:
         s_b = _loop_coordinate(np.roll(xb, -1, 1), np.roll(yb, -1, 1), self.length,
                                self.radius, wrap)[0]
         s_c, tx, ty = _loop_coordinate(x, y, self.length, self.radius, wrap)
-        vt = vx * tx + vy * ty
-        scale = loop / t.loop_length
-        cp, ep = t.contact_position * scale, t.element_position * scale
-        tension = np.empty((len(times), t.n))
-        vel = np.empty((len(times), t.n))
-        for r in range(len(times)):
-            tension[r] = np.interp(cp, s_b[r], tb[r], period=loop)
-            vel[r] = np.interp(ep, s_c[r], vt[r], period=loop)
+        tension, vel = on_contact_points(self.model, loop, s_b, tb, s_c, vx * tx + vy * ty)
         nl = self.n_links
         omega = np.atleast_2d(states)[:, 6 * nl + 2:6 * nl + 4]
         vel[:, self.model.sprocket_rows()] = omega * self.radius
@@ -636,20 +505,9 @@ class MultibodyPlant:
         if self.drives.mode != "speed":
             return self.drives.torque(times, omega)
         par = self._par
-        dm = self.model.drive
-        rt = dm.ramp_time
-        t = np.asarray(times, dtype=float)
-        if rt <= 0:
-            frac, ang = np.ones_like(t), t
-        else:
-            frac = np.clip(t / rt, 0.0, 1.0)
-            ang = np.where(t < rt, t**2 / (2 * rt), t - rt / 2)
-        kp = np.array([par[_KPH], par[_KPT]])
-        kd = np.array([par[_KDH], par[_KDT]])
-        phi = s[:, 6 * nl:6 * nl + 2]
-        phi0 = s[:, 6 * nl + 4 + _NENERGY:6 * nl + 6 + _NENERGY]
-        return dm.driven * (kp * (phi0 + (ang * dm.speed)[:, None] - phi)
-                            + kd * ((frac * dm.speed)[:, None] - omega))
+        return servo_torque(self.model.drive, times, s[:, 6 * nl:6 * nl + 2], omega,
+                            s[:, 6 * nl + 4 + _NENERGY:6 * nl + 6 + _NENERGY],
+                            np.array([par[_KPH], par[_KPT]]), np.array([par[_KDH], par[_KDT]]))
 
     def extra_outputs(self, times: np.ndarray, states: np.ndarray) -> dict:
         """The chain path (pitch points) and the sprocket contact force on every link, for

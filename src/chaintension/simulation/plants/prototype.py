@@ -97,10 +97,11 @@ from . import _prototype_kernel as _kern  # contact and drive constants
 from ._drive import DriveForces
 from ._loop import (
     SETTLE_REACH_PITCHES,
+    LoopPlant,
     loop_config,
+    on_contact_points,
     path_box,
-    rk4_step_for,
-    sampled_schedule,
+    servo_torque,
     settle_on_path,
     settle_take_up,
 )
@@ -172,7 +173,7 @@ __all__ = ["PrototypePlant", "N_ENERGY"]
 N_ENERGY = _NENERGY
 
 @register_plant("prototype")
-class PrototypePlant(_ScenarioParameters):
+class PrototypePlant(_ScenarioParameters, LoopPlant):
     """Planar multibody chain on toothed sprockets (MODEL.md §7.3); see the module docstring.
 
     Parameters
@@ -286,10 +287,6 @@ class PrototypePlant(_ScenarioParameters):
         """Link rest length ``l0`` (m) set by the take-up (settles the chain if needed)."""
         self._ensure_settled()
         return float(self._par[_L0])
-
-    def _ensure_settled(self) -> None:
-        if self._z0 is None:
-            self.initial_state()
 
     def _ideal_state(self) -> np.ndarray:
         """Joints on the ideal path (flat strands, ``2z``-gon wraps); sprockets phased so
@@ -411,18 +408,6 @@ class PrototypePlant(_ScenarioParameters):
                  if par[_DMODE] == 3.0 else [])
         return np.concatenate([lam, -np.abs(np.array(extra)), [1j * w_sp], servo])
 
-    def stable_step(self) -> float:
-        """Largest stable RK4 step (s) from :meth:`spectrum_bound`."""
-        return rk4_step_for(self.spectrum_bound())
-
-    def linear_form(self) -> None:
-        return None
-
-    def _prepare_schedule(self, times: np.ndarray) -> None:
-        if self._schedule is None:
-            return
-        self._st, self._sm = sampled_schedule(self._schedule, times)
-
     def rk4_native(self, times: np.ndarray, *, z0: np.ndarray, step: float,
                    progress: bool = False) -> np.ndarray:
         """Fixed-step RK4 in numba from ``z0``; the states at ``times``, shape (T, n_states).
@@ -435,13 +420,8 @@ class PrototypePlant(_ScenarioParameters):
         SimulationError
             If the state becomes non-finite.
         """
+        times, z0 = self._run_arguments(times, z0, step)
         self._ensure_settled()
-        times = np.ascontiguousarray(times, dtype=float)
-        z0 = np.ascontiguousarray(z0, dtype=float)
-        if z0.shape != (self.n_states,):
-            raise SimulationError(f"z0 has shape {z0.shape}, expected ({self.n_states},)")
-        if not (np.isfinite(step) and step > 0):
-            raise SimulationError(f"step = {step!r}: expected a number > 0")
         self._prepare_schedule(times)
         out = np.empty((times.size, z0.size))
         out[0] = z0
@@ -505,20 +485,12 @@ class PrototypePlant(_ScenarioParameters):
         """Tension at the model's contact points (link tension interpolated along the loop
         by position), tangential joint speed at the model's element positions (sprocket
         elements: ``R omega``), sprocket speeds and drive torques."""
-        t = self.model.table
         loop = 2 * self.length + 2 * np.pi * self.radius
         x, y, vx, vy = self.joints(states)
         tension_links = self.link_tension(states, np.asarray(times, dtype=float))
-        s_link = self.link_position(states)
         s_joint, tx, ty = _loop_coordinate(x, y, self.length, self.radius, np.pi * self.radius)
-        vt = vx * tx + vy * ty
-        scale = loop / t.loop_length
-        cp, ep = t.contact_position * scale, t.element_position * scale
-        tension = np.empty((len(times), t.n))
-        vel = np.empty((len(times), t.n))
-        for r in range(len(times)):
-            tension[r] = np.interp(cp, s_link[r], tension_links[r], period=loop)
-            vel[r] = np.interp(ep, s_joint[r], vt[r], period=loop)
+        tension, vel = on_contact_points(self.model, loop, self.link_position(states),
+                                         tension_links, s_joint, vx * tx + vy * ty)
         nj = self.n_joints
         omega = states[:, 4 * nj + 2:4 * nj + 4]
         rows = self.model.sprocket_rows()
@@ -538,19 +510,9 @@ class PrototypePlant(_ScenarioParameters):
         if self.drives.mode != "speed":
             return self.drives.torque(times, omega)
         par = self._par
-        dm = self.model.drive
-        rt = dm.ramp_time
-        t = np.asarray(times, dtype=float)
-        if rt <= 0:
-            frac, ang = np.ones_like(t), t
-        else:
-            frac = np.clip(t / rt, 0.0, 1.0)
-            ang = np.where(t < rt, t**2 / (2 * rt), t - rt / 2)
-        wref, aref = frac * dm.speed, ang * dm.speed
-        kp = np.array([par[_KPH], par[_KPT]])
-        kd = np.array([par[_KDH], par[_KDT]])
-        phi0 = states[:, 4 * nj + 4 + N_ENERGY:4 * nj + 6 + N_ENERGY]
-        return dm.driven * (kp * (phi0 + aref[:, None] - phi) + kd * (wref[:, None] - omega))
+        return servo_torque(self.model.drive, times, phi, omega,
+                            states[:, 4 * nj + 4 + N_ENERGY:4 * nj + 6 + N_ENERGY],
+                            np.array([par[_KPH], par[_KPT]]), np.array([par[_KDH], par[_KDT]]))
 
     def extra_outputs(self, times: np.ndarray, states: np.ndarray) -> dict:
         """The chain path and the sprocket contact forces at every sample, for the result
