@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from chaintension.cli import main
 from chaintension.config import config_to_toml, load_preset
 from chaintension.errors import ConfigError, DataError
-from chaintension.io.sensors import SensorData, layout_from_config, synthesize
+from chaintension.io.sensors import SensorData, layout_from_config
 from chaintension.model.chain import build_model
 from chaintension.observe import (
     ESTIMATORS,
@@ -45,10 +45,8 @@ from chaintension.observe.calibration_band import (
 )
 from chaintension.observe.calibration_base import StateBasis
 from chaintension.observe.calibration_file import calibration_dataset, feature_names
-from chaintension.observe.calibration_runs import calibration_key, virtual_runs
-from chaintension.observe.pipeline import record_layout
+from chaintension.observe.calibration_runs import calibration_key
 from chaintension.observe.resolution import to_full_resolution
-from chaintension.simulation.run import simulate
 from chaintension.study.evaluate import compare_to_baseline
 
 
@@ -257,21 +255,9 @@ def test_fit_needs_the_configuration():
 
 
 @pytest.fixture(scope="module")
-def short_face():
-    """A 40-pitch paper conveyor, its calibration over the pretension (3 virtual runs of
-    1.6 s: each prototype run's settling costs a few seconds) and a truth at 0.85 x the
-    configured pretension."""
-    cfg = load_preset("paper")
-    cfg = _with(cfg, "conveyor", centre_distance=40 * cfg.chain.pitch)
-    truth_cfg = _with(cfg, "conveyor", pretension=0.85 * cfg.conveyor.pretension)
-    truth = simulate(build_model(truth_cfg), duration=1.6, plant="prototype").to_xarray()
-    model = build_model(cfg)
-    data = synthesize(truth, layout_from_config(cfg, q=4), rng=np.random.default_rng(1))
-    layout = record_layout(model, data)
-    # no phase features: 0.6 s of steady running is under two pocket cycles, too little to
-    # fit them on three runs (benchmarks/prototype_variants.py judges them on 5 s runs)
-    settings_ = CalibrationSettings(duration=1.6, vary=("pretension",), phase_harmonics=0)
-    runs = virtual_runs(cfg, layout, settings_)
+def short_face(short_face_runs):
+    """The short conveyor of ``conftest.short_face_runs`` with its calibration."""
+    cfg, model, truth, data, layout, settings_, runs = short_face_runs
     cal = fit_calibration(model, layout, settings=settings_, runs=runs)
     _RUNS["short_face"] = (settings_, runs)
     return cfg, model, truth, data, layout, cal

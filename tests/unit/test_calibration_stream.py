@@ -13,13 +13,10 @@ import pytest
 
 from chaintension.config import load_preset
 from chaintension.errors import DataError
-from chaintension.io.sensors import layout_from_config, synthesize
 from chaintension.model.chain import build_model
 from chaintension.observe import CalibrationSettings, fit_calibration
-from chaintension.observe.calibration_runs import virtual_runs
 from chaintension.observe.calibration_stream import CalibratedStream
 from chaintension.observe.pipeline import record_layout
-from chaintension.simulation.run import simulate
 
 
 def _with(cfg, section, **kw):
@@ -45,18 +42,9 @@ def _stream(cal, model, layout, data, sizes):
 
 
 @pytest.fixture(scope="module")
-def short():
-    """The 40-pitch paper conveyor of test_calibration, a truth at 0.85 x the pretension,
-    and its virtual runs over the pretension (1.6 s)."""
-    cfg = load_preset("paper")
-    cfg = _with(cfg, "conveyor", centre_distance=40 * cfg.chain.pitch)
-    truth_cfg = _with(cfg, "conveyor", pretension=0.85 * cfg.conveyor.pretension)
-    truth = simulate(build_model(truth_cfg), duration=1.6, plant="prototype").to_xarray()
-    model = build_model(cfg)
-    data = synthesize(truth, layout_from_config(cfg, q=4), rng=np.random.default_rng(1))
-    layout = record_layout(model, data)
-    st = CalibrationSettings(duration=1.6, vary=("pretension",), phase_harmonics=0)
-    runs = virtual_runs(cfg, layout, st)
+def short(short_face_runs):
+    """The short conveyor of test_calibration (``conftest.short_face_runs``)."""
+    cfg, model, _, data, layout, st, runs = short_face_runs
     return cfg, model, data, layout, st, runs
 
 

@@ -11,9 +11,10 @@ import dataclasses
 import numpy as np
 import pytest
 import xarray as xr
+from livekit import short_conveyor
 
 from chaintension.cli import main
-from chaintension.config import config_to_toml, load_preset
+from chaintension.config import config_to_toml
 from chaintension.errors import DataError
 from chaintension.io.sensors import layout_from_config, synthesize, write_sensor_table
 from chaintension.live import Monitor, ReplaySource, history_files
@@ -28,11 +29,7 @@ from chaintension.simulation.run import simulate
 def calibrated():
     """A short conveyor (20 links per strand, 4 sensors at 500 Hz, 0.5 s ramp), 2 s of
     prototype truth at 0.85 x the pretension, and a calibration over the pretension."""
-    base = load_preset("paper")
-    cfg = base.replace(
-        conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
-        sensors=dataclasses.replace(base.sensors, tension_points=4, rate=500.0),
-        drive=dataclasses.replace(base.drive, ramp_time=0.5))
+    cfg = short_conveyor(ramp_time=0.5)
     model = build_model(cfg)
     tcfg = cfg.replace(conveyor=dataclasses.replace(
         cfg.conveyor, pretension=0.85 * cfg.conveyor.pretension))

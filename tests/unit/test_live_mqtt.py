@@ -5,7 +5,6 @@ killed and restarted mid-run (reconnect, resubscribe, the gap reported, and on).
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import json
 import shutil
 import socket
@@ -19,7 +18,8 @@ from hypothesis import strategies as st
 
 aiomqtt = pytest.importorskip("aiomqtt")
 
-from chaintension.config import load_preset  # noqa: E402
+from livekit import short_conveyor  # noqa: E402
+
 from chaintension.errors import DataError  # noqa: E402
 from chaintension.io.sensors import layout_from_config, synthesize  # noqa: E402
 from chaintension.live import Monitor  # noqa: E402
@@ -81,11 +81,7 @@ def broker(tmp_path):
 
 @pytest.fixture(scope="module")
 def small():
-    base = load_preset("paper")
-    cfg = base.replace(
-        conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
-        sensors=dataclasses.replace(base.sensors, tension_points=4, rate=500.0),
-        drive=dataclasses.replace(base.drive, ramp_time=0.5))
+    cfg = short_conveyor(ramp_time=0.5)
     model = build_model(cfg)
     truth = simulate(model, duration=3.0, plant="lumped", sample_rate=500.0).to_xarray()
     return cfg, model, synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(5))

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from livekit import short_conveyor
 
 from chaintension.cli import main
 from chaintension.config import config_to_toml, load_preset
@@ -31,11 +32,7 @@ from chaintension.simulation.run import simulate
 @pytest.fixture(scope="module")
 def small():
     """A short conveyor (20 links per strand), 4 sensors at 500 Hz, 2 s of lumped truth."""
-    base = load_preset("paper")
-    cfg = base.replace(
-        conveyor=dataclasses.replace(base.conveyor, centre_distance=20 * base.chain.pitch),
-        sensors=dataclasses.replace(base.sensors, tension_points=4, rate=500.0),
-        drive=dataclasses.replace(base.drive, ramp_time=0.5))
+    cfg = short_conveyor(ramp_time=0.5)
     model = build_model(cfg)
     truth = simulate(model, duration=2.0, plant="lumped", sample_rate=500.0).to_xarray()
     data = synthesize(truth, layout_from_config(cfg), rng=np.random.default_rng(4))
