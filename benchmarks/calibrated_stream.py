@@ -46,14 +46,6 @@ from chaintension.observe.pipeline import record_layout
 from chaintension.study.evaluate import rms_error
 
 
-def _blocks(data, n):
-    for i in range(0, data.time.size, n):
-        sl = slice(i, i + n)
-        yield dataclasses.replace(data, time=data.time[sl], tension=data.tension[sl],
-                                  speed=data.speed[sl], torque=data.torque[sl],
-                                  angle=None if data.angle is None else data.angle[sl])
-
-
 def _monitor(cfg, model, data, cal):
     """The live service over the record (as fast as it goes): its history and itself."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -102,7 +94,7 @@ def main() -> None:
         stream = CalibratedStream(cal, model, rlayout)
         n = max(1, int(round(args.block * cfg.sensors.rate)))
         outs, cost = [], []
-        for blk in _blocks(data, n):
+        for blk in (data.rows(i, i + n) for i in range(0, data.time.size, n)):
             t0 = time.perf_counter()
             outs.append(stream.step(blk))
             cost.append(time.perf_counter() - t0)

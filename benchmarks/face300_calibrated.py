@@ -72,10 +72,8 @@ def _simulated(path, cfg, duration, plant, say):
 
 
 def _sprocket_points(model):
-    """The contact points on the sprockets' wraps (head, tail), first and last of each."""
-    kinds = np.asarray(model.table.kind) if hasattr(model.table, "kind") else None
-    if kinds is None:
-        return "?"
+    """Each kind of element (strands, wraps) with its first and last index."""
+    kinds = np.asarray(model.table.kind)
     out = []
     for k in np.unique(kinds):
         idx = np.flatnonzero(kinds == k)
@@ -163,10 +161,7 @@ def main() -> None:
         outs = []
         t0 = time.perf_counter()
         for a in range(0, data.time.size, 20):
-            sl = slice(a, a + 20)
-            outs.append(stream.step(dataclasses.replace(
-                data, time=data.time[sl], tension=data.tension[sl], speed=data.speed[sl],
-                torque=data.torque[sl])))
+            outs.append(stream.step(data.rows(a, a + 20)))
         wall = time.perf_counter() - t0
         live = dataclasses.replace(est, tension=np.vstack([o.tension for o in outs]),
                                    tension_std=np.vstack([o.tension_std for o in outs]))

@@ -24,13 +24,12 @@ def _with(cfg, section, **kw):
 
 
 def _blocks(data, sizes):
+    """``data`` cut into consecutive blocks of the given sizes (cycled)."""
     out, i, k = [], 0, 0
     while i < data.time.size:
-        sl = slice(i, i + sizes[k % len(sizes)])
-        out.append(dataclasses.replace(
-            data, time=data.time[sl], tension=data.tension[sl], speed=data.speed[sl],
-            torque=data.torque[sl], angle=None if data.angle is None else data.angle[sl]))
-        i, k = i + sizes[k % len(sizes)], k + 1
+        n = sizes[k % len(sizes)]
+        out.append(data.rows(i, i + n))
+        i, k = i + n, k + 1
     return out
 
 
@@ -112,11 +111,9 @@ def test_stream_errors(short):
     cal = fit_calibration(model, layout, runs=runs, settings=st)
     s = CalibratedStream(cal, model, layout)
     with pytest.raises(ValueError, match="empty block"):
-        s.step(_blocks(data, [10])[0].__class__(
-            time=data.time[:0], points=data.points, tension=data.tension[:0],
-            speed=data.speed[:0], torque=data.torque[:0]))
+        s.step(data.rows(0, 0))
     with pytest.raises(DataError, match="a block measures contact points"):
-        s.step(dataclasses.replace(_blocks(data, [10])[0], points=data.points + 1))
+        s.step(dataclasses.replace(data.rows(0, 10), points=data.points + 1))
     other = record_layout(model, dataclasses.replace(data, points=data.points + 1))
     with pytest.raises(DataError, match="fitted for sensors at"):
         CalibratedStream(cal, model, other)

@@ -42,13 +42,6 @@ def calibrated():
     return cfg, model, data, layout, cal
 
 
-def _blocks(data, n):
-    for i in range(0, data.time.size, n):
-        sl = slice(i, i + n)
-        yield dataclasses.replace(data, time=data.time[sl], tension=data.tension[sl],
-                                  speed=data.speed[sl], torque=data.torque[sl])
-
-
 @pytest.mark.slow
 def test_the_monitor_shows_the_calibrated_estimate(calibrated, tmp_path):
     cfg, model, data, layout, cal = calibrated
@@ -63,7 +56,7 @@ def test_the_monitor_shows_the_calibrated_estimate(calibrated, tmp_path):
     # the same blocks through the stream estimator alone
     stream = CalibratedStream(cal, model, layout)
     k = int(round(cfg.monitor.block * cfg.sensors.rate))
-    outs = [stream.step(b) for b in _blocks(data, k)]
+    outs = [stream.step(data.rows(i, i + k)) for i in range(0, data.time.size, k)]
     ten = np.vstack([o.tension for o in outs])
     std = np.vstack([o.tension_std for o in outs])
     live = xr.open_dataset(history_files(tmp_path)[0])

@@ -120,14 +120,10 @@ def test_a_misspelt_angle_column_is_named(tmp_path):
 
 def _blocks(data, sizes):
     """``data`` cut into consecutive blocks of the given sizes (cycled)."""
-    import dataclasses
     out, i, k = [], 0, 0
     while i < data.time.size:
         n = sizes[k % len(sizes)]
-        sl = slice(i, i + n)
-        out.append(dataclasses.replace(
-            data, time=data.time[sl], tension=data.tension[sl], speed=data.speed[sl],
-            torque=data.torque[sl], angle=None if data.angle is None else data.angle[sl]))
+        out.append(data.rows(i, i + n))
         i, k = i + n, k + 1
     return out
 
@@ -175,9 +171,7 @@ def test_a_stream_at_rest_has_no_phase():
     data, _ = _record(n=500)
     rest = dataclasses.replace(data, speed=np.zeros_like(data.speed))
     assert np.isnan(StreamPhase(Z, 2.5, settle_samples=10).advance(rest)).all()
-    empty = dataclasses.replace(data, time=data.time[:0], tension=data.tension[:0],
-                                speed=data.speed[:0], torque=data.torque[:0])
-    assert StreamPhase(Z, 2.5).advance(empty).shape == (0, 2)
+    assert StreamPhase(Z, 2.5).advance(data.rows(0, 0)).shape == (0, 2)
 
 
 def test_phase_features_of_an_unknown_phase_are_zero():
@@ -186,3 +180,13 @@ def test_phase_features_of_an_unknown_phase_are_zero():
     psi = np.full((20, 2), np.nan)
     f = phase_features(data, spec, np.zeros((20, 2)), psi=psi)
     assert f.shape == (20, 24) and (f == 0).all()
+
+
+def test_sensor_data_rows_are_views_of_every_column():
+    data, _ = _record(n=50, angle=True)
+    part = data.rows(10, 20)
+    assert part.time.size == 10 and np.shares_memory(part.tension, data.tension)
+    for name in ("time", "tension", "speed", "torque", "angle"):
+        np.testing.assert_array_equal(getattr(part, name), getattr(data, name)[10:20])
+    np.testing.assert_array_equal(data.rows(-5).time, data.time[-5:])
+    assert _record(n=5)[0].rows(1, 3).angle is None

@@ -79,6 +79,13 @@ class SensorData:
     def n_missing(self) -> int:
         return int(np.isnan(self.measurements).sum())
 
+    def rows(self, start: int | None = None, stop: int | None = None) -> SensorData:
+        """Rows ``start .. stop - 1`` (Python slice bounds; views, no copy)."""
+        sl = slice(start, stop)
+        return SensorData(time=self.time[sl], points=self.points, tension=self.tension[sl],
+                          speed=self.speed[sl], torque=self.torque[sl],
+                          angle=None if self.angle is None else self.angle[sl])
+
     @property
     def dt(self) -> float:
         """The sample interval (s): the smallest time step in the table."""

@@ -89,10 +89,8 @@ class Source(Protocol):
 
 
 def slice_data(data: SensorData, a: int, b: int) -> SensorData:
-    """Rows ``a .. b - 1`` of ``data`` (views, no copy)."""
-    return SensorData(time=data.time[a:b], points=data.points, tension=data.tension[a:b],
-                      speed=data.speed[a:b], torque=data.torque[a:b],
-                      angle=None if data.angle is None else data.angle[a:b])
+    """Rows ``a .. b - 1`` of ``data`` (views, no copy: :meth:`SensorData.rows`)."""
+    return data.rows(a, b)
 
 
 class ReplaySource:

@@ -81,13 +81,6 @@ __all__ = ["PHASE_SETTLE_PERIODS", "CalibratedStream"]
 PHASE_SETTLE_PERIODS = 2
 
 
-def _rows(data: SensorData, sl: slice) -> SensorData:
-    """Rows ``sl`` of a sensor table."""
-    return dataclasses.replace(
-        data, time=data.time[sl], tension=data.tension[sl], speed=data.speed[sl],
-        torque=data.torque[sl], angle=None if data.angle is None else data.angle[sl])
-
-
 def _joined(a: SensorData | None, b: SensorData) -> SensorData:
     """``a`` then ``b`` (``b`` alone without ``a``)."""
     if a is None:
@@ -330,8 +323,8 @@ class CalibratedStream:
             std[missing] = np.maximum(std[missing], base_std[missing])
         # what the next block needs in front of it
         keep = self._lag
-        self._raw = _rows(_joined(self._raw, block), slice(-keep, None))
-        self._used = _rows(_joined(self._used, filled), slice(-keep, None))
+        self._raw = _joined(self._raw, block).rows(-keep)
+        self._used = _joined(self._used, filled).rows(-keep)
         self._psi_est = self._psi_est[-keep:]
         self._psi_chk = self._psi_chk[-keep:]
         self._seen += n
