@@ -88,8 +88,8 @@ def main() -> None:
         cal = read_calibration(args.calibration)
     avoid_hugepage_stalls()
     rows = []
-    for preset, calibration in [(p_, c) for p_ in args.presets
-                                for c in ([None] if cal is None else [None, cal])]:
+    variants = (None,) if cal is None else (None, cal)  # without the calibration first
+    for preset, calibration in ((p_, c) for p_ in args.presets for c in variants):
         hist = args.history
         with tempfile.TemporaryDirectory() as tmp:
             r = case(preset, args.seconds, args.speed, None if hist is None else
